@@ -1,0 +1,9 @@
+//! sang-perception: from people seen top-down to the conversational groups they stand in.
+//!
+//! Data flow: [`scene`] (people, frames, groupings) -> [`features`] (what a detector clusters on) ->
+//! [`ahc`] (agglomerative clustering and the choice of the number of groups).
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+
+pub mod scene;
+
+pub use scene::{wrap_angle, CapacityExceeded, Frame, Grouping, Person, MAX_PEOPLE};
