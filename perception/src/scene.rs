@@ -151,12 +151,22 @@ impl Frame {
 /// Labels are canonical (groups numbered in order of their first member), so two groupings of the
 /// same people are equal exactly when they are the same partition. A person alone is a group of one.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy)]
 pub struct Grouping {
     count: u32,
     group_count: u32,
     labels: [u8; MAX_PEOPLE],
 }
+
+/// Equal when they are the same partition of the same people (the unused tail of the label array,
+/// which may hold stale labels, is not compared).
+impl PartialEq for Grouping {
+    fn eq(&self, other: &Self) -> bool {
+        self.group_count == other.group_count && self.labels() == other.labels()
+    }
+}
+
+impl Eq for Grouping {}
 
 impl Default for Grouping {
     fn default() -> Self {
@@ -287,5 +297,9 @@ mod tests {
         assert_eq!(a.group_size(0), 2);
         assert_eq!(Grouping::singletons(3).unwrap().group_count(), 3);
         assert!(Grouping::from_labels(&[0; MAX_PEOPLE + 1]).is_err());
+        // Reusing a grouping for fewer people leaves stale labels behind; equality ignores them.
+        let mut reused = Grouping::from_labels(&[0, 1, 2, 3]).unwrap();
+        reused.set_from_labels(&[5, 5]).unwrap();
+        assert_eq!(reused, Grouping::from_labels(&[1, 1]).unwrap());
     }
 }
