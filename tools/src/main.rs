@@ -1,1 +1,38 @@
-fn main() {}
+//! `sang`: the command line of the sang stack (DESIGN.md, "Command line").
+
+use clap::{Parser, Subcommand};
+use sang_tools::cli::{data_cmd, eval_groups, groups_cmd};
+
+#[derive(Debug, Parser)]
+#[command(name = "sang", version, about = "Socially-aware navigation among conversational groups")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Detect groups in frames JSON lines and write groupings as JSON lines.
+    Groups(groups_cmd::GroupsArgs),
+    /// Evaluate against ground truth.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+    /// Convert datasets.
+    #[command(subcommand)]
+    Data(data_cmd::DataCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalCommand {
+    /// Group detection: F1 at T = 2/3 and 1, GTM, count errors, per-size breakdown.
+    Groups(eval_groups::EvalGroupsArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match &cli.command {
+        Command::Groups(a) => groups_cmd::run(a),
+        Command::Eval(EvalCommand::Groups(a)) => eval_groups::run(a),
+        Command::Data(d) => data_cmd::run(d),
+    }
+}

@@ -1,0 +1,269 @@
+//! `sang eval groups`: score a group detector (or given predictions) on a dataset's frames.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use serde_json::{json, Value};
+
+use super::ahc_args::{flags_of, AhcArgs};
+use crate::data::{self, AnnotatedFrame};
+use crate::detect::run_ahc;
+use crate::eval::groups::{evaluate, FramePair, GroupEvaluation};
+use crate::eval::split::{select, train_test, SplitPart};
+use crate::tune;
+
+/// The group detectors `sang` can run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Agglomerative hierarchical clustering (thesis chapter 4), allocation-free.
+    Ahc,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalGroupsArgs {
+    /// A dataset name (salsa-ps, salsa-cpp, salsa, cocktail-party, synth, synthetic[:SEED[:N]]), a
+    /// dataset folder, or a frames JSON-lines file with ground truth.
+    #[arg(long)]
+    pub dataset: String,
+    #[arg(long, value_enum, default_value_t = Method::Ahc)]
+    pub method: Method,
+    #[command(flatten)]
+    pub ahc: AhcArgs,
+    /// Score these groups (JSON lines `{"t": .., "groups": [[..], ..]}`) instead of running a method.
+    #[arg(long)]
+    pub predictions: Option<PathBuf>,
+    /// Which frames are scored. `test` is the part a tuned or trained model never saw.
+    #[arg(long, value_enum, default_value_t = SplitPart::Test)]
+    pub split: SplitPart,
+    /// Fraction of frames in the training part.
+    #[arg(long, default_value_t = 0.6)]
+    pub train_fraction: f64,
+    /// Seed of the split (run r of --runs uses seed + r).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Repeat on freshly shuffled splits and report mean and standard deviation.
+    #[arg(long, default_value_t = 1)]
+    pub runs: usize,
+    /// Choose AHC's linkage, features, stride and selection by grid search on the training part
+    /// first (per run), then score the chosen configuration on --split.
+    #[arg(long)]
+    pub tune: bool,
+    /// Tune on the training parts of these datasets instead (comma-separated dataset arguments, each
+    /// split with the same seed and weighted equally), then score on --dataset's --split. This is how
+    /// the shipped AHC default was chosen.
+    #[arg(long, value_delimiter = ',')]
+    pub tune_on: Vec<String>,
+    /// Print one JSON object as the last line of stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One run's evaluation and the speed of the method.
+struct RunResult {
+    eval: GroupEvaluation,
+    us_per_frame: f64,
+    config_flags: String,
+}
+
+pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.runs >= 1, "--runs must be at least 1");
+    anyhow::ensure!(
+        !((args.tune || !args.tune_on.is_empty()) && args.predictions.is_some()),
+        "--tune chooses a method's parameters; it cannot apply to --predictions"
+    );
+    if args.tune && args.split != SplitPart::Test {
+        eprintln!("warning: --tune scores on the training part too; only --split test is a fair report");
+    }
+    let dataset = data::load(&args.dataset)?;
+    let annotated: Vec<&AnnotatedFrame> = dataset.frames.iter().filter(|f| f.groups.is_some()).collect();
+    anyhow::ensure!(!annotated.is_empty(), "{} has no annotated frames", dataset.name);
+    let tune_datasets: Vec<data::Dataset> =
+        args.tune_on.iter().map(|d| data::load(d)).collect::<anyhow::Result<_>>()?;
+    let tune_sets: Vec<Vec<&AnnotatedFrame>> =
+        tune_datasets.iter().map(|d| d.frames.iter().filter(|f| f.groups.is_some()).collect()).collect();
+    let predictions = match &args.predictions {
+        Some(p) => Some(data::jsonl::read_predictions(p)?),
+        None => None,
+    };
+    eprintln!(
+        "evaluating {} on {} ({} annotated frames, split {:?}, {} run(s))",
+        if predictions.is_some() { "predictions" } else { "ahc" },
+        dataset.name,
+        annotated.len(),
+        args.split,
+        args.runs
+    );
+
+    let mut results = Vec::with_capacity(args.runs);
+    for r in 0..args.runs {
+        let seed = args.seed + r as u64;
+        let frames: Vec<&AnnotatedFrame> = select(annotated.len(), args.split, args.train_fraction, seed)
+            .into_iter()
+            .map(|i| annotated[i])
+            .collect();
+        anyhow::ensure!(!frames.is_empty(), "split {:?} of {} is empty", args.split, dataset.name);
+        let truth: Vec<&Vec<Vec<u32>>> = frames.iter().filter_map(|f| f.groups.as_ref()).collect();
+        let (detected, us_per_frame, config_flags) = match &predictions {
+            Some(pred) => (join_predictions(pred, &frames)?, f64::NAN, "predictions".to_string()),
+            None => {
+                let config = if args.tune || !args.tune_on.is_empty() {
+                    let train_sets: Vec<Vec<&AnnotatedFrame>> = if args.tune_on.is_empty() {
+                        vec![train_part(&annotated, args.train_fraction, seed)]
+                    } else {
+                        tune_sets.iter().map(|a| train_part(a, args.train_fraction, seed)).collect()
+                    };
+                    let orientations = orientations_for(train_sets.iter().flatten().copied());
+                    let tuned = tune::tune(&tune::grid(&orientations), &train_sets, !args.json)?;
+                    eprintln!(
+                        "run {r}: tuned on {} training frames of {} set(s) over {} configs: best {} (train F1@2/3 {:.3}); best CH {} (train F1@2/3 {:.3})",
+                        train_sets.iter().map(Vec::len).sum::<usize>(),
+                        train_sets.len(),
+                        tuned.tried,
+                        flags_of(&tuned.best.0),
+                        tuned.best.1.f1_t23,
+                        flags_of(&tuned.best_ch.0),
+                        tuned.best_ch.1.f1_t23
+                    );
+                    tuned.best.0
+                } else {
+                    args.ahc.config()
+                };
+                let run = run_ahc(&config, &frames)?;
+                (run.groups, run.us_per_frame, flags_of(&config))
+            }
+        };
+        let pairs: Vec<FramePair> = detected.iter().zip(&truth).map(|(d, t)| FramePair::new(d, t)).collect();
+        results.push(RunResult { eval: evaluate(&pairs), us_per_frame, config_flags });
+    }
+    report(args, &dataset.name, &results)
+}
+
+/// The training part of a dataset's annotated frames for split seed `seed`.
+fn train_part<'a>(annotated: &[&'a AnnotatedFrame], fraction: f64, seed: u64) -> Vec<&'a AnnotatedFrame> {
+    train_test(annotated.len(), fraction, seed).0.into_iter().map(|i| annotated[i]).collect()
+}
+
+/// Head orientation is only worth searching over where the data has it.
+fn orientations_for<'a>(
+    mut frames: impl Iterator<Item = &'a AnnotatedFrame>,
+) -> Vec<sang_perception::features::Orientation> {
+    use sang_perception::features::Orientation;
+    if frames.any(|f| f.people.iter().any(|p| p.has_head())) {
+        vec![Orientation::Body, Orientation::Head]
+    } else {
+        vec![Orientation::Body]
+    }
+}
+
+/// Matches each frame to the prediction with the same timestamp.
+fn join_predictions(
+    pred: &[(f64, Vec<Vec<u32>>)],
+    frames: &[&AnnotatedFrame],
+) -> anyhow::Result<Vec<Vec<Vec<u32>>>> {
+    frames
+        .iter()
+        .map(|f| {
+            pred.iter()
+                .find(|(t, _)| (t - f.t).abs() <= 1e-6)
+                .map(|(_, g)| g.clone())
+                .with_context(|| format!("the predictions have no frame at t={}", f.t))
+        })
+        .collect()
+}
+
+/// The scalar fields of the contract, in order.
+fn scalars(e: &GroupEvaluation, us_per_frame: f64) -> [(&'static str, f64); 10] {
+    [
+        ("frames", e.frames as f64),
+        ("f1_t23", e.f1_t23),
+        ("f1_t1", e.f1_t1),
+        ("gtm", e.gtm),
+        ("precision_t23", e.precision_t23),
+        ("recall_t23", e.recall_t23),
+        ("frame_mean_f1_t23", e.frame_mean_f1_t23),
+        ("count_mae", e.count_mae),
+        ("count_rmse", e.count_rmse),
+        ("us_per_frame", us_per_frame),
+    ]
+}
+
+fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    // Sample standard deviation, as the thesis's sigma over repeated runs.
+    let var = if xs.len() > 1 { xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (mean, var.sqrt())
+}
+
+fn num(x: f64) -> Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
+    }
+}
+
+fn report(args: &EvalGroupsArgs, dataset: &str, results: &[RunResult]) -> anyhow::Result<()> {
+    let first = &results[0];
+    println!("dataset   {dataset}  (split {:?}, train fraction {})", args.split, args.train_fraction);
+    println!("method    {}", first.config_flags);
+    let mut obj = serde_json::Map::new();
+    obj.insert("dataset".into(), json!(dataset));
+    obj.insert("method".into(), json!(first.config_flags));
+    if results.len() == 1 {
+        let e = &first.eval;
+        for (k, v) in scalars(e, first.us_per_frame) {
+            obj.insert(k.into(), if k == "frames" { json!(e.frames) } else { num(v) });
+        }
+        println!(
+            "F1@2/3 {:.4}  F1@1 {:.4}  GTM {:.4}  P@2/3 {:.4}  R@2/3 {:.4}  frame-mean F1@2/3 {:.4}",
+            e.f1_t23, e.f1_t1, e.gtm, e.precision_t23, e.recall_t23, e.frame_mean_f1_t23
+        );
+        println!(
+            "group count MAE {:.3}  RMSE {:.3}  over {} frames; {:.2} us/frame",
+            e.count_mae, e.count_rmse, e.frames, first.us_per_frame
+        );
+        println!("size  truth  found  recall   detected  matched  precision   (T = 2/3, summed over frames)");
+        for row in &e.by_size {
+            let ratio =
+                |a: usize, b: usize| if b > 0 { format!("{:.3}", a as f64 / b as f64) } else { "-".into() };
+            println!(
+                "{:>4}  {:>5}  {:>5}  {:>6}   {:>8}  {:>7}  {:>9}",
+                row.size,
+                row.truth,
+                row.found,
+                ratio(row.found, row.truth),
+                row.detected,
+                row.matched,
+                ratio(row.matched, row.detected)
+            );
+        }
+        obj.insert("by_size".into(), serde_json::to_value(&e.by_size)?);
+    } else {
+        let mut columns: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+        for r in results {
+            for (k, v) in scalars(&r.eval, r.us_per_frame) {
+                columns.entry(k).or_default().push(v);
+            }
+        }
+        println!(
+            "{} runs (split seeds {}..{}):",
+            results.len(),
+            args.seed,
+            args.seed + results.len() as u64 - 1
+        );
+        for (k, _) in scalars(&first.eval, 0.0) {
+            let (m, s) = mean_std(&columns[k]);
+            println!("  {k:<18} {m:.4} ± {s:.4}");
+            obj.insert(format!("{k}_mean"), num(m));
+            obj.insert(format!("{k}_std"), num(s));
+        }
+        obj.insert("runs".into(), json!(results.len()));
+    }
+    if args.json {
+        println!("{}", Value::Object(obj));
+    }
+    Ok(())
+}

@@ -1,0 +1,7 @@
+//! The `sang` subcommands. Each module parses its flags and calls the library; none holds logic that
+//! another command would need.
+
+pub mod ahc_args;
+pub mod data_cmd;
+pub mod eval_groups;
+pub mod groups_cmd;

@@ -1,0 +1,43 @@
+//! Running a group detector over dataset frames and turning its groupings into id lists.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use sang_perception::ahc::{AhcConfig, AhcDetector};
+use sang_perception::{Frame, Grouping};
+
+use crate::data::AnnotatedFrame;
+
+/// A detector's output on a list of frames, with the time spent inside the detector only.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorRun {
+    /// Per frame, the groups as lists of person ids (groups of one included).
+    pub groups: Vec<Vec<Vec<u32>>>,
+    pub us_per_frame: f64,
+}
+
+/// The groups of a grouping, as lists of the frame's person ids, in canonical group order.
+pub fn ids_of(frame: &Frame, grouping: &Grouping) -> Vec<Vec<u32>> {
+    let people = frame.people();
+    (0..grouping.group_count()).map(|g| grouping.members(g).map(|i| people[i].id).collect()).collect()
+}
+
+/// Copies a dataset frame into the fixed-capacity onboard frame.
+pub fn onboard_frame(f: &AnnotatedFrame) -> anyhow::Result<Frame> {
+    Frame::from_people(f.t, &f.people)
+        .with_context(|| format!("frame t={} has {} people", f.t, f.people.len()))
+}
+
+/// Runs AHC on every frame. Frames are converted up front so the timing covers detection alone.
+pub fn run_ahc(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun> {
+    let onboard: Vec<Frame> = frames.iter().map(|f| onboard_frame(f)).collect::<anyhow::Result<_>>()?;
+    let mut detector = AhcDetector::new(*config).context("invalid AHC configuration")?;
+    let mut groupings = vec![Grouping::default(); onboard.len()];
+    let start = Instant::now();
+    for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
+        detector.detect(frame, out).with_context(|| format!("AHC failed on frame t={}", frame.t))?;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();
+    Ok(DetectorRun { groups, us_per_frame: 1e6 * elapsed / onboard.len().max(1) as f64 })
+}

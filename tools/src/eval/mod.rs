@@ -1,0 +1,4 @@
+//! Off-board evaluation: group-detection scores, dataset splits and running a detector over a dataset.
+
+pub mod groups;
+pub mod split;

@@ -1,0 +1,127 @@
+//! The `sang` command line as a user drives it: contracts of DESIGN.md's "Command line" section.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn sang(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sang")).args(args).output().expect("the sang binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = sang(args);
+    assert!(out.status.success(), "sang {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).expect("utf-8 output")
+}
+
+/// `--json` prints one JSON object as the last line of stdout.
+fn last_json(stdout: &str) -> Value {
+    let last = stdout.lines().last().expect("some output");
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {last}"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sang-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+#[test]
+fn eval_groups_json_names_every_contract_field() {
+    let v = last_json(&ok(&["eval", "groups", "--dataset", "synthetic:1:50", "--method", "ahc", "--json"]));
+    for k in [
+        "frames",
+        "f1_t23",
+        "f1_t1",
+        "gtm",
+        "precision_t23",
+        "recall_t23",
+        "frame_mean_f1_t23",
+        "count_mae",
+        "count_rmse",
+        "us_per_frame",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k} in {v}");
+    }
+    // The default split is the held-out 40 %.
+    assert_eq!(v["frames"], 20);
+    let f1 = v["f1_t23"].as_f64().expect("number");
+    assert!((0.0..=1.0).contains(&f1));
+}
+
+#[test]
+fn repeated_runs_report_mean_and_std() {
+    let v = last_json(&ok(&["eval", "groups", "--dataset", "synthetic:2:40", "--runs", "3", "--json"]));
+    assert_eq!(v["runs"], 3);
+    assert!(v["f1_t23_mean"].as_f64().is_some());
+    assert!(v["f1_t23_std"].as_f64().expect("std") >= 0.0);
+}
+
+#[test]
+fn groups_output_scores_the_same_as_running_the_method() {
+    let dir = scratch("roundtrip");
+    let frames = dir.join("frames.jsonl");
+    let groups = dir.join("groups.jsonl");
+    let (f, g) = (frames.to_str().expect("path"), groups.to_str().expect("path"));
+    ok(&["data", "convert", "synthetic:3:30", f]);
+    ok(&["groups", "--method", "ahc", "--input", f, "--output", g]);
+
+    let text = std::fs::read_to_string(&groups).expect("groups written");
+    let input = std::fs::read_to_string(&frames).expect("frames written");
+    assert_eq!(text.lines().count(), 30);
+    for (gl, fl) in text.lines().zip(input.lines()) {
+        let gv: Value = serde_json::from_str(gl).expect("groups line is JSON");
+        let fv: Value = serde_json::from_str(fl).expect("frames line is JSON");
+        assert_eq!(gv["t"], fv["t"]);
+        // Every person is in exactly one group.
+        let mut ids: Vec<u64> = gv["groups"]
+            .as_array()
+            .expect("groups")
+            .iter()
+            .flat_map(|g| g.as_array().expect("group").iter().map(|i| i.as_u64().expect("id")))
+            .collect();
+        let mut want: Vec<u64> =
+            fv["people"].as_array().expect("people").iter().map(|p| p["id"].as_u64().expect("id")).collect();
+        ids.sort_unstable();
+        want.sort_unstable();
+        assert_eq!(ids, want);
+    }
+
+    let direct = last_json(&ok(&["eval", "groups", "--dataset", f, "--split", "all", "--json"]));
+    let scored =
+        last_json(&ok(&["eval", "groups", "--dataset", f, "--predictions", g, "--split", "all", "--json"]));
+    for k in ["frames", "f1_t23", "f1_t1", "gtm", "count_mae"] {
+        assert_eq!(direct[k], scored[k], "{k} differs");
+    }
+}
+
+#[test]
+fn unknown_dataset_is_a_clear_error() {
+    let out = sang(&["eval", "groups", "--dataset", "no-such-dataset"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no-such-dataset"), "error does not name the argument: {err}");
+}
+
+#[test]
+fn predictions_missing_a_frame_are_refused() {
+    let dir = scratch("missing");
+    let frames = dir.join("frames.jsonl");
+    let f = frames.to_str().expect("path");
+    ok(&["data", "convert", "synthetic:4:5", f]);
+    let pred = dir.join("pred.jsonl");
+    std::fs::write(&pred, "{\"t\": 12345.0, \"groups\": [[1, 2]]}\n").expect("write");
+    let out = sang(&[
+        "eval",
+        "groups",
+        "--dataset",
+        f,
+        "--predictions",
+        pred.to_str().expect("p"),
+        "--split",
+        "all",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no frame at t="));
+}
