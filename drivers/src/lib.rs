@@ -1,5 +1,7 @@
-//! sang-drivers: sources and sinks of the loop. Today: the seeded synthetic crowd generator that
-//! seeds the simulator and gives tests data on a fresh clone.
+//! sang-drivers: sources and sinks of the loop: [`synthetic`] (seeded reception crowds that seed the
+//! simulator and give tests data on a fresh clone) and [`can`] (the CANopen CiA 402 base driver, its
+//! buses and a simulated drive).
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod can;
 pub mod synthetic;

@@ -1,0 +1,27 @@
+//! CAN: the base driver (a hand-written CANopen master for two CiA 402 drives), a simulated CiA 402
+//! drive, the buses it runs on, and candump logging.
+//!
+//! - [`frame`]: [`CanFrame`] (our fixed-size `#[repr(C)]` frame) and the [`CanBus`] trait.
+//! - [`canopen`]: NMT, SYNC, EMCY, heartbeat and PDO codecs; the COB-ID table.
+//! - [`cia402`]: the drive state machine.
+//! - [`master`]: [`BaseDriver`], the stage that turns `(v, w)` into wheel commands and feedback into
+//!   odometry, with its own 250 ms command timeout.
+//! - [`drive_sim`]: [`SimDrive`], a simulated drive node with fault injection.
+//! - [`bus_mem`]: the in-memory bus; `bus_socketcan` (feature `socketcan`): Linux SocketCAN.
+//! - [`candump`]: a logging bus wrapper and a parser for candump log lines.
+
+pub mod bus_mem;
+#[cfg(feature = "socketcan")]
+pub mod bus_socketcan;
+pub mod candump;
+pub mod canopen;
+pub mod cia402;
+pub mod drive_sim;
+pub mod frame;
+pub mod master;
+
+pub use bus_mem::{MemBus, MemPort};
+pub use candump::{CandumpLogger, CandumpWriter};
+pub use drive_sim::{SimDrive, SimDriveConfig};
+pub use frame::{BusError, CanBus, CanFrame};
+pub use master::{BaseCommand, BaseConfig, BaseDriver, BaseState, StopCause};
