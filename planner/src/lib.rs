@@ -1,5 +1,8 @@
 //! sang-planner: ray features, policy inference (SANG, Do et al.), rewards shared with training and the
-//! safety governor. Today: [`safety`], the governor between any policy and the base.
+//! safety governor. Today: [`reward`] (thesis Eq. 6.1/6.2 and a
+//! continuous variant, shared by training and evaluation) and [`safety`], the governor between any
+//! policy and the base.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod reward;
 pub mod safety;

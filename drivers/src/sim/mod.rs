@@ -1,0 +1,89 @@
+//! The real-to-sim crowd simulator of thesis chapter 6: a rectangular hall, humans replaying a
+//! recorded (or synthetic) crowd who dodge the robot with ORCA, a unicycle robot with 14 discrete
+//! actions per policy, 240 rays over the 240 degrees in front, and episodes that end at the goal, on
+//! a collision or after 500 steps.
+//!
+//! # Pieces
+//!
+//! | module | holds |
+//! | --- | --- |
+//! | [`world`] | the hall's walls, built around the crowd with a configurable navigation width |
+//! | [`crowd`] | recordings ([`CrowdRecording`]), their 10 Hz interpolation ([`CrowdTracks`]), ORCA humans ([`Crowd`]) |
+//! | [`robot`] | unicycle kinematics, per-policy limits and the two 14-action tables |
+//! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
+//! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
+//! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
+//!
+//! # Rewards live in the planner
+//!
+//! `sang-drivers` must not depend on `sang-planner` (both sit on runtime/perception), so the
+//! simulator computes no reward. After each step an [`Env`] exposes the raw geometry and events the
+//! reward needs ([`StepInfo`] plus [`Env::people`], [`Env::grouping`]); `sang_planner::reward`
+//! defines a `RewardInput` of exactly those fields and pure reward functions over it. The training
+//! and evaluation loops (in `sang-tools`) copy one into the other; the same functions therefore
+//! score training and evaluation.
+//!
+//! # Time, units, determinism
+//!
+//! Metres, radians counter-clockwise from +x, one step = [`DT_S`] = 0.1 s. Every random draw comes
+//! from a ChaCha8 generator seeded by `reset(seed)`; nothing reads a clock. ORCA (`dodgy_2d`)
+//! draws a thread-local random direction only when two agents sit exactly on top of each other with
+//! equal velocities; the crowd never hands it such a pair (see [`crowd`]), so the same seed gives
+//! the same trajectory bit for bit on the same binary.
+//!
+//! # Allocation
+//!
+//! `step` allocates nothing, except inside `dodgy_2d`: its `compute_avoiding_velocity` collects
+//! its constraint lines into a fresh `Vec` on every call (and a second one when the linear program
+//! is infeasible). It is called only for a human who is currently avoiding the robot (robot within
+//! 0.65 m, or within the 1.0 m release distance while off track), so steps with no human avoiding
+//! are allocation-free; steps with `k` avoiding humans make about `k` (at most `2k`) allocations.
+
+pub mod crowd;
+pub mod episode;
+pub mod rays;
+pub mod robot;
+pub mod vec_env;
+pub mod world;
+
+pub use crowd::{
+    Crowd, CrowdParams, CrowdRecording, CrowdTracks, Human, HumanMode, RecordedFrame, TrackSample,
+};
+pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome};
+pub use rays::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
+pub use robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
+pub use vec_env::VecEnv;
+pub use world::{World, WorldConfig};
+
+/// Control period: the loop's 10 Hz.
+pub const DT_S: f32 = 0.1;
+/// Radius of a simulated human's torso disc (the thesis measures distances from the torso).
+pub const HUMAN_RADIUS_M: f32 = 0.25;
+
+/// Bad input to the simulator: a recording it cannot replay, a configuration it cannot build, a
+/// call it cannot serve. Nothing in the simulator panics on input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("crowd recording has no frames")]
+    EmptyRecording,
+    #[error("frame {index}: time {t} is not finite or not later than the previous frame's")]
+    FrameTime { index: usize, t: f64 },
+    #[error("frame {index}: person {id} has a non-finite coordinate")]
+    NonFinite { index: usize, id: u32 },
+    #[error("frame {index}: person id {id} appears twice")]
+    DuplicateId { index: usize, id: u32 },
+    #[error("frame {index}: grouping covers {grouping} people but the frame has {people}")]
+    GroupingMismatch { index: usize, grouping: usize, people: usize },
+    #[error("frame {index} overflowed its capacity of {capacity} people")]
+    FrameOverflow { index: usize, capacity: usize },
+    #[error("the recording has more than {capacity} distinct people")]
+    TooManyTracks { capacity: usize },
+    #[error("invalid simulator configuration: {0}")]
+    Config(String),
+    #[error("action {action} is not in 0..{}", N_ACTIONS)]
+    InvalidAction { action: usize },
+    #[error("observation buffer has {got} floats, expected {expected}")]
+    ObservationLength { got: usize, expected: usize },
+    #[error("step called on a finished episode; call reset first")]
+    EpisodeOver,
+}

@@ -1,0 +1,72 @@
+//! Allocation count of the simulator's step (counting global allocator, this thread only).
+//!
+//! `Env::step` itself allocates nothing; `dodgy_2d`'s ORCA allocates its constraint list on every
+//! call, and it is called only for humans avoiding the robot. This test proves zero allocations in
+//! every step without an ORCA call and measures the ORCA steps.
+
+use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
+use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+#[test]
+fn steps_allocate_nothing_outside_orca() {
+    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    let mut env = Env::new(cfg, CrowdSource::synthetic(5)).unwrap();
+    let mut obs = vec![0.0f32; OBS_LEN];
+    let (mut plain_steps, mut orca_steps, mut orca_calls, mut orca_allocs) = (0u64, 0u64, 0u64, 0u64);
+    let mut reset_allocs = 0u64;
+    let mut episodes = 0u64;
+    let mut k = 0u32;
+    while plain_steps + orca_steps < 20_000 {
+        let (r, a) = count_allocations(|| env.reset(episodes, &mut obs));
+        r.unwrap();
+        reset_allocs += a;
+        episodes += 1;
+        while env.done().is_none() {
+            let action = ((k.wrapping_mul(2_654_435_761) >> 9) % 14) as usize;
+            k += 1;
+            let before = env.crowd().orca_calls();
+            let (r, a) = count_allocations(|| env.step(action, &mut obs));
+            r.unwrap();
+            let calls = env.crowd().orca_calls() - before;
+            if calls == 0 {
+                assert_eq!(a, 0, "step without ORCA allocated {a} times");
+                plain_steps += 1;
+            } else {
+                orca_steps += 1;
+                orca_calls += calls;
+                orca_allocs += a;
+            }
+        }
+    }
+    println!(
+        "{plain_steps} steps without ORCA: 0 allocations; {orca_steps} steps with {orca_calls} ORCA calls: \
+         {orca_allocs} allocations ({:.2} per call); {episodes} resets: {reset_allocs} allocations",
+        orca_allocs as f64 / orca_calls.max(1) as f64
+    );
+    assert!(plain_steps > 10_000);
+}
+
+#[test]
+fn vec_env_steps_and_resets_allocate_nothing_without_orca() {
+    let cfg = EnvConfig::new(PolicyKind::Do2019, WorldConfig::ps());
+    let n = 8;
+    let mut venv = VecEnv::new(cfg, CrowdSource::synthetic(9), n, 1).unwrap();
+    let mut obs = vec![0.0f32; n * OBS_LEN];
+    let mut out = vec![StepOutcome { done: None, info: *venv.env(0).unwrap().info() }; n];
+    // Warm-up: the first reset of each clone copies its shared synthetic tracks once.
+    venv.reset_all(&mut obs).unwrap();
+    let actions = vec![12usize; n]; // everyone stands still, far from the crowd: no ORCA
+    let (r, a) = count_allocations(|| {
+        for _ in 0..600 {
+            venv.step(&actions, &mut obs, &mut out)?;
+            venv.reset_done(&mut obs)?;
+        }
+        Ok::<_, sang_drivers::sim::SimError>(())
+    });
+    r.unwrap();
+    assert!(venv.episode(0) >= 1, "timeouts should have reset every environment");
+    assert_eq!(a, 0, "600 vec steps (with resets) allocated {a} times");
+}

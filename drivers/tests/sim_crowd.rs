@@ -1,0 +1,169 @@
+//! Recorded tracks: validation, 10 Hz interpolation; ORCA humans: avoidance and return.
+
+use core::f32::consts::PI;
+use std::sync::Arc;
+
+use sang_drivers::sim::crowd::RobotAgent;
+use sang_drivers::sim::{
+    Crowd, CrowdParams, CrowdRecording, CrowdTracks, HumanMode, RecordedFrame, SimError, TrackSample, World,
+    HUMAN_RADIUS_M,
+};
+use sang_perception::{Frame, Grouping, Person};
+
+fn frame(t: f64, people: &[Person], labels: &[usize]) -> RecordedFrame {
+    RecordedFrame {
+        t,
+        people: Frame::from_people(t, people).unwrap(),
+        grouping: Grouping::from_labels(labels).unwrap(),
+    }
+}
+
+/// SALSA-like: annotations every 3 s; person 7 walks, 8 and 9 stand and talk, 10 appears late.
+fn salsa_like() -> CrowdRecording {
+    CrowdRecording {
+        name: "test".into(),
+        frames: vec![
+            frame(
+                0.0,
+                &[Person::new(7, 0.0, 0.0, 0.0), Person::new(8, 5.0, 5.0, 0.0), Person::new(9, 6.0, 5.0, PI)],
+                &[0, 1, 1],
+            ),
+            frame(
+                3.0,
+                &[
+                    Person::new(9, 6.0, 5.0, PI),
+                    Person::new(7, 3.0, 1.5, 3.0),
+                    Person::new(8, 5.0, 5.0, 0.0),
+                    Person::new(10, 1.0, 1.0, 0.0),
+                ],
+                &[0, 1, 0, 2],
+            ),
+            frame(6.0, &[Person::new(7, 3.0, 1.5, -3.0), Person::new(10, 1.0, 1.0, 0.0)], &[0, 1]),
+        ],
+    }
+}
+
+#[test]
+fn tracks_interpolate_the_3_s_annotations_to_10_hz() {
+    let tracks = CrowdTracks::from_recording(&salsa_like()).unwrap();
+    assert_eq!(tracks.track_count(), 4);
+    assert_eq!((tracks.id(0), tracks.id(1), tracks.id(2), tracks.id(3)), (7, 8, 9, 10));
+    assert_eq!(tracks.bbox(), [0.0, 0.0, 6.0, 5.0]);
+    let mut s = TrackSample::default();
+    // Every 10 Hz instant of the first interval: linear in position.
+    for k in 0..30 {
+        let t = k as f64 * 0.1;
+        tracks.sample_at(t, &mut s);
+        let a = (t / 3.0) as f32;
+        assert!((s.x[0] - 3.0 * a).abs() < 1e-5 && (s.y[0] - 1.5 * a).abs() < 1e-5, "t {t}");
+        assert!(s.is_present(0) && s.is_present(1) && s.is_present(2));
+        // Person 10 only exists from t = 3 on.
+        assert!(!s.is_present(3));
+        // Group labels from the earlier key frame: 8 and 9 together.
+        assert_eq!(s.label[1], s.label[2]);
+        assert_ne!(s.label[0], s.label[1]);
+    }
+    // Orientation: 0 -> 3 rad along the shorter arc; 3 -> -3 rad crosses pi (not through 0).
+    tracks.sample_at(1.5, &mut s);
+    assert!((s.theta[0] - 1.5).abs() < 1e-5);
+    tracks.sample_at(4.5, &mut s);
+    assert!(s.theta[0].abs() > 3.0, "went the long way round: {}", s.theta[0]);
+    // Between 3 s and 6 s persons 8 and 9 are gone (absent at 6 s), 10 is present.
+    assert!(!s.is_present(1) && !s.is_present(2) && s.is_present(3));
+    // Exactly on a key frame: that frame; before the first / after the last: held.
+    tracks.sample_at(3.0, &mut s);
+    assert!(s.is_present(1) && s.is_present(3) && (s.x[0] - 3.0).abs() < 1e-6);
+    tracks.sample_at(-5.0, &mut s);
+    assert_eq!((s.x[0], s.y[0]), (0.0, 0.0));
+    tracks.sample_at(100.0, &mut s);
+    assert_eq!((s.x[0], s.y[0]), (3.0, 1.5));
+    tracks.sample_at(f64::NAN, &mut s);
+    assert_eq!((s.x[0], s.y[0]), (0.0, 0.0));
+}
+
+#[test]
+fn bad_recordings_get_typed_errors() {
+    assert_eq!(CrowdTracks::from_recording(&CrowdRecording::default()), Err(SimError::EmptyRecording));
+    let mut rec = salsa_like();
+    rec.frames[1].t = 0.0;
+    assert!(matches!(CrowdTracks::from_recording(&rec), Err(SimError::FrameTime { index: 1, .. })));
+    let mut rec = salsa_like();
+    rec.frames[2] = frame(6.0, &[Person::new(7, f32::NAN, 0.0, 0.0)], &[0]);
+    assert_eq!(CrowdTracks::from_recording(&rec), Err(SimError::NonFinite { index: 2, id: 7 }));
+    let mut rec = salsa_like();
+    rec.frames[0] = frame(0.0, &[Person::new(7, 0.0, 0.0, 0.0), Person::new(7, 1.0, 0.0, 0.0)], &[0, 1]);
+    assert_eq!(CrowdTracks::from_recording(&rec), Err(SimError::DuplicateId { index: 0, id: 7 }));
+    let mut rec = salsa_like();
+    rec.frames[0].grouping = Grouping::singletons(2).unwrap();
+    assert!(matches!(CrowdTracks::from_recording(&rec), Err(SimError::GroupingMismatch { index: 0, .. })));
+    let many: Vec<RecordedFrame> =
+        (0..70).map(|k| frame(k as f64, &[Person::new(k as u32, 0.0, 0.0, 0.0)], &[0])).collect();
+    assert!(matches!(
+        CrowdTracks::from_recording(&CrowdRecording { name: "x".into(), frames: many }),
+        Err(SimError::TooManyTracks { .. })
+    ));
+}
+
+fn crossing_recording(y: f32) -> CrowdRecording {
+    // One person walking from (-3, y) to (3, y) at 1 m/s, then standing.
+    CrowdRecording {
+        name: "cross".into(),
+        frames: vec![
+            frame(0.0, &[Person::new(1, -3.0, y, 0.0)], &[0]),
+            frame(6.0, &[Person::new(1, 3.0, y, 0.0)], &[0]),
+            frame(20.0, &[Person::new(1, 3.0, y, 0.0)], &[0]),
+        ],
+    }
+}
+
+#[test]
+fn humans_avoid_a_stationary_robot_on_their_track_and_return_to_it() {
+    for y in [0.0f32, 0.1, -0.2] {
+        let tracks = Arc::new(CrowdTracks::from_recording(&crossing_recording(y)).unwrap());
+        let mut crowd = Crowd::new(tracks, CrowdParams::default()).unwrap();
+        let world = World::new(-10.0, -10.0, 10.0, 10.0, [0.0; 4]);
+        let robot = RobotAgent { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, radius: 0.25 };
+        let mut min_d = f32::INFINITY;
+        let mut max_dev = 0.0f32;
+        let mut avoided = false;
+        for k in 1..=200 {
+            crowd.step(k as f64 * 0.1, &robot, &world);
+            let h = *crowd.human(0).unwrap();
+            let target = crowd.track_target();
+            let d = (h.x * h.x + h.y * h.y).sqrt();
+            min_d = min_d.min(d);
+            max_dev = max_dev.max(((h.x - target.x[0]).powi(2) + (h.y - target.y[0]).powi(2)).sqrt());
+            avoided |= h.mode == HumanMode::Avoiding;
+            assert!(d > 0.25 + HUMAN_RADIUS_M + 0.02, "y {y} step {k}: too close, distance {d}");
+        }
+        assert!(avoided, "y {y}: never avoided");
+        assert!(max_dev > 0.05, "y {y}: never left its track ({max_dev})");
+        // Back on its track and standing at its end exactly.
+        let h = *crowd.human(0).unwrap();
+        assert_eq!(h.mode, HumanMode::OnTrack, "y {y}");
+        assert_eq!((h.x, h.y), (3.0, y), "y {y}");
+        assert!(crowd.orca_calls() > 0);
+        assert_eq!(crowd.people().people()[0].id, 1);
+        println!("track y {y}: min distance {min_d:.3} m, max deviation {max_dev:.3} m");
+    }
+}
+
+#[test]
+fn humans_far_from_the_robot_follow_their_tracks_exactly() {
+    let tracks = Arc::new(CrowdTracks::from_recording(&salsa_like()).unwrap());
+    let mut crowd = Crowd::new(tracks.clone(), CrowdParams::default()).unwrap();
+    let world = World::new(-10.0, -10.0, 20.0, 20.0, [0.0; 4]);
+    let robot = RobotAgent { x: -8.0, y: -8.0, vx: 0.0, vy: 0.0, radius: 0.25 };
+    let mut s = TrackSample::default();
+    for k in 1..60 {
+        let t = k as f64 * 0.1;
+        crowd.step(t, &robot, &world);
+        tracks.sample_at(t, &mut s);
+        for (i, p) in crowd.people().people().iter().enumerate() {
+            let slot = crowd.slot_of(i);
+            assert_eq!((p.x, p.y), (s.x[slot], s.y[slot]));
+        }
+        assert_eq!(crowd.people().len(), s.present.count_ones() as usize);
+    }
+    assert_eq!(crowd.orca_calls(), 0);
+}
