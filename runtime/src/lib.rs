@@ -1,5 +1,13 @@
-//! sang-runtime: what every stage shares — allocation accounting today; message types, executors,
-//! clocks, the watchdog and the MCAP recorder as the runtime issue lands.
+//! sang-runtime: what every stage shares — message types and topic names, the stage trait, clocks,
+//! the lockstep executor with latency histograms and a replay digest, the MCAP recorder/replayer,
+//! iceoryx2 transport helpers and the allocation counter.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod alloc_counter;
+pub mod clock;
+pub mod executor;
+pub mod ipc;
+pub mod message;
+pub mod record;
+pub mod stage;
+pub mod topics;

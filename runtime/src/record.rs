@@ -1,0 +1,323 @@
+//! MCAP recording and replay of every topic.
+//!
+//! [`Recorder`] is a [`MessageSink`]: attached to an executor it writes every published message into
+//! an MCAP file, one channel per topic, the message being the raw little-endian bytes of its
+//! `#[repr(C)]` [`Stamped`] layout (schema name = [`Payload::SCHEMA`], schema and message encoding
+//! [`ENCODING`]). Chunks end only at cycle boundaries, every `flush_every` cycles, and each flush
+//! reaches the OS, so a crash leaves a file readable up to the last complete chunk.
+//!
+//! [`Replayer`] iterates a recording back in file order and stops at the first damaged record, so a
+//! truncated file yields every message of its complete chunks (and, since chunks are uncompressed and
+//! the `mcap` reader streams them record by record, the whole messages of the cut chunk as well).
+//!
+//! Follow-up: Foxglove schemas (LaserScan, RawImage, SceneUpdate, FrameTransform) as extra channels
+//! next to the raw ones, so a run opens in Foxglove; the raw channels stay the bit-exact record.
+//!
+//! The recorder allocates (the `mcap` writer buffers chunks and keeps per-channel statistics); it is
+//! an I/O sink outside the stages' zero-allocation contract.
+
+use crate::executor::{Digest, MessageSink, SinkError};
+use crate::message::{Payload, SizeMismatch, Stamped};
+use crate::stage::Cycle;
+use crate::topics::TopicInfo;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+use std::sync::Arc;
+
+/// Schema and message encoding of the raw channels.
+pub const ENCODING: &str = "sang-repr-c-le";
+/// MCAP profile written into the header.
+pub const PROFILE: &str = "sang";
+
+/// Recording or replay failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// File I/O.
+    #[error("recording {path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The MCAP library reported an error (a damaged or truncated record when reading).
+    #[error("mcap: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A topic index the recorder was not built with.
+    #[error("topic index {0} unknown to the recorder")]
+    UnknownTopic(usize),
+    /// A recorded topic missing from the topic table it is read against.
+    #[error("recorded topic `{0}` is not in the topic table")]
+    UnexpectedTopic(String),
+    /// A recorded message does not decode as the requested type.
+    #[error("topic `{topic}`: schema `{found}` where `{expected}` was expected")]
+    SchemaMismatch {
+        /// Topic.
+        topic: String,
+        /// Schema in the file.
+        found: String,
+        /// Schema of the requested type.
+        expected: &'static str,
+    },
+    /// A recorded message has the wrong size for its type.
+    #[error("topic `{topic}`: {source}")]
+    Size {
+        /// Topic.
+        topic: String,
+        /// Cause.
+        source: SizeMismatch,
+    },
+}
+
+/// Writes published messages into an MCAP file.
+pub struct Recorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    topics: &'static [TopicInfo],
+    channels: Vec<u16>,
+    flush_every: u64,
+    current_cycle: Option<u64>,
+    cycles_in_chunk: u64,
+    sequence: u32,
+    messages: u64,
+    last_error: Option<String>,
+}
+
+impl<W: Write + Seek> core::fmt::Debug for Recorder<W> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("messages", &self.messages)
+            .field("flush_every", &self.flush_every)
+            .field("last_error", &self.last_error)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder<BufWriter<File>> {
+    /// Creates (truncates) `path` and records `topics` into it, flushing a chunk every `flush_every`
+    /// cycles (at least 1).
+    pub fn create(
+        path: impl AsRef<Path>,
+        topics: &'static [TopicInfo],
+        flush_every: u64,
+    ) -> Result<Self, RecordError> {
+        let path = path.as_ref();
+        let file = File::create(path)
+            .map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+        Self::new(BufWriter::new(file), topics, flush_every)
+    }
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// Records `topics` into `w` (see [`Recorder::create`]).
+    pub fn new(w: W, topics: &'static [TopicInfo], flush_every: u64) -> Result<Self, RecordError> {
+        let mut writer = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .compression(None)
+            // Chunks end where we flush (cycle boundaries), not at a size.
+            .chunk_size(None)
+            .create(w)?;
+        let mut channels = Vec::with_capacity(topics.len());
+        for t in topics {
+            let layout = format!(
+                "{}: repr(C), little-endian, {} bytes: Header (32 bytes) + payload",
+                t.schema, t.size
+            );
+            let schema = writer.add_schema(t.schema, ENCODING, layout.as_bytes())?;
+            let mut meta = BTreeMap::new();
+            meta.insert("size".to_owned(), t.size.to_string());
+            channels.push(writer.add_channel(schema, t.name, ENCODING, &meta)?);
+        }
+        Ok(Self {
+            writer,
+            topics,
+            channels,
+            flush_every: flush_every.max(1),
+            current_cycle: None,
+            cycles_in_chunk: 0,
+            sequence: 0,
+            messages: 0,
+            last_error: None,
+        })
+    }
+
+    /// Writes one message of topic index `topic` (into the recorder's topic table) for `cycle`.
+    pub fn write(&mut self, topic: usize, cycle: Cycle, bytes: &[u8]) -> Result<(), RecordError> {
+        let channel_id = *self.channels.get(topic).ok_or(RecordError::UnknownTopic(topic))?;
+        if self.current_cycle != Some(cycle.k) {
+            if self.current_cycle.is_some() {
+                self.cycles_in_chunk += 1;
+            }
+            if self.cycles_in_chunk >= self.flush_every {
+                self.writer.flush()?;
+                self.cycles_in_chunk = 0;
+            }
+            self.current_cycle = Some(cycle.k);
+        }
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: cycle.t_ns,
+            publish_time: cycle.t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, bytes)?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Writes a typed message (see [`Recorder::write`]).
+    pub fn write_message<T: Payload>(
+        &mut self,
+        topic: usize,
+        cycle: Cycle,
+        msg: &Stamped<T>,
+    ) -> Result<(), RecordError> {
+        self.write(topic, cycle, msg.as_bytes())
+    }
+
+    /// Ends the current chunk and pushes it to the OS.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush()?;
+        self.cycles_in_chunk = 0;
+        Ok(())
+    }
+
+    /// Messages written.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// The last error met while used as a [`MessageSink`].
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
+    /// Writes the summary and footer and returns the underlying writer.
+    pub fn finish(mut self) -> Result<W, RecordError> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+impl<W: Write + Seek> MessageSink for Recorder<W> {
+    fn on_message(&mut self, topic: &TopicInfo, cycle: Cycle, bytes: &[u8]) -> Result<(), SinkError> {
+        let Some(i) = self.topics.iter().position(|t| t.name == topic.name) else {
+            self.last_error = Some(format!("topic {} not recorded", topic.name));
+            return Err(SinkError("topic not in the recorder's table"));
+        };
+        self.write(i, cycle, bytes).map_err(|e| {
+            self.last_error = Some(e.to_string());
+            SinkError("mcap write failed")
+        })
+    }
+}
+
+/// One message read back from a recording.
+#[derive(Debug, Clone)]
+pub struct RecordedMessage {
+    channel: Arc<mcap::Channel<'static>>,
+    /// Sequence number in the recording.
+    pub sequence: u32,
+    /// Log time, ns (the cycle's time).
+    pub log_time: u64,
+    /// Raw bytes.
+    pub data: Cow<'static, [u8]>,
+}
+
+impl RecordedMessage {
+    /// Topic name.
+    pub fn topic(&self) -> &str {
+        &self.channel.topic
+    }
+    /// Schema name (empty when the channel has none).
+    pub fn schema(&self) -> &str {
+        self.channel.schema.as_ref().map_or("", |s| s.name.as_str())
+    }
+    /// Decodes the message as `Stamped<T>`, checking the schema name and size.
+    pub fn decode<T: Payload>(&self) -> Result<Stamped<T>, RecordError> {
+        if self.schema() != T::SCHEMA {
+            return Err(RecordError::SchemaMismatch {
+                topic: self.topic().to_owned(),
+                found: self.schema().to_owned(),
+                expected: T::SCHEMA,
+            });
+        }
+        Stamped::from_bytes(&self.data)
+            .map_err(|source| RecordError::Size { topic: self.topic().to_owned(), source })
+    }
+}
+
+/// Reads a recording's messages in file order.
+pub struct Replayer<'a> {
+    stream: Option<mcap::MessageStream<'a>>,
+    error: Option<RecordError>,
+}
+
+impl core::fmt::Debug for Replayer<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Replayer").field("error", &self.error).finish_non_exhaustive()
+    }
+}
+
+impl<'a> Replayer<'a> {
+    /// Reads the MCAP bytes `buf` (e.g. from [`read_file`]).
+    pub fn new(buf: &'a [u8]) -> Result<Self, RecordError> {
+        Ok(Self { stream: Some(mcap::MessageStream::new(buf)?), error: None })
+    }
+
+    /// Why iteration stopped early, if it did (a truncated or damaged file): the messages yielded
+    /// before are everything in the complete chunks.
+    pub fn error(&self) -> Option<&RecordError> {
+        self.error.as_ref()
+    }
+
+    /// Folds every message into a [`Digest`] exactly as the executor does when it publishes, given
+    /// the executor's topic table. Check [`Replayer::error`] afterwards to know whether the whole file
+    /// was read.
+    pub fn digest(&mut self, topics: &[TopicInfo]) -> Result<Digest, RecordError> {
+        let mut d = Digest::default();
+        for m in self.by_ref() {
+            let i = topics
+                .iter()
+                .position(|t| t.name == m.topic())
+                .ok_or_else(|| RecordError::UnexpectedTopic(m.topic().to_owned()))?;
+            d.add(i as u16, &m.data);
+        }
+        Ok(d)
+    }
+}
+
+impl Iterator for Replayer<'_> {
+    type Item = RecordedMessage;
+
+    /// The next message; `None` at the end or at the first damaged record (see [`Replayer::error`]).
+    fn next(&mut self) -> Option<RecordedMessage> {
+        let stream = self.stream.as_mut()?;
+        match stream.next() {
+            Some(Ok(m)) => Some(RecordedMessage {
+                channel: m.channel,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                data: m.data,
+            }),
+            Some(Err(e)) => {
+                self.error = Some(RecordError::Mcap(e));
+                self.stream = None;
+                None
+            }
+            None => {
+                self.stream = None;
+                None
+            }
+        }
+    }
+}
+
+/// Reads a whole file into memory.
+pub fn read_file(path: impl AsRef<Path>) -> Result<Vec<u8>, RecordError> {
+    let path = path.as_ref();
+    std::fs::read(path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })
+}

@@ -1,0 +1,48 @@
+//! One message type over iceoryx2 shared memory, publisher and subscriber in one process.
+
+use sang_runtime::ipc::IpcNode;
+use sang_runtime::message::{status, Header, LidarScan, Stamped, VelocityCommand};
+
+fn unique(topic: &str) -> String {
+    format!("sang/test/{}/{topic}", std::process::id())
+}
+
+#[test]
+fn velocity_command_round_trips_bit_for_bit() {
+    let node = IpcNode::new("sang-test-ipc").unwrap();
+    let topic = unique("cmd_vel");
+    let publisher = node.publisher::<VelocityCommand>(&topic).unwrap();
+    let subscriber = node.subscriber::<VelocityCommand>(&topic).unwrap();
+
+    let mut got = Stamped::<VelocityCommand>::default();
+    assert!(!subscriber.receive_into(&mut got).unwrap(), "nothing sent yet");
+
+    for k in 0..10_u64 {
+        let mut h = Header::valid(k, k * 100_000_000);
+        h.flags |= status::GROUND_TRUTH;
+        let msg = Stamped::new(h, VelocityCommand { v: 0.1 * k as f32, w: -0.05, flags: 3, reserved: 0 });
+        assert_eq!(publisher.send(&msg).unwrap(), 1);
+        assert!(subscriber.receive_into(&mut got).unwrap());
+        assert_eq!(got.as_bytes(), msg.as_bytes());
+    }
+}
+
+#[test]
+fn large_scan_is_written_in_place_and_latest_wins() {
+    let node = IpcNode::new("sang-test-ipc-scan").unwrap();
+    let topic = unique("scan");
+    let publisher = node.publisher::<LidarScan>(&topic).unwrap();
+    let subscriber = node.subscriber::<LidarScan>(&topic).unwrap();
+    for k in 0..3_u64 {
+        publisher
+            .send_with(|m| {
+                m.header = Header::valid(k, 0);
+                m.payload.set_ranges(&[k as f32; 1081]);
+            })
+            .unwrap();
+    }
+    let mut got = Stamped::<LidarScan>::default();
+    assert!(subscriber.receive_latest(&mut got).unwrap() >= 1);
+    assert_eq!(got.header.cycle, 2);
+    assert_eq!(got.payload.ranges(), &[2.0_f32; 1081][..]);
+}
