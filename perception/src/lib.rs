@@ -6,6 +6,7 @@
 
 pub mod ahc;
 pub mod features;
+pub mod growl;
 pub mod scene;
 
 pub use ahc::{

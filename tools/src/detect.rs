@@ -4,6 +4,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
+use sang_perception::growl::{Decoder, GrowlDetector, GrowlModel};
 use sang_perception::{Frame, Grouping};
 
 use crate::data::AnnotatedFrame;
@@ -36,6 +37,41 @@ pub fn run_ahc(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result
     let start = Instant::now();
     for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
         detector.detect(frame, out).with_context(|| format!("AHC failed on frame t={}", frame.t))?;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();
+    Ok(DetectorRun { groups, us_per_frame: 1e6 * elapsed / onboard.len().max(1) as f64 })
+}
+
+/// The shipped GROWL (one member) and iGROWL (5-fold ensemble) detectors, trained by `sang train growl`
+/// on 60 % of SALSA-PS (seed 0; derived from SALSA, CC BY-NC-SA 3.0: see their metadata and the
+/// README). Built into the binary so `--model` is optional wherever the binary runs.
+const SHIPPED_GROWL: &[u8] = include_bytes!("../../models/growl-salsa-ps.safetensors");
+const SHIPPED_IGROWL: &[u8] = include_bytes!("../../models/igrowl-salsa-ps.safetensors");
+
+/// The shipped model for `ensemble` (false: GROWL, true: iGROWL).
+pub fn shipped_growl(ensemble: bool) -> anyhow::Result<GrowlModel> {
+    let bytes = if ensemble { SHIPPED_IGROWL } else { SHIPPED_GROWL };
+    GrowlModel::from_safetensors_bytes(bytes).context("the shipped GROWL model does not load")
+}
+
+/// Runs GROWL with the thesis's decoder (threshold at 0.5, connected components) on every frame.
+pub fn run_growl(model: &GrowlModel, frames: &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun> {
+    run_growl_with(model, Decoder::Threshold, frames)
+}
+
+/// Runs GROWL with a chosen decoder. Frames are converted up front so the timing covers detection alone.
+pub fn run_growl_with(
+    model: &GrowlModel,
+    decoder: Decoder,
+    frames: &[&AnnotatedFrame],
+) -> anyhow::Result<DetectorRun> {
+    let onboard: Vec<Frame> = frames.iter().map(|f| onboard_frame(f)).collect::<anyhow::Result<_>>()?;
+    let mut detector = GrowlDetector::new(model, decoder);
+    let mut groupings = vec![Grouping::default(); onboard.len()];
+    let start = Instant::now();
+    for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
+        detector.detect(frame, out).with_context(|| format!("GROWL failed on frame t={}", frame.t))?;
     }
     let elapsed = start.elapsed().as_secs_f64();
     let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();

@@ -6,4 +6,5 @@ pub mod cli;
 pub mod data;
 pub mod detect;
 pub mod eval;
+pub mod train;
 pub mod tune;

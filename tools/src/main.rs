@@ -1,7 +1,7 @@
 //! `sang`: the command line of the sang stack (DESIGN.md, "Command line").
 
 use clap::{Parser, Subcommand};
-use sang_tools::cli::{data_cmd, eval_groups, groups_cmd};
+use sang_tools::cli::{data_cmd, eval_groups, groups_cmd, train_cmd};
 
 #[derive(Debug, Parser)]
 #[command(name = "sang", version, about = "Socially-aware navigation among conversational groups")]
@@ -20,6 +20,9 @@ enum Command {
     /// Convert datasets.
     #[command(subcommand)]
     Data(data_cmd::DataCommand),
+    /// Train models (GROWL / iGROWL group detectors).
+    #[command(subcommand)]
+    Train(train_cmd::TrainCommand),
 }
 
 #[derive(Debug, Subcommand)]
@@ -34,5 +37,6 @@ fn main() -> anyhow::Result<()> {
         Command::Groups(a) => groups_cmd::run(a),
         Command::Eval(EvalCommand::Groups(a)) => eval_groups::run(a),
         Command::Data(d) => data_cmd::run(d),
+        Command::Train(t) => train_cmd::run(t),
     }
 }

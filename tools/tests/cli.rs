@@ -125,3 +125,21 @@ fn predictions_missing_a_frame_are_refused() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no frame at t="));
 }
+
+#[test]
+fn shipped_igrowl_runs_from_the_command_line() {
+    let v = last_json(&ok(&[
+        "eval",
+        "groups",
+        "--dataset",
+        "synthetic:1:20",
+        "--method",
+        "igrowl",
+        "--split",
+        "all",
+        "--json",
+    ]));
+    assert_eq!(v["frames"], 20);
+    assert!(v["method"].as_str().expect("method").starts_with("igrowl"));
+    assert!(v["f1_t23"].as_f64().expect("f1") > 0.5, "{v}");
+}

@@ -8,8 +8,9 @@ use clap::{Args, ValueEnum};
 use serde_json::{json, Value};
 
 use super::ahc_args::{flags_of, AhcArgs};
+use super::growl_args::GrowlArgs;
 use crate::data::{self, AnnotatedFrame};
-use crate::detect::run_ahc;
+use crate::detect::{run_ahc, run_growl_with};
 use crate::eval::groups::{evaluate, FramePair, GroupEvaluation};
 use crate::eval::split::{select, train_test, SplitPart};
 use crate::tune;
@@ -19,6 +20,20 @@ use crate::tune;
 pub enum Method {
     /// Agglomerative hierarchical clustering (thesis chapter 4), allocation-free.
     Ahc,
+    /// GROWL (thesis chapter 5): GraphSAGE embeddings and a link predictor, one model.
+    Growl,
+    /// iGROWL: the 5-fold GROWL ensemble.
+    Igrowl,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ahc => "ahc",
+            Self::Growl => "growl",
+            Self::Igrowl => "igrowl",
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -31,6 +46,8 @@ pub struct EvalGroupsArgs {
     pub method: Method,
     #[command(flatten)]
     pub ahc: AhcArgs,
+    #[command(flatten)]
+    pub growl: GrowlArgs,
     /// Score these groups (JSON lines `{"t": .., "groups": [[..], ..]}`) instead of running a method.
     #[arg(long)]
     pub predictions: Option<PathBuf>,
@@ -83,13 +100,26 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         args.tune_on.iter().map(|d| data::load(d)).collect::<anyhow::Result<_>>()?;
     let tune_sets: Vec<Vec<&AnnotatedFrame>> =
         tune_datasets.iter().map(|d| d.frames.iter().filter(|f| f.groups.is_some()).collect()).collect();
+    // Retrained GROWL models learn from --train-on's training part; when that is the evaluated
+    // dataset, the same split seed keeps its test part unseen.
+    let growl_train = if args.method != Method::Ahc
+        && (args.growl.retrain || args.runs > 1)
+        && args.predictions.is_none()
+    {
+        let d = data::load(&args.growl.train_on)?;
+        (d.name != dataset.name).then_some(d)
+    } else {
+        None
+    };
+    let growl_train_set: Option<(&data::Dataset, Vec<&AnnotatedFrame>)> =
+        growl_train.as_ref().map(|d| (d, d.frames.iter().filter(|f| f.groups.is_some()).collect()));
     let predictions = match &args.predictions {
         Some(p) => Some(data::jsonl::read_predictions(p)?),
         None => None,
     };
     eprintln!(
         "evaluating {} on {} ({} annotated frames, split {:?}, {} run(s))",
-        if predictions.is_some() { "predictions" } else { "ahc" },
+        if predictions.is_some() { "predictions" } else { args.method.name() },
         dataset.name,
         annotated.len(),
         args.split,
@@ -107,7 +137,7 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         let truth: Vec<&Vec<Vec<u32>>> = frames.iter().filter_map(|f| f.groups.as_ref()).collect();
         let (detected, us_per_frame, config_flags) = match &predictions {
             Some(pred) => (join_predictions(pred, &frames)?, f64::NAN, "predictions".to_string()),
-            None => {
+            None if args.method == Method::Ahc => {
                 let config = if args.tune || !args.tune_on.is_empty() {
                     let train_sets: Vec<Vec<&AnnotatedFrame>> = if args.tune_on.is_empty() {
                         vec![train_part(&annotated, args.train_fraction, seed)]
@@ -132,6 +162,30 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
                 };
                 let run = run_ahc(&config, &frames)?;
                 (run.groups, run.us_per_frame, flags_of(&config))
+            }
+            None => {
+                let ensemble = args.method == Method::Igrowl;
+                let model = if args.growl.retrain || args.runs > 1 {
+                    let (train_name, train_annotated) = growl_train_set.as_ref().map_or_else(
+                        || (dataset.name.as_str(), annotated.clone()),
+                        |(d, a)| (d.name.as_str(), a.clone()),
+                    );
+                    let train = train_part(&train_annotated, args.train_fraction, seed);
+                    eprintln!(
+                        "run {r}: training {} on {} frames of {train_name}",
+                        args.method.name(),
+                        train.len()
+                    );
+                    args.growl.train(ensemble, &train, train_name, args.train_fraction, seed, !args.json)?
+                } else {
+                    args.growl.load(ensemble)?
+                };
+                let run = run_growl_with(&model, args.growl.decoder, &frames)?;
+                (
+                    run.groups,
+                    run.us_per_frame,
+                    format!("{} --decoder {}", args.method.name(), args.growl.decoder.name()),
+                )
             }
         };
         let pairs: Vec<FramePair> = detected.iter().zip(&truth).map(|(d, t)| FramePair::new(d, t)).collect();

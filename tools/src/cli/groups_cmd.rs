@@ -8,8 +8,9 @@ use clap::Args;
 
 use super::ahc_args::{flags_of, AhcArgs};
 use super::eval_groups::Method;
+use super::growl_args::GrowlArgs;
 use crate::data::{self, AnnotatedFrame};
-use crate::detect::run_ahc;
+use crate::detect::{run_ahc, run_growl_with};
 
 #[derive(Debug, Args)]
 pub struct GroupsArgs {
@@ -17,6 +18,8 @@ pub struct GroupsArgs {
     pub method: Method,
     #[command(flatten)]
     pub ahc: AhcArgs,
+    #[command(flatten)]
+    pub growl: GrowlArgs,
     /// Frames to group: a frames JSON-lines file or any dataset argument; `-` or absent reads
     /// JSON lines from standard input.
     #[arg(long)]
@@ -35,6 +38,11 @@ pub fn run(args: &GroupsArgs) -> anyhow::Result<()> {
     let config = args.ahc.config();
     let run = match args.method {
         Method::Ahc => run_ahc(&config, &refs)?,
+        Method::Growl | Method::Igrowl => {
+            anyhow::ensure!(!args.growl.retrain, "--retrain belongs to `sang eval groups`");
+            let model = args.growl.load(args.method == Method::Igrowl)?;
+            run_growl_with(&model, args.growl.decoder, &refs)?
+        }
     };
     let out: Box<dyn Write> = match &args.output {
         Some(p) => {
@@ -52,6 +60,7 @@ pub fn run(args: &GroupsArgs) -> anyhow::Result<()> {
         frames.len(),
         match args.method {
             Method::Ahc => format!("ahc {}", flags_of(&config)),
+            m => format!("{} --decoder {}", m.name(), args.growl.decoder.name()),
         },
         run.us_per_frame
     );

@@ -5,3 +5,5 @@ pub mod ahc_args;
 pub mod data_cmd;
 pub mod eval_groups;
 pub mod groups_cmd;
+pub mod growl_args;
+pub mod train_cmd;
