@@ -4,5 +4,6 @@
 //! policy and the base.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod policy;
 pub mod reward;
 pub mod safety;

@@ -3,6 +3,7 @@
 
 pub mod growl;
 pub mod plot;
+pub mod policy;
 
 pub use growl::{
     forward_logits, forward_probabilities, train_growl, GrowlTrainOptions, SampleCounts, TrainedGrowl,
