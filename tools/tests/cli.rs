@@ -143,3 +143,25 @@ fn shipped_igrowl_runs_from_the_command_line() {
     assert!(v["method"].as_str().expect("method").starts_with("igrowl"));
     assert!(v["f1_t23"].as_f64().expect("f1") > 0.5, "{v}");
 }
+
+#[test]
+fn repeated_runs_resume_from_a_checkpoint() {
+    let dir = scratch("checkpoint");
+    let ckpt = dir.join("runs.jsonl");
+    let _ = std::fs::remove_file(&ckpt);
+    let c = ckpt.to_str().expect("path");
+    let args = ["eval", "groups", "--dataset", "synthetic:5:30", "--runs", "3", "--json", "--checkpoint", c];
+    let first = last_json(&ok(&args));
+    assert_eq!(std::fs::read_to_string(&ckpt).expect("checkpoint written").lines().count(), 3);
+    // A stopped job: keep two runs, resume, and get the same answer with only one run recomputed.
+    let kept: Vec<String> =
+        std::fs::read_to_string(&ckpt).expect("read").lines().take(2).map(String::from).collect();
+    std::fs::write(&ckpt, kept.join("\n") + "\n").expect("truncate");
+    let out = sang(&args);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("resuming: 2 of 3 runs"));
+    let resumed = last_json(&String::from_utf8(out.stdout).expect("utf-8"));
+    assert_eq!(first["f1_t23_mean"], resumed["f1_t23_mean"]);
+    // A checkpoint of another command is refused rather than mixed in.
+    let other = sang(&["eval", "groups", "--dataset", "synthetic:6:30", "--runs", "3", "--checkpoint", c]);
+    assert!(!other.status.success());
+}

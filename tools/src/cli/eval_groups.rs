@@ -72,14 +72,20 @@ pub struct EvalGroupsArgs {
     /// the shipped AHC default was chosen.
     #[arg(long, value_delimiter = ',')]
     pub tune_on: Vec<String>,
+    /// Keep each finished run in this JSON-lines file and skip runs already in it, so a long --runs
+    /// job that was stopped resumes where it ended (runs are keyed by the whole command line).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
 }
 
 /// One run's evaluation and the speed of the method.
+#[derive(serde::Serialize, serde::Deserialize)]
 struct RunResult {
     eval: GroupEvaluation,
+    #[serde(deserialize_with = "nan_if_null")]
     us_per_frame: f64,
     config_flags: String,
 }
@@ -126,9 +132,21 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         args.runs
     );
 
+    let key = checkpoint_key();
+    let mut done = match &args.checkpoint {
+        Some(p) => read_checkpoint(p, &key)?,
+        None => BTreeMap::new(),
+    };
+    if !done.is_empty() {
+        eprintln!("resuming: {} of {} runs already in the checkpoint", done.len(), args.runs);
+    }
     let mut results = Vec::with_capacity(args.runs);
     for r in 0..args.runs {
         let seed = args.seed + r as u64;
+        if let Some(result) = done.remove(&r) {
+            results.push(result);
+            continue;
+        }
         let frames: Vec<&AnnotatedFrame> = select(annotated.len(), args.split, args.train_fraction, seed)
             .into_iter()
             .map(|i| annotated[i])
@@ -189,9 +207,83 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
             }
         };
         let pairs: Vec<FramePair> = detected.iter().zip(&truth).map(|(d, t)| FramePair::new(d, t)).collect();
-        results.push(RunResult { eval: evaluate(&pairs), us_per_frame, config_flags });
+        let result = RunResult { eval: evaluate(&pairs), us_per_frame, config_flags };
+        if let Some(p) = &args.checkpoint {
+            append_checkpoint(p, &key, r, &result)?;
+        }
+        if args.runs > 1 {
+            eprintln!("run {r}: F1@2/3 {:.4}", result.eval.f1_t23);
+        }
+        results.push(result);
     }
     report(args, &dataset.name, &results)
+}
+
+/// JSON has no NaN: serde_json writes it as null, and this reads it back.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// What identifies a run in a checkpoint: every flag except the checkpoint file itself.
+fn checkpoint_key() -> String {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let mut key = Vec::new();
+    let mut skip = false;
+    for a in argv {
+        if skip {
+            skip = false;
+        } else if a == "--checkpoint" {
+            skip = true;
+        } else if !a.starts_with("--checkpoint=") && a != "--json" {
+            key.push(a);
+        }
+    }
+    key.join(" ")
+}
+
+fn read_checkpoint(path: &std::path::Path, key: &str) -> anyhow::Result<BTreeMap<usize, RunResult>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(BTreeMap::new()),
+        Err(e) => return Err(e).with_context(|| format!("cannot read checkpoint {}", path.display())),
+    };
+    let mut done = BTreeMap::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let v: Value = serde_json::from_str(line)
+            .with_context(|| format!("{}:{}: not a checkpoint line", path.display(), i + 1))?;
+        if v["key"].as_str() != Some(key) {
+            anyhow::bail!(
+                "{}:{}: the checkpoint belongs to another command ({}); use another file",
+                path.display(),
+                i + 1,
+                v["key"]
+            );
+        }
+        let run =
+            v["run"].as_u64().with_context(|| format!("{}:{}: no run number", path.display(), i + 1))?;
+        let result: RunResult = serde_json::from_value(v["result"].clone())
+            .with_context(|| format!("{}:{}: bad run result", path.display(), i + 1))?;
+        done.insert(run as usize, result);
+    }
+    Ok(done)
+}
+
+fn append_checkpoint(
+    path: &std::path::Path,
+    key: &str,
+    run: usize,
+    result: &RunResult,
+) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open checkpoint {}", path.display()))?;
+    // us_per_frame may be NaN (predictions): JSON has no NaN, so it is stored as null and read back.
+    let line = json!({"key": key, "run": run, "result": result});
+    writeln!(f, "{line}").with_context(|| format!("cannot write checkpoint {}", path.display()))?;
+    Ok(())
 }
 
 /// The training part of a dataset's annotated frames for split seed `seed`.

@@ -12,7 +12,7 @@
 //! (each holding exactly half of it), making FP negative. That edge only touches the left end of the
 //! GTM integral, where it has zero width.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The thresholds the literature reports: the "cardinality" criterion and the exact-match criterion.
 pub const T_TWO_THIRDS: f64 = 2.0 / 3.0;
@@ -152,7 +152,7 @@ pub fn gtm(pairs: &[FramePair]) -> f64 {
 }
 
 /// Counts for one group size, at T = 2/3.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct SizeRow {
     pub size: usize,
     /// Ground-truth groups of this size, and how many of them were found.
@@ -188,7 +188,7 @@ pub fn by_size(pairs: &[FramePair], t: f64) -> Vec<SizeRow> {
 }
 
 /// Everything `sang eval groups` reports about one set of frames.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroupEvaluation {
     pub frames: usize,
     pub f1_t23: f64,
