@@ -21,9 +21,10 @@
 //!   built-in clipping). Rewards enter the loss multiplied by
 //!   [`PolicyTrainOptions::reward_scale`] (0.1): with SANG's arrival reward of 100 the value
 //!   errors would otherwise dominate the clipped gradient (not in the thesis).
-//! - Initialisation (ChaCha8, seeded): PyTorch's defaults (uniform in +-1/sqrt(fan_in) for weights
-//!   and biases; the LSTM's +-1/sqrt(32)); the policy head's weights are scaled by 0.01 so the first
-//!   policy is close to uniform.
+//! - Initialisation (ChaCha8, seeded): He uniform (+-sqrt(6 / fan_in)) for the conv and FC weights,
+//!   +-sqrt(3 / fc) for the LSTM's input weights, PyTorch's defaults (+-1/sqrt(fan_in); the LSTM's
+//!   +-1/sqrt(32)) for the biases, the recurrent weights and the heads; the policy head's weights
+//!   are scaled by 0.01 so the first policy is close to uniform.
 //! - Rewards: `sang_planner::reward` (`sang`: Eq. 6.2 and arrival 100; `do2019`: circle, arrival 10;
 //!   `continuous`), computed from the simulator's step info, people and grouping. `do2019` trains the
 //!   Do et al. robot (its action table and limits, 3 ray channels); `sang` and `continuous` train
@@ -295,7 +296,15 @@ pub fn init_weights(arch: &PolicyArch, seed: u64) -> Vec<Vec<f32>> {
     arch.tensor_shapes()
         .iter()
         .map(|(name, shape)| {
-            let bound = 1.0 / (fan_in(name) as f32).sqrt();
+            let fan = fan_in(name) as f32;
+            let bound = match *name {
+                // He uniform for the ReLU layers and unit gain into the LSTM gates: with PyTorch's
+                // +-1/sqrt(fan_in) everywhere the state-dependent part of the signal shrinks ~5x per
+                // layer, and at initialisation the logits and the value varied across states by ~1e-5.
+                "conv1.weight" | "conv2.weight" | "fc1.weight" | "fc2.weight" => (6.0 / fan).sqrt(),
+                "lstm.weight_ih" => (3.0 / arch.fc as f32).sqrt(),
+                _ => 1.0 / fan.sqrt(),
+            };
             let scale = if *name == "policy.weight" { 0.01 } else { 1.0 };
             (0..shape.iter().product::<usize>())
                 .map(|_| scale * bound * (2.0 * rng.random::<f32>() - 1.0))
