@@ -11,26 +11,14 @@ use sang_perception::growl::{
 };
 use sang_perception::{Frame, Grouping, Person};
 
-/// splitmix64: deterministic, dependency-free.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * (self.next() >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
+#[path = "../tests/support/crowd.rs"]
+mod crowd;
+use crowd::Rng;
 
 fn member(rng: &mut Rng) -> MemberWeights {
     let mut w = MemberWeights::default();
     for (suffix, shape) in TENSORS {
-        let v: Vec<f32> = (0..shape.iter().product::<usize>()).map(|_| rng.uniform(-0.4, 0.4)).collect();
+        let v: Vec<f32> = (0..shape.iter().product::<usize>()).map(|_| rng.uniform_f32(-0.4, 0.4)).collect();
         w.set_tensor(suffix, &v).expect("shape from TENSORS");
     }
     w
@@ -39,7 +27,12 @@ fn member(rng: &mut Rng) -> MemberWeights {
 fn frame(rng: &mut Rng, n: usize) -> Frame {
     let mut f = Frame::new(0.0);
     for i in 0..n {
-        let p = Person::new(i as u32, rng.uniform(0.0, 14.0), rng.uniform(0.0, 9.0), rng.uniform(-3.1, 3.1));
+        let p = Person::new(
+            i as u32,
+            rng.uniform_f32(0.0, 14.0),
+            rng.uniform_f32(0.0, 9.0),
+            rng.uniform_f32(-3.1, 3.1),
+        );
         f.push(p).expect("n <= MAX_PEOPLE");
     }
     f

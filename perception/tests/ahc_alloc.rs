@@ -10,51 +10,9 @@ use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
 
-/// splitmix64: deterministic, dependency-free.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self, sd: f64) -> f64 {
-        let (u, v) = (self.uniform(1e-12, 1.0), self.uniform(0.0, 1.0));
-        sd * (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
-
-/// People in a 14 m x 9 m room, in groups of 1-5 facing their o-space centre.
-fn crowd_frame(rng: &mut Rng, n: usize) -> Frame {
-    let mut f = Frame::new(0.0);
-    while f.len() < n {
-        let size = [1, 1, 2, 2, 3, 3, 4, 5][(rng.next() % 8) as usize];
-        let (cx, cy) = (rng.uniform(0.0, 14.0), rng.uniform(0.0, 9.0));
-        let (radius, phase) = (rng.uniform(0.35, 0.8), rng.uniform(0.0, 6.3));
-        for m in 0..size {
-            if f.len() == n {
-                break;
-            }
-            let a = phase + std::f64::consts::TAU * m as f64 / size as f64 + rng.normal(0.2);
-            let r = if size == 1 { 0.0 } else { radius };
-            let (x, y) = (cx + r * a.cos() + rng.normal(0.06), cy + r * a.sin() + rng.normal(0.06));
-            let theta =
-                if size == 1 { rng.uniform(-3.1, 3.1) } else { (cy - y).atan2(cx - x) + rng.normal(0.3) };
-            let mut p = Person::new(f.len() as u32, x as f32, y as f32, theta as f32);
-            if rng.next() & 1 == 0 {
-                p = p.with_head((theta + rng.normal(0.4)) as f32);
-            }
-            let _ = f.push(p);
-        }
-    }
-    f
-}
+#[path = "support/crowd.rs"]
+mod crowd;
+use crowd::{crowd_frame, Rng};
 
 fn boxes(rng: &mut Rng, n: usize) -> Vec<BoxObservation> {
     (0..n)
@@ -70,8 +28,9 @@ fn boxes(rng: &mut Rng, n: usize) -> Vec<BoxObservation> {
 fn detect_allocates_nothing_after_construction() {
     let mut rng = Rng(7);
     // Inputs are made before counting starts; the sizes sweep 1..=64 and back.
-    let frames: Vec<Frame> = (0..256).map(|i| crowd_frame(&mut rng, 1 + (i * 37) % MAX_PEOPLE)).collect();
-    let mut bad = crowd_frame(&mut rng, 10);
+    let frames: Vec<Frame> =
+        (0..256).map(|i| crowd_frame(&mut rng, 1 + (i * 37) % MAX_PEOPLE, true)).collect();
+    let mut bad = crowd_frame(&mut rng, 10, true);
     bad.clear();
     let _ = bad.push(Person::new(0, 1.0, f32::NAN, 0.0));
     let image: Vec<Vec<BoxObservation>> =
