@@ -440,17 +440,7 @@ impl Dendrogram {
             }
             let (nx, ny) = (size[x], size[y]);
             self.merges[k] = Merge { left: x, right: y, height: current, size: nx + ny };
-            size[x] = 0;
-            size[y] = nx + ny;
-            for i in 0..n {
-                let ni = size[i];
-                if ni == 0 || i == y {
-                    continue;
-                }
-                let v = linkage.update(d[i][x], d[i][y], current, nx, ny, ni);
-                d[i][y] = v;
-                d[y][i] = v;
-            }
+            merge_rows(d, &mut size, n, x, y, current, linkage);
             for row in d.iter_mut().take(n) {
                 row[x] = f64::INFINITY;
             }
@@ -579,18 +569,8 @@ impl Dendrogram {
                 core::mem::swap(&mut id_x, &mut id_y);
             }
             self.merges[k] = Merge { left: id_x, right: id_y, height: dist, size: nx + ny };
-            size[x] = 0;
-            size[y] = nx + ny;
+            merge_rows(d, &mut size, n, x, y, dist, linkage);
             cluster_id[y] = n + k;
-            for z in 0..n {
-                let nz = size[z];
-                if nz == 0 || z == y {
-                    continue;
-                }
-                let v = linkage.update(d[z][x], d[z][y], dist, nx, ny, nz);
-                d[z][y] = v;
-                d[y][z] = v;
-            }
             // Candidates that pointed at the dropped cluster now point at the merged one (a guess that
             // the heap check above corrects when it is wrong).
             for z in 0..x {
@@ -1306,6 +1286,32 @@ impl AhcDetector {
             Decision::Scored { .. } => self.scorer.scores.get(k).copied().filter(|s| !s.is_nan()),
             _ => None,
         }
+    }
+}
+
+/// Merges cluster slot `x` into slot `y` at `height`: `y` takes the joint size, `x` is retired, and
+/// `y`'s distances to every live cluster follow the linkage's Lance-Williams update (shared by the
+/// NN-chain and generic algorithms, so both use exactly scipy's formulas).
+fn merge_rows(
+    d: &mut [[f64; MAX_PEOPLE]; MAX_PEOPLE],
+    size: &mut [usize; MAX_PEOPLE],
+    n: usize,
+    x: usize,
+    y: usize,
+    height: f64,
+    linkage: Linkage,
+) {
+    let (nx, ny) = (size[x], size[y]);
+    size[x] = 0;
+    size[y] = nx + ny;
+    for z in 0..n {
+        let nz = size[z];
+        if nz == 0 || z == y {
+            continue;
+        }
+        let v = linkage.update(d[z][x], d[z][y], height, nx, ny, nz);
+        d[z][y] = v;
+        d[y][z] = v;
     }
 }
 
