@@ -1,0 +1,191 @@
+//! People as simple articulated shapes, and ray intersection with them.
+//!
+//! A person is two legs (vertical cylinders), a torso and shoulders (vertical elliptic prisms, wider
+//! across than deep, turned with the body orientation), a head (a sphere) and a nose (a small sphere
+//! in front of the head, turned with the head orientation when known). So a person seen from the
+//! front is wider than one seen from the side, the legs part or overlap with the viewing angle, and
+//! the nose tells front from back: appearance depends on orientation, which is what an orientation
+//! estimator needs to learn from. Sizes are those of an average adult (metres).
+
+use glam::{Vec2, Vec3};
+use sang_perception::Person;
+
+/// Height of the top of the head, m.
+pub const PERSON_HEIGHT_M: f32 = 1.70;
+/// Radius of a circle around the person's centre holding every part, m.
+pub const PERSON_BOUND_RADIUS_M: f32 = 0.3;
+
+const LEG_RADIUS: f32 = 0.065;
+const LEG_SPACING: f32 = 0.09;
+const HIP_Z: f32 = 0.85;
+const TORSO: (f32, f32, f32) = (0.11, 0.17, 1.30); // semi-axis ahead, semi-axis across, top z
+const SHOULDERS: (f32, f32, f32) = (0.10, 0.22, 1.45);
+const HEAD_RADIUS: f32 = 0.10;
+const HEAD_Z: f32 = 1.58;
+const NOSE_RADIUS: f32 = 0.025;
+const NOSE_AHEAD: f32 = 0.095;
+
+/// A vertical prism over an ellipse, `z0 <= z <= z1`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prism {
+    /// Centre of the ellipse.
+    pub centre: Vec2,
+    /// Unit vector of the first semi-axis.
+    pub axis: Vec2,
+    /// Semi-axis along `axis` and across it.
+    pub semi: Vec2,
+    /// Bottom and top.
+    pub z: (f32, f32),
+}
+
+/// A sphere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sphere {
+    pub centre: Vec3,
+    pub radius: f32,
+}
+
+/// The parts of one person, in world coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Body {
+    pub prisms: [Prism; 4],
+    pub spheres: [Sphere; 2],
+}
+
+impl Body {
+    /// The body of `p` standing on the floor (z = 0).
+    pub fn of(p: &Person) -> Self {
+        let c = Vec2::new(p.x, p.y);
+        let ahead = Vec2::from_angle(p.theta);
+        let left = ahead.perp();
+        let leg = |side: f32| Prism {
+            centre: c + left * (side * LEG_SPACING),
+            axis: ahead,
+            semi: Vec2::splat(LEG_RADIUS),
+            z: (0.0, HIP_Z),
+        };
+        let torso = Prism { centre: c, axis: ahead, semi: Vec2::new(TORSO.0, TORSO.1), z: (HIP_Z, TORSO.2) };
+        let shoulders = Prism {
+            centre: c,
+            axis: ahead,
+            semi: Vec2::new(SHOULDERS.0, SHOULDERS.1),
+            z: (TORSO.2, SHOULDERS.2),
+        };
+        let face = Vec2::from_angle(if p.has_head() { p.theta_head } else { p.theta });
+        let head = Sphere { centre: c.extend(HEAD_Z), radius: HEAD_RADIUS };
+        let nose = Sphere { centre: (c + face * NOSE_AHEAD).extend(HEAD_Z - 0.01), radius: NOSE_RADIUS };
+        Self { prisms: [leg(1.0), leg(-1.0), torso, shoulders], spheres: [head, nose] }
+    }
+
+    /// Distance parameter of the first hit of the ray `o + t d` (t > `t_min`), if any.
+    pub fn hit(&self, o: Vec3, d: Vec3, t_min: f32) -> Option<f32> {
+        let mut best: Option<f32> = None;
+        let mut take = |t: Option<f32>| {
+            if let Some(t) = t {
+                if best.is_none_or(|b| t < b) {
+                    best = Some(t);
+                }
+            }
+        };
+        for p in &self.prisms {
+            take(p.hit(o, d, t_min));
+        }
+        for s in &self.spheres {
+            take(s.hit(o, d, t_min));
+        }
+        best
+    }
+}
+
+impl Prism {
+    /// First hit of the ray `o + t d` with `t > t_min`: on the side wall or on a cap.
+    pub fn hit(&self, o: Vec3, d: Vec3, t_min: f32) -> Option<f32> {
+        // Into the ellipse's frame, scaled so the ellipse is the unit circle.
+        let rel = o.truncate() - self.centre;
+        let across = self.axis.perp();
+        let to_local = |v: Vec2| Vec2::new(v.dot(self.axis), v.dot(across)) / self.semi;
+        let lo = to_local(rel);
+        let ld = to_local(d.truncate());
+        let inside_at = |t: f32| (lo + ld * t).length_squared() <= 1.0;
+        let z_at = |t: f32| o.z + d.z * t;
+        let mut best: Option<f32> = None;
+        let a = ld.length_squared();
+        if a > 1e-12 {
+            let b = lo.dot(ld);
+            let c = lo.length_squared() - 1.0;
+            let disc = b * b - a * c;
+            if disc >= 0.0 {
+                let t = (-b - disc.sqrt()) / a;
+                if t > t_min && (self.z.0..=self.z.1).contains(&z_at(t)) {
+                    best = Some(t);
+                }
+            }
+        }
+        if d.z.abs() > 1e-12 {
+            for cap in [self.z.0, self.z.1] {
+                let t = (cap - o.z) / d.z;
+                if t > t_min && inside_at(t) && best.is_none_or(|b| t < b) {
+                    best = Some(t);
+                }
+            }
+        }
+        best
+    }
+}
+
+impl Sphere {
+    /// First hit of the ray `o + t d` with `t > t_min`.
+    pub fn hit(&self, o: Vec3, d: Vec3, t_min: f32) -> Option<f32> {
+        let rel = o - self.centre;
+        let a = d.length_squared();
+        let b = rel.dot(d);
+        let c = rel.length_squared() - self.radius * self.radius;
+        let disc = b * b - a * c;
+        if disc < 0.0 || a <= 1e-12 {
+            return None;
+        }
+        let s = disc.sqrt();
+        [(-b - s) / a, (-b + s) / a].into_iter().find(|&t| t > t_min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_horizontal_ray_meets_the_torso_front_at_its_semi_axis() {
+        let b = Body::of(&Person::new(0, 3.0, 0.0, core::f32::consts::PI));
+        let t = b.hit(Vec3::new(0.0, 0.0, 1.0), Vec3::X, 0.0).unwrap();
+        assert!((t - (3.0 - TORSO.0)).abs() < 1e-5, "{t}");
+        // Turned sideways, the same ray meets the torso's across semi-axis.
+        let b = Body::of(&Person::new(0, 3.0, 0.0, core::f32::consts::FRAC_PI_2));
+        let t = b.hit(Vec3::new(0.0, 0.0, 1.0), Vec3::X, 0.0).unwrap();
+        assert!((t - (3.0 - TORSO.1)).abs() < 1e-5, "{t}");
+    }
+
+    #[test]
+    fn a_ray_between_the_legs_passes_and_one_above_the_head_misses() {
+        let b = Body::of(&Person::new(0, 3.0, 0.0, core::f32::consts::PI));
+        assert_eq!(b.hit(Vec3::new(0.0, 0.0, 0.3), Vec3::X, 0.0), None, "legs apart, facing the ray");
+        assert_eq!(b.hit(Vec3::new(0.0, 0.0, 1.9), Vec3::X, 0.0), None);
+        let leg = b.hit(Vec3::new(0.0, LEG_SPACING, 0.3), Vec3::X, 0.0).unwrap();
+        assert!((leg - (3.0 - LEG_RADIUS)).abs() < 1e-5, "{leg}");
+    }
+
+    #[test]
+    fn a_ray_from_above_meets_the_shoulder_cap() {
+        let b = Body::of(&Person::new(0, 0.0, 0.0, 0.0));
+        let t = b.hit(Vec3::new(0.0, 0.2, 3.0), -Vec3::Z, 0.0).unwrap();
+        assert!((t - (3.0 - SHOULDERS.2)).abs() < 1e-5, "{t}");
+        let t = b.hit(Vec3::new(0.0, 0.0, 3.0), -Vec3::Z, 0.0).unwrap();
+        assert!((t - (3.0 - HEAD_Z - HEAD_RADIUS)).abs() < 1e-5, "{t}");
+    }
+
+    #[test]
+    fn the_nose_follows_the_head_orientation() {
+        let p = Person::new(0, 0.0, 0.0, 0.0).with_head(core::f32::consts::FRAC_PI_2);
+        let b = Body::of(&p);
+        assert!(b.spheres[1].centre.y > 0.09 && b.spheres[1].centre.x.abs() < 1e-6);
+    }
+}
