@@ -38,7 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if k == 0 {
             if let Some(path) = &out {
                 let c = cam.config();
-                let mut bytes = format!("P5\n{} {}\n65535\n", c.width, c.height).into_bytes();
+                let mut bytes = format!("P5\n{} {}\n65535\n", c.camera.width, c.camera.height).into_bytes();
                 for d in cam.depth_mm() {
                     bytes.extend_from_slice(&d.to_be_bytes());
                 }
@@ -51,8 +51,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{} frames, {:.1} people/frame: depth {}x{} {:.2} ms/frame, lidar {} beams {:.3} ms/frame",
         scenes.len(),
         n_people as f64 / n,
-        cam.config().width,
-        cam.config().height,
+        cam.config().camera.width,
+        cam.config().camera.height,
         1e3 * t_cam / n,
         lidar.config().beams,
         1e3 * t_lidar / n

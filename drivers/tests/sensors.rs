@@ -4,7 +4,9 @@
 
 use core::f32::consts::{FRAC_PI_2, PI};
 
-use sang_drivers::sensors::{DepthCamera, DepthCameraConfig, Lidar, LidarConfig, Pose2, SensorScene};
+use sang_drivers::sensors::{
+    CameraModel, DepthCamera, DepthCameraConfig, Lidar, LidarConfig, Pose2, SensorScene,
+};
 use sang_drivers::synthetic::{generate, CrowdConfig};
 use sang_perception::Person;
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
@@ -109,15 +111,15 @@ fn a_depth_pixel_reads_the_torso_the_floor_and_the_wall() {
     let s = scene(&[Person::new(0, 3.0, 0.0, PI)]);
     cam.render(&s, Pose2::default());
     let cfg = *cam.config();
-    let at = |u: usize, v: usize| cam.depth_mm()[v * cfg.width + u];
-    let mask = |u: usize, v: usize| cam.person_mask()[v * cfg.width + u];
+    let at = |u: usize, v: usize| cam.depth_mm()[v * cfg.camera.width + u];
+    let mask = |u: usize, v: usize| cam.person_mask()[v * cfg.camera.width + u];
     // The centre pixel looks level at 1.2 m: the torso front, 3 - 0.11 m away (to the pixel's tiny offset).
-    let (uc, vc) = (cfg.width / 2, cfg.height / 2);
+    let (uc, vc) = (cfg.camera.width / 2, cfg.camera.height / 2);
     assert!((i32::from(at(uc, vc)) - 2890).abs() <= 2, "{}", at(uc, vc));
     assert_eq!(mask(uc, vc), 1);
     // The bottom row looks down at the floor: depth = 1.2 m * fy / (v + 0.5 - cy).
-    let v = cfg.height - 1;
-    let floor = 1.2 * cfg.fy / (v as f32 + 0.5 - cfg.cy);
+    let v = cfg.camera.height - 1;
+    let floor = 1.2 * cfg.camera.fy / (v as f32 + 0.5 - cfg.camera.cy);
     assert!((f32::from(at(10, v)) - floor * 1000.0).abs() <= 1.0, "{} vs {floor}", at(10, v));
     assert_eq!(mask(10, v), 0);
     // A pixel at the horizon on the far left of the image sees the far wall through the open hall.
@@ -130,8 +132,8 @@ fn a_person_seen_from_the_front_is_wider_than_from_the_side() {
     let mut cam = exact_camera();
     let width_of = |cam: &mut DepthCamera, theta: f32| {
         cam.render(&scene(&[Person::new(0, 3.0, 0.0, theta)]), Pose2::default());
-        let w = cam.config().width;
-        let row = cam.config().height / 2 - 20; // shoulders
+        let w = cam.config().camera.width;
+        let row = cam.config().camera.height / 2 - 20; // shoulders
         cam.person_mask()[row * w..(row + 1) * w].iter().filter(|&&m| m == 1).count()
     };
     let front = width_of(&mut cam, PI);
@@ -141,14 +143,18 @@ fn a_person_seen_from_the_front_is_wider_than_from_the_side() {
 
 #[test]
 fn projection_and_rendering_agree() {
-    let cfg =
-        DepthCameraConfig { tilt_rad: 0.3, noise_scale: 0.0, dropout: 0.0, ..DepthCameraConfig::default() };
+    let cfg = DepthCameraConfig {
+        camera: CameraModel { tilt_rad: 0.3, ..CameraModel::default() },
+        noise_scale: 0.0,
+        dropout: 0.0,
+        ..DepthCameraConfig::default()
+    };
     let mut cam = DepthCamera::new(cfg, 0).unwrap();
     let p = Person::new(0, 2.5, 0.4, PI);
     cam.render(&scene(&[p]), Pose2 { x: 0.2, y: -0.1, heading: 0.1 });
     // The top of the head projects to a pixel whose mask is the person, the depth matches.
     let (u, v, d) = cam.project(glam::Vec3::new(p.x, p.y, 1.5)).unwrap();
-    let k = (v as usize) * cfg.width + u as usize;
+    let k = (v as usize) * cfg.camera.width + u as usize;
     assert_eq!(cam.person_mask()[k], 1);
     assert!((f32::from(cam.depth_mm()[k]) / 1000.0 - d).abs() < 0.15, "{} vs {d}", cam.depth_mm()[k]);
     // Behind the camera nothing projects.
@@ -204,10 +210,35 @@ fn rendering_allocates_nothing_per_frame() {
 fn bad_configurations_are_refused() {
     assert!(Lidar::new(LidarConfig { beams: 5000, ..LidarConfig::default() }, 0).is_err());
     assert!(Lidar::new(LidarConfig { range_max_m: f32::NAN, ..LidarConfig::default() }, 0).is_err());
-    assert!(DepthCamera::new(DepthCameraConfig { fx: 0.0, ..DepthCameraConfig::default() }, 0).is_err());
+    assert!(DepthCamera::new(
+        DepthCameraConfig {
+            camera: CameraModel { fx: 0.0, ..CameraModel::default() },
+            ..DepthCameraConfig::default()
+        },
+        0
+    )
+    .is_err());
     assert!(DepthCamera::new(DepthCameraConfig { range_max_m: 100.0, ..DepthCameraConfig::default() }, 0)
         .is_err());
     let mut s = SensorScene::default();
     assert_eq!(s.set(HALL, &[Person::new(0, f32::NAN, 0.0, 0.0), Person::new(1, 1.0, 0.0, 0.0)]), 1);
     assert_eq!(s.bodies().len(), 1);
+}
+
+#[test]
+fn person_views_count_hidden_pixels_and_keep_the_amodal_box() {
+    let mut cam = exact_camera();
+    let near = Person::new(0, 2.0, 0.0, PI);
+    let far = Person::new(1, 4.0, 0.1, PI);
+    cam.render(&scene(&[near, far]), Pose2::default());
+    let v = cam.views().to_vec();
+    assert_eq!(v.len(), 2);
+    assert!(v[0].visible_fraction() > 0.99, "{:?}", v[0]);
+    assert!(v[1].visible_fraction() < 0.5, "mostly behind the near person: {:?}", v[1]);
+    assert!(v[1].full_pixels > v[1].visible_pixels);
+    // Alone, the far person covers exactly its full pixel count.
+    cam.render(&scene(&[far]), Pose2::default());
+    assert_eq!(cam.views()[0].full_pixels, v[1].full_pixels);
+    assert_eq!(cam.views()[0].full_box, v[1].full_box);
+    assert_eq!(cam.views()[0].visible_box, cam.views()[0].full_box);
 }

@@ -7,6 +7,7 @@
 pub mod ahc;
 pub mod features;
 pub mod growl;
+pub mod people;
 pub mod scene;
 pub mod stage;
 

@@ -1,10 +1,11 @@
 //! People as simple articulated shapes, and ray intersection with them.
 //!
-//! A person is two legs (vertical cylinders), a torso and shoulders (vertical elliptic prisms, wider
-//! across than deep, turned with the body orientation), a head (a sphere) and a nose (a small sphere
-//! in front of the head, turned with the head orientation when known). So a person seen from the
-//! front is wider than one seen from the side, the legs part or overlap with the viewing angle, and
-//! the nose tells front from back: appearance depends on orientation, which is what an orientation
+//! A person is two legs (vertical cylinders) with feet pointing ahead, a torso and shoulders
+//! (vertical elliptic prisms, wider across than deep, turned with the body orientation), two arms
+//! hanging slightly in front of the torso, a head (a sphere) and a nose (a small sphere in front of
+//! the head, turned with the head orientation when known). So a person seen from the front is wider
+//! than one seen from the side, the legs part or overlap with the viewing angle, and feet, arms and
+//! nose tell front from back: appearance depends on orientation, which is what an orientation
 //! estimator needs to learn from. Sizes are those of an average adult (metres).
 
 use glam::{Vec2, Vec3};
@@ -24,6 +25,8 @@ const HEAD_RADIUS: f32 = 0.10;
 const HEAD_Z: f32 = 1.58;
 const NOSE_RADIUS: f32 = 0.025;
 const NOSE_AHEAD: f32 = 0.095;
+const FOOT: (f32, f32, f32, f32) = (0.07, 0.13, 0.045, 0.08); // centre ahead of the leg, half length, half width, top z
+const ARM: (f32, f32, f32, f32) = (0.045, 0.05, 0.215, 0.80); // radius, ahead, across, bottom z (top: shoulders)
 
 /// A vertical prism over an ellipse, `z0 <= z <= z1`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,7 +51,7 @@ pub struct Sphere {
 /// The parts of one person, in world coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Body {
-    pub prisms: [Prism; 4],
+    pub prisms: [Prism; 8],
     pub spheres: [Sphere; 2],
 }
 
@@ -71,10 +74,25 @@ impl Body {
             semi: Vec2::new(SHOULDERS.0, SHOULDERS.1),
             z: (TORSO.2, SHOULDERS.2),
         };
+        let foot = |side: f32| Prism {
+            centre: c + left * (side * LEG_SPACING) + ahead * FOOT.0,
+            axis: ahead,
+            semi: Vec2::new(FOOT.1, FOOT.2),
+            z: (0.0, FOOT.3),
+        };
+        let arm = |side: f32| Prism {
+            centre: c + left * (side * ARM.2) + ahead * ARM.1,
+            axis: ahead,
+            semi: Vec2::splat(ARM.0),
+            z: (ARM.3, SHOULDERS.2 - 0.05),
+        };
         let face = Vec2::from_angle(if p.has_head() { p.theta_head } else { p.theta });
         let head = Sphere { centre: c.extend(HEAD_Z), radius: HEAD_RADIUS };
         let nose = Sphere { centre: (c + face * NOSE_AHEAD).extend(HEAD_Z - 0.01), radius: NOSE_RADIUS };
-        Self { prisms: [leg(1.0), leg(-1.0), torso, shoulders], spheres: [head, nose] }
+        Self {
+            prisms: [leg(1.0), leg(-1.0), foot(1.0), foot(-1.0), torso, shoulders, arm(1.0), arm(-1.0)],
+            spheres: [head, nose],
+        }
     }
 
     /// Distance parameter of the first hit of the ray `o + t d` (t > `t_min`), if any.

@@ -11,30 +11,19 @@
 //! once at construction with unit optical-axis component, so the ray parameter *is* the depth.
 
 use super::body::{PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M};
-use super::{Pose2, SensorConfigError, SensorScene};
+use super::{SensorConfigError, SensorScene};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use sang_perception::people::{CameraModel, Pose2};
 use sang_perception::MAX_PEOPLE;
 
-/// Depth camera intrinsics, mounting and defects.
+/// The depth camera: its pinhole model and mounting (shared with perception's projection, so the
+/// renderer and the detector agree on geometry) and its defects.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthCameraConfig {
-    pub width: usize,
-    pub height: usize,
-    /// Focal lengths, pixels.
-    pub fx: f32,
-    pub fy: f32,
-    /// Principal point, pixels (continuous coordinates: pixel `u` spans `[u, u + 1)`).
-    pub cx: f32,
-    pub cy: f32,
-    /// Height of the optical centre above the floor, m.
-    pub mount_height_m: f32,
-    /// Optical centre ahead of the robot's centre, m.
-    pub mount_x_m: f32,
-    /// Downward tilt of the optical axis, rad (0 = level).
-    pub tilt_rad: f32,
+    pub camera: CameraModel,
     /// Closest and farthest depth reported, m.
     pub range_min_m: f32,
     pub range_max_m: f32,
@@ -46,18 +35,8 @@ pub struct DepthCameraConfig {
 
 impl Default for DepthCameraConfig {
     fn default() -> Self {
-        // 58 degrees across 640 pixels.
-        let f = 320.0 / 29f32.to_radians().tan();
         Self {
-            width: 640,
-            height: 480,
-            fx: f,
-            fy: f,
-            cx: 320.0,
-            cy: 240.0,
-            mount_height_m: 1.2,
-            mount_x_m: 0.0,
-            tilt_rad: 0.0,
+            camera: CameraModel::default(),
             range_min_m: 0.4,
             range_max_m: 8.0,
             noise_scale: 1.0,
@@ -70,17 +49,18 @@ impl DepthCameraConfig {
     /// Checks the configuration.
     pub fn validate(&self) -> Result<(), SensorConfigError> {
         let bad = |m: String| Err(SensorConfigError(m));
-        if self.width == 0 || self.height == 0 || self.width > 4096 || self.height > 4096 {
-            return bad(format!("image {}x{} outside 1..=4096", self.width, self.height));
+        let c = &self.camera;
+        if c.width == 0 || c.height == 0 || c.width > 4096 || c.height > 4096 {
+            return bad(format!("image {}x{} outside 1..=4096", c.width, c.height));
         }
         let v = [
-            self.fx,
-            self.fy,
-            self.cx,
-            self.cy,
-            self.mount_height_m,
-            self.mount_x_m,
-            self.tilt_rad,
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            c.mount_height_m,
+            c.mount_x_m,
+            c.tilt_rad,
             self.range_min_m,
             self.range_max_m,
             self.noise_scale,
@@ -89,16 +69,50 @@ impl DepthCameraConfig {
         if v.iter().any(|x| !x.is_finite()) {
             return bad(format!("non-finite value in {self:?}"));
         }
-        if !(self.fx > 0.0 && self.fy > 0.0 && self.mount_height_m > 0.0) {
+        if !(c.fx > 0.0 && c.fy > 0.0 && c.mount_height_m > 0.0) {
             return bad(format!("need positive focal lengths and mount height: {self:?}"));
         }
         if !(self.range_min_m > 0.0 && self.range_max_m > self.range_min_m && self.range_max_m < 65.0) {
             return bad(format!("need 0 < range_min < range_max < 65 m (u16 millimetres): {self:?}"));
         }
-        if !(self.tilt_rad.abs() < 1.2 && self.noise_scale >= 0.0 && (0.0..=1.0).contains(&self.dropout)) {
+        if !(c.tilt_rad.abs() < 1.2 && self.noise_scale >= 0.0 && (0.0..=1.0).contains(&self.dropout)) {
             return bad(format!("need |tilt| < 1.2 rad, noise_scale >= 0, dropout in [0, 1]: {self:?}"));
         }
         Ok(())
+    }
+}
+
+/// How one person appears in the last rendered image (pixel boxes are `u0, v0, u1, v1`, ends
+/// exclusive; empty when `pixels == 0`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PersonView {
+    /// Box of the pixels the person's body covers, ignoring other people (the amodal box).
+    pub full_box: [u16; 4],
+    /// Pixels the body covers, ignoring other people.
+    pub full_pixels: u32,
+    /// Box of the pixels where the person is the nearest thing.
+    pub visible_box: [u16; 4],
+    /// Pixels where the person is the nearest thing.
+    pub visible_pixels: u32,
+}
+
+impl PersonView {
+    /// Fraction of the person's pixels not hidden by other people (0 when out of view).
+    pub fn visible_fraction(&self) -> f32 {
+        if self.full_pixels == 0 {
+            0.0
+        } else {
+            self.visible_pixels as f32 / self.full_pixels as f32
+        }
+    }
+}
+
+fn grow(b: &mut [u16; 4], empty: bool, u: usize, v: usize) {
+    let (u, v) = (u as u16, v as u16);
+    if empty {
+        *b = [u, v, u + 1, v + 1];
+    } else {
+        *b = [b[0].min(u), b[1].min(v), b[2].max(u + 1), b[3].max(v + 1)];
     }
 }
 
@@ -111,25 +125,23 @@ pub struct DepthCamera {
     depth_mm: Box<[u16]>,
     person: Box<[u8]>,
     zbuf: Box<[f32]>,
+    zstatic: Box<[f32]>,
+    views: [PersonView; MAX_PEOPLE],
+    view_count: usize,
     rng: ChaCha8Rng,
-    origin: Vec3,
-    heading: f32,
+    pose: Pose2,
 }
 
 impl DepthCamera {
     /// A camera with `cfg`, its noise seeded by `seed`.
     pub fn new(cfg: DepthCameraConfig, seed: u64) -> Result<Self, SensorConfigError> {
         cfg.validate()?;
-        let n = cfg.width * cfg.height;
-        let (ct, st) = (cfg.tilt_rad.cos(), cfg.tilt_rad.sin());
+        let cam = cfg.camera;
+        let n = cam.width * cam.height;
         let mut rays = Vec::with_capacity(n);
-        for v in 0..cfg.height {
-            for u in 0..cfg.width {
-                // Camera frame: x right, y down, z along the optical axis (= 1).
-                let xc = (u as f32 + 0.5 - cfg.cx) / cfg.fx;
-                let yc = (v as f32 + 0.5 - cfg.cy) / cfg.fy;
-                let (ahead, left, up) = (1.0, -xc, -yc);
-                rays.push(Vec3::new(ahead * ct + up * st, left, -ahead * st + up * ct));
+        for v in 0..cam.height {
+            for u in 0..cam.width {
+                rays.push(cam.ray(u as f32 + 0.5, v as f32 + 0.5));
             }
         }
         Ok(Self {
@@ -138,9 +150,11 @@ impl DepthCamera {
             depth_mm: vec![0; n].into_boxed_slice(),
             person: vec![0; n].into_boxed_slice(),
             zbuf: vec![f32::INFINITY; n].into_boxed_slice(),
+            zstatic: vec![f32::INFINITY; n].into_boxed_slice(),
+            views: [PersonView::default(); MAX_PEOPLE],
+            view_count: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            origin: Vec3::ZERO,
-            heading: 0.0,
+            pose: Pose2::default(),
         })
     }
 
@@ -160,34 +174,20 @@ impl DepthCamera {
         &self.person
     }
 
+    /// How each of the scene's people appears in the last render (parallel to the scene's people).
+    pub fn views(&self) -> &[PersonView] {
+        &self.views[..self.view_count]
+    }
+
     /// Projects the world point `p` as seen at the last render's pose: continuous pixel
     /// coordinates and depth, or `None` when it lies behind the camera.
     pub fn project(&self, p: Vec3) -> Option<(f32, f32, f32)> {
-        let rel = p - self.origin;
-        let (c, s) = (self.heading.cos(), self.heading.sin());
-        let (ahead_r, left) = (c * rel.x + s * rel.y, -s * rel.x + c * rel.y);
-        let (ct, st) = (self.cfg.tilt_rad.cos(), self.cfg.tilt_rad.sin());
-        let depth = ahead_r * ct - rel.z * st;
-        let up = ahead_r * st + rel.z * ct;
-        if depth <= 1e-3 {
-            return None;
-        }
-        Some((self.cfg.fx * (-left / depth) + self.cfg.cx, self.cfg.fy * (-up / depth) + self.cfg.cy, depth))
-    }
-
-    fn set_pose(&mut self, pose: Pose2) {
-        let (c, s) = (pose.heading.cos(), pose.heading.sin());
-        self.origin = Vec3::new(
-            pose.x + c * self.cfg.mount_x_m,
-            pose.y + s * self.cfg.mount_x_m,
-            self.cfg.mount_height_m,
-        );
-        self.heading = pose.heading;
+        self.cfg.camera.project(self.pose, p)
     }
 
     /// Image box `(u0, v0, u1, v1)` (exclusive ends) holding person `centre`'s bounding cylinder.
     fn person_box(&self, centre: glam::Vec2) -> Option<(usize, usize, usize, usize)> {
-        let (w, h) = (self.cfg.width as f32, self.cfg.height as f32);
+        let (w, h) = (self.cfg.camera.width as f32, self.cfg.camera.height as f32);
         let r = PERSON_BOUND_RADIUS_M;
         let (mut u0, mut v0, mut u1, mut v1) =
             (f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
@@ -211,7 +211,7 @@ impl DepthCamera {
         }
         if behind > 0 {
             // Straddles the camera plane: the projection is unbounded, take the whole image.
-            return Some((0, 0, self.cfg.width, self.cfg.height));
+            return Some((0, 0, self.cfg.camera.width, self.cfg.camera.height));
         }
         let clamp = |x: f32, hi: f32| x.clamp(0.0, hi) as usize;
         let b = (
@@ -225,27 +225,48 @@ impl DepthCamera {
 
     /// Renders `scene` from `pose`. Allocates nothing.
     pub fn render(&mut self, scene: &SensorScene, pose: Pose2) {
-        self.set_pose(pose);
+        self.pose = pose;
         let (c, s) = (pose.heading.cos(), pose.heading.sin());
-        let o = self.origin;
+        let o = self.cfg.camera.origin(pose);
         let turn = |r: Vec3| Vec3::new(c * r.x - s * r.y, s * r.x + c * r.y, r.z);
-        for ((z, label), r) in self.zbuf.iter_mut().zip(self.person.iter_mut()).zip(self.rays.iter()) {
-            *z = scene.hit_static(o, turn(*r), 0.0).unwrap_or(f32::INFINITY);
+        for (((z, zs), label), r) in self
+            .zbuf
+            .iter_mut()
+            .zip(self.zstatic.iter_mut())
+            .zip(self.person.iter_mut())
+            .zip(self.rays.iter())
+        {
+            *zs = scene.hit_static(o, turn(*r), 0.0).unwrap_or(f32::INFINITY);
+            *z = *zs;
             *label = 0;
         }
-        let width = self.cfg.width;
+        let width = self.cfg.camera.width;
+        self.view_count = scene.bodies().len().min(MAX_PEOPLE);
         for (i, (body, centre)) in scene.bodies().iter().zip(scene.centres()).enumerate().take(MAX_PEOPLE) {
-            let Some((u0, v0, u1, v1)) = self.person_box(*centre) else { continue };
-            for v in v0..v1 {
-                for u in u0..u1 {
-                    let k = v * width + u;
-                    if let Some(t) = body.hit(o, turn(self.rays[k]), 0.0) {
+            let mut view = PersonView::default();
+            if let Some((u0, v0, u1, v1)) = self.person_box(*centre) {
+                for v in v0..v1 {
+                    for u in u0..u1 {
+                        let k = v * width + u;
+                        let Some(t) = body.hit(o, turn(self.rays[k]), 0.0) else { continue };
+                        if t < self.zstatic[k] {
+                            grow(&mut view.full_box, view.full_pixels == 0, u, v);
+                            view.full_pixels += 1;
+                        }
                         if t < self.zbuf[k] {
                             self.zbuf[k] = t;
                             self.person[k] = (i + 1) as u8;
                         }
                     }
                 }
+            }
+            self.views[i] = view;
+        }
+        for (k, &m) in self.person.iter().enumerate() {
+            if m > 0 {
+                let view = &mut self.views[usize::from(m - 1)];
+                grow(&mut view.visible_box, view.visible_pixels == 0, k % width, k / width);
+                view.visible_pixels += 1;
             }
         }
         let (lo, hi) = (self.cfg.range_min_m, self.cfg.range_max_m);

@@ -16,7 +16,7 @@ pub mod depth;
 pub mod lidar;
 
 pub use body::Body;
-pub use depth::{DepthCamera, DepthCameraConfig};
+pub use depth::{DepthCamera, DepthCameraConfig, PersonView};
 pub use lidar::{Lidar, LidarConfig};
 
 use glam::{Vec2, Vec3};
@@ -25,14 +25,7 @@ use sang_perception::{Person, MAX_PEOPLE};
 /// Height of the hall's walls, m (rays passing over them see nothing).
 pub const WALL_HEIGHT_M: f32 = 2.5;
 
-/// The robot's pose on the floor.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Pose2 {
-    pub x: f32,
-    pub y: f32,
-    /// Heading, rad counter-clockwise from +x.
-    pub heading: f32,
-}
+pub use sang_perception::people::{CameraModel, Pose2};
 
 /// A sensor configuration that cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

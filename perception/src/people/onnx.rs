@@ -1,0 +1,210 @@
+//! The person detector and the orientation network, run with tract at a fixed input size.
+//!
+//! Both are plain ONNX files (written by `sang train detector|orientation`, readable by onnxruntime)
+//! whose metadata says how they were trained. A network is parsed, typed to its fixed input shape,
+//! optimised and planned once; each call copies the input into a tensor and runs the plan's kept
+//! state. tract allocates its tensors per run (its API has no caller-owned output buffers), so these
+//! two stages are the exception to "no allocation per cycle": a bounded number of allocations of
+//! fixed sizes per call, which does not make the latency depend on the scene.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::tract_core::plan::SimpleState;
+
+use super::boxes::{Detections, PixelBox};
+use super::encode::{
+    decode_detections, detector_input, orientation_from_biternion, orientation_input, DecodeConfig,
+    DET_CHANNELS, DET_H, DET_W, GRID_CELLS, ORIENT_H, ORIENT_W,
+};
+
+/// Metadata key naming what a network is (`sang-detector-v1`, `sang-orientation-v1`).
+pub const FORMAT_KEY: &str = "format";
+/// Format of the person detector.
+pub const DETECTOR_FORMAT: &str = "sang-detector-v1";
+/// Format of the orientation network.
+pub const ORIENTATION_FORMAT: &str = "sang-orientation-v1";
+
+/// A network could not be loaded or run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OnnxError {
+    #[error("ONNX model: {0}")]
+    Load(String),
+    #[error("ONNX model is `{found}`, expected `{expected}`")]
+    Format { expected: &'static str, found: String },
+    #[error("ONNX run failed: {0}")]
+    Run(String),
+    #[error("ONNX output has {got} values, expected {expected}")]
+    OutputSize { got: usize, expected: usize },
+}
+
+type Plan = Arc<TypedRunnableModel>;
+
+/// One network with a fixed input shape `[1, 1, h, w]` and a fixed output length.
+#[derive(Debug)]
+pub struct OnnxNet {
+    state: SimpleState<TypedFact, Box<dyn TypedOp>>,
+    shape: [usize; 4],
+    output_len: usize,
+    metadata: BTreeMap<String, String>,
+}
+
+impl OnnxNet {
+    /// Parses `bytes`, checks its `format` metadata, and plans it for input `shape`.
+    pub fn from_bytes(
+        bytes: &[u8],
+        format: &'static str,
+        shape: [usize; 4],
+        output_len: usize,
+    ) -> Result<Self, OnnxError> {
+        let load = |e: TractError| OnnxError::Load(format!("{e:#}"));
+        let onnx = tract_onnx::onnx();
+        let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(load)?;
+        let metadata: BTreeMap<String, String> =
+            proto.metadata_props.iter().map(|p| (p.key.clone(), p.value.clone())).collect();
+        let found = metadata.get(FORMAT_KEY).cloned().unwrap_or_default();
+        if found != format {
+            return Err(OnnxError::Format { expected: format, found });
+        }
+        let plan: Plan = onnx
+            .model_for_proto_model(&proto)
+            .and_then(|m| m.with_input_fact(0, f32::fact(shape).into()))
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(load)?;
+        let state = plan.spawn().map_err(load)?;
+        let mut net = Self { state, shape, output_len, metadata };
+        // One run at load checks the output size, so a mismatched model fails here, not in the loop.
+        let zeros = vec![0.0; shape.iter().product()];
+        let mut out = vec![0.0; output_len];
+        net.run(&zeros, &mut out)?;
+        Ok(net)
+    }
+
+    /// The model's metadata (how it was trained).
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        &self.metadata
+    }
+
+    /// Runs on `input` (length of the input shape) into `output` (the fixed output length).
+    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), OnnxError> {
+        let tensor = Tensor::from_shape(&self.shape, input).map_err(|e| OnnxError::Run(format!("{e:#}")))?;
+        let result = self.state.run(tvec!(tensor.into())).map_err(|e| OnnxError::Run(format!("{e:#}")))?;
+        let run_err = |e: TractError| OnnxError::Run(format!("{e:#}"));
+        let plain = result[0].try_as_plain_ram().map_err(run_err)?;
+        let view = plain.as_slice::<f32>().map_err(run_err)?;
+        if view.len() != self.output_len || output.len() != self.output_len {
+            return Err(OnnxError::OutputSize { got: view.len(), expected: self.output_len });
+        }
+        output.copy_from_slice(view);
+        Ok(())
+    }
+}
+
+/// The person detector: depth image in, at most 64 boxes out.
+#[derive(Debug)]
+pub struct PersonDetector {
+    net: OnnxNet,
+    input: Box<[f32; DET_W * DET_H]>,
+    raw: Box<[f32; DET_CHANNELS * GRID_CELLS]>,
+    /// Decoding thresholds.
+    pub decode: DecodeConfig,
+    /// Cells with non-finite outputs so far.
+    pub bad_cells: u64,
+}
+
+impl PersonDetector {
+    /// Loads a detector written by `sang train detector`.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, OnnxError> {
+        let net =
+            OnnxNet::from_bytes(bytes, DETECTOR_FORMAT, [1, 1, DET_H, DET_W], DET_CHANNELS * GRID_CELLS)?;
+        Ok(Self {
+            net,
+            input: Box::new([0.0; DET_W * DET_H]),
+            raw: Box::new([0.0; DET_CHANNELS * GRID_CELLS]),
+            decode: DecodeConfig::default(),
+            bad_cells: 0,
+        })
+    }
+
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        self.net.metadata()
+    }
+
+    /// Detects people in a `width x height` depth image (mm).
+    pub fn detect(
+        &mut self,
+        depth_mm: &[u16],
+        width: usize,
+        height: usize,
+        out: &mut Detections,
+    ) -> Result<(), OnnxError> {
+        out.clear();
+        if !detector_input(depth_mm, width, height, &mut self.input) {
+            return Err(OnnxError::Run(format!("depth image shorter than {width}x{height}")));
+        }
+        self.net.run(&self.input[..], &mut self.raw[..])?;
+        self.bad_cells += decode_detections(&self.raw, width, height, &self.decode, out) as u64;
+        Ok(())
+    }
+
+    /// The raw output grid of the last call (for parity tests).
+    pub fn raw_output(&self) -> &[f32] {
+        &self.raw[..]
+    }
+}
+
+/// The Deep-orientation-style biternion network on depth crops.
+#[derive(Debug)]
+pub struct OrientationEstimator {
+    net: OnnxNet,
+    input: Box<[f32; ORIENT_W * ORIENT_H]>,
+}
+
+/// What the orientation network says about one box.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrientationEstimate {
+    /// World body orientation, rad.
+    pub theta: f32,
+    /// The box depth the crop was taken relative to, m.
+    pub box_depth_m: f32,
+}
+
+impl OrientationEstimator {
+    /// Loads a network written by `sang train orientation`.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, OnnxError> {
+        let net = OnnxNet::from_bytes(bytes, ORIENTATION_FORMAT, [1, 1, ORIENT_H, ORIENT_W], 2)?;
+        Ok(Self { net, input: Box::new([0.0; ORIENT_W * ORIENT_H]) })
+    }
+
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        self.net.metadata()
+    }
+
+    /// Orientation of the person in box `b`, seen along world `bearing`; `None` when the box holds
+    /// no valid depth or the network's output is degenerate.
+    pub fn estimate(
+        &mut self,
+        depth_mm: &[u16],
+        width: usize,
+        height: usize,
+        b: &PixelBox,
+        bearing: f32,
+    ) -> Result<Option<OrientationEstimate>, OnnxError> {
+        let Some(box_depth_m) = orientation_input(depth_mm, width, height, b, &mut self.input) else {
+            return Ok(None);
+        };
+        let mut cs = [0.0f32; 2];
+        self.net.run(&self.input[..], &mut cs)?;
+        Ok(orientation_from_biternion(cs[0], cs[1], bearing)
+            .map(|theta| OrientationEstimate { theta, box_depth_m }))
+    }
+
+    /// Raw biternion for a prepared input (for parity tests).
+    pub fn run_raw(&mut self, input: &[f32]) -> Result<[f32; 2], OnnxError> {
+        let mut cs = [0.0f32; 2];
+        self.net.run(input, &mut cs)?;
+        Ok(cs)
+    }
+}
