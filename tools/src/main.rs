@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use sang_runtime::alloc_counter::CountingAllocator;
 use sang_tools::cli::{
-    bench_cmd, data_cmd, eval_groups, eval_nav, groups_cmd, node_cmd, replay_cmd, run_cmd, train_cmd,
+    bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, groups_cmd, node_cmd, replay_cmd, run_cmd, train_cmd,
 };
 
 // Counts this thread's allocations so `sang run` and `sang bench` can report allocations per cycle
@@ -59,6 +59,8 @@ enum EvalCommand {
     Groups(eval_groups::EvalGroupsArgs),
     /// Navigation: success, collisions, smoothness, distances, o-space breaches (thesis Table 6.2).
     Nav(eval_nav::EvalNavArgs),
+    /// People from the simulated depth camera: detection, orientation, latency, groups.
+    Perception(eval_perception::EvalPerceptionArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -71,6 +73,7 @@ fn main() -> anyhow::Result<()> {
         Command::Groups(a) => groups_cmd::run(a),
         Command::Eval(EvalCommand::Groups(a)) => eval_groups::run(a),
         Command::Eval(EvalCommand::Nav(a)) => eval_nav::run(a),
+        Command::Eval(EvalCommand::Perception(a)) => eval_perception::run(a),
         Command::Data(d) => data_cmd::run(d),
         Command::Train(t) => train_cmd::run(t),
         Command::Render(RenderCommand::Episode(a)) => eval_nav::run_render(a),

@@ -26,6 +26,10 @@ pub enum TrainCommand {
     Growl(TrainGrowlArgs),
     /// Train the SANG or Do et al. navigation policy with A2C in the crowd simulator.
     Policy(super::train_policy_args::TrainPolicyArgs),
+    /// Train the depth-image person detector (ONNX) on rendered synthetic scenes.
+    Detector(super::train_perception::TrainPerceptionArgs),
+    /// Train the biternion orientation network (ONNX) on rendered depth crops.
+    Orientation(super::train_perception::TrainPerceptionArgs),
 }
 
 #[derive(Debug, Args)]
@@ -106,6 +110,12 @@ pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
     match cmd {
         TrainCommand::Growl(a) => run_growl_training(a),
         TrainCommand::Policy(a) => super::train_policy_args::run(a),
+        TrainCommand::Detector(a) => {
+            super::train_perception::run(super::train_perception::PerceptionNet::Detector, a)
+        }
+        TrainCommand::Orientation(a) => {
+            super::train_perception::run(super::train_perception::PerceptionNet::Orientation, a)
+        }
     }
 }
 

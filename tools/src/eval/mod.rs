@@ -4,4 +4,5 @@
 pub mod groups;
 pub mod growl_search;
 pub mod nav;
+pub mod perception;
 pub mod split;

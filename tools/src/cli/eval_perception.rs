@@ -1,0 +1,89 @@
+//! `sang eval perception`: the shipped (or given) detector and orientation networks on rendered
+//! synthetic scenes held out from training (see `eval::perception`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use sang_perception::ahc::AhcConfig;
+use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+
+use crate::eval::perception::evaluate_perception;
+
+/// The shipped networks, trained by `sang train detector|orientation` (see `models/README.md`).
+pub const SHIPPED_DETECTOR: &[u8] = include_bytes!("../../../models/detector-synthetic.onnx");
+pub const SHIPPED_ORIENTATION: &[u8] = include_bytes!("../../../models/orientation-synthetic.onnx");
+
+/// First generator seed of the evaluation scenes: far from the training seeds (0 by default).
+pub const EVAL_SEED: u64 = 1_000_000;
+
+#[derive(Debug, Args)]
+pub struct EvalPerceptionArgs {
+    /// Scenes to render and score.
+    #[arg(long, default_value_t = 200)]
+    pub frames: usize,
+    /// Generator seed of the scenes (the shipped networks trained on seed 0).
+    #[arg(long, default_value_t = EVAL_SEED)]
+    pub seed: u64,
+    /// Detector ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
+    /// Orientation ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub orientation: Option<PathBuf>,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn read_or(
+    path: &Option<PathBuf>,
+    shipped: &'static [u8],
+) -> anyhow::Result<std::borrow::Cow<'static, [u8]>> {
+    Ok(match path {
+        Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?.into(),
+        None => shipped.into(),
+    })
+}
+
+pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.frames > 0, "--frames must be at least 1");
+    let mut detector = PersonDetector::from_bytes(&read_or(&a.detector, SHIPPED_DETECTOR)?)
+        .context("loading the detector")?;
+    let mut orientation = OrientationEstimator::from_bytes(&read_or(&a.orientation, SHIPPED_ORIENTATION)?)
+        .context("loading the orientation network")?;
+    let e = evaluate_perception(
+        &mut detector,
+        &mut orientation,
+        &AhcConfig::default(),
+        a.frames,
+        a.seed,
+        !a.json,
+    )?;
+    println!(
+        "{} frames ({:.1} people in view each), seeds from {}\n\
+         detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}\n\
+         orientation: mean absolute error {:.1} deg over {} people\n\
+         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
+         groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
+        e.frames,
+        e.mean_people_per_frame,
+        a.seed,
+        e.det_precision,
+        e.det_recall,
+        e.det_recall_unoccluded_6m,
+        e.det_mean_iou,
+        e.orient_mae_deg,
+        e.orient_samples,
+        e.latency_p50_us,
+        e.latency_p99_us,
+        e.latency_max_us,
+        e.group_f1_raw,
+        e.group_f1_raw_all,
+        e.group_f1_gt
+    );
+    if a.json {
+        println!("{}", serde_json::to_string(&e)?);
+    }
+    Ok(())
+}

@@ -1,0 +1,82 @@
+//! `sang train detector` and `sang train orientation`: render synthetic scenes, train the network
+//! with candle, write it as ONNX (with its training metadata) and its learning curves as a PNG.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::train::perception::{
+    render_training_set, train_detector, train_orientation, write_net, PerceptionTrainOptions,
+};
+
+/// Which network `sang train` trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PerceptionNet {
+    Detector,
+    Orientation,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainPerceptionArgs {
+    /// Rendered frames (the last 10 % are held out for the validation loss).
+    #[arg(long, default_value_t = 2000)]
+    pub frames: usize,
+    #[arg(long, default_value_t = 12)]
+    pub epochs: usize,
+    /// Images (detector) or crops (orientation) per optimiser step.
+    #[arg(long)]
+    pub batch: Option<usize>,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Seeds the synthetic crowds, the renderer's noise, the initialisation and the batch order.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output ONNX file; the learning curves go to `<out without extension>.loss.png`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(net: PerceptionNet, a: &TrainPerceptionArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.frames >= 10, "--frames {} is too few (at least 10)", a.frames);
+    anyhow::ensure!(a.epochs >= 1, "--epochs must be at least 1");
+    let batch = a.batch.unwrap_or(match net {
+        PerceptionNet::Detector => 16,
+        PerceptionNet::Orientation => 64,
+    });
+    anyhow::ensure!(batch >= 1, "--batch must be at least 1");
+    let o = PerceptionTrainOptions {
+        frames: a.frames,
+        epochs: a.epochs,
+        batch,
+        learning_rate: a.lr,
+        seed: a.seed,
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    let progress = !a.quiet;
+    let set = render_training_set(a.frames, a.seed, progress).context("rendering the training scenes")?;
+    eprintln!(
+        "rendered {} frames: {} people to detect, {} ignored (mostly hidden or tiny), {} orientation crops",
+        set.frames,
+        set.positives,
+        set.ignored,
+        set.crops()
+    );
+    let trained = match net {
+        PerceptionNet::Detector => train_detector(&set, &o, progress)?,
+        PerceptionNet::Orientation => train_orientation(&set, &o, progress)?,
+    };
+    write_net(&trained, &a.out)?;
+    println!(
+        "wrote {} ({} bytes): train loss {:.4} -> {:.4}, validation {:.4}",
+        a.out.display(),
+        trained.onnx.len(),
+        trained.train_loss.first().copied().unwrap_or(f64::NAN),
+        trained.train_loss.last().copied().unwrap_or(f64::NAN),
+        trained.val_loss.last().copied().unwrap_or(f64::NAN)
+    );
+    Ok(())
+}

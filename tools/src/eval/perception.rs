@@ -1,0 +1,219 @@
+//! `sang eval perception`: people from the simulated depth camera against the renderer's ground
+//! truth, on scenes from generator seeds the networks never trained on.
+//!
+//! - Detection: a detection is correct when its IoU with a ground-truth box (the person's amodal
+//!   box, as in training) reaches 0.4, the thesis's Fig. 4.1 measure; boxes are matched greedily by
+//!   score. Detections on people the training set ignores (mostly hidden or tiny) are neither
+//!   correct nor false. Recall is also reported for the subset: people at least 90 % visible
+//!   within 6 m.
+//! - Orientation: mean absolute angular error (degrees) of the estimate on correctly detected
+//!   people at least 70 % visible, against their true body orientation.
+//! - Latency: detection plus orientation of every detection in a frame, per frame (hdrhistogram).
+//! - Groups: the same group detector on people from raw sensors (detected box, robust depth,
+//!   metric projection, estimated orientation) and on the ground-truth people in view, scored with
+//!   the GCFF rule at T = 2/3. Undetected people are counted both ways (thesis, RICA-Y): removed from
+//!   the ground truth (`group_f1_raw`: how well the detected people are grouped), or kept in it
+//!   (`group_f1_raw_all`: missed people cost their groups).
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::time::Instant;
+
+use anyhow::Context;
+use sang_drivers::sensors::DepthCameraConfig;
+use sang_perception::ahc::{AhcConfig, AhcDetector};
+use sang_perception::people::depth::box_depth;
+use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+use sang_perception::people::{Detections, PixelBox};
+use sang_perception::{wrap_angle, Frame, Grouping, Person};
+
+use super::groups::{evaluate, FramePair};
+use crate::detect::ids_of;
+use crate::train::perception::{ground_truth_boxes, render_scenes};
+
+/// IoU a detection needs to count.
+pub const IOU_THRESHOLD: f32 = 0.4;
+
+/// What `sang eval perception` reports (field names as DESIGN.md fixes them, plus extras).
+#[derive(Debug, Clone, Serialize)]
+pub struct PerceptionEvaluation {
+    pub frames: usize,
+    pub det_precision: f64,
+    pub det_recall: f64,
+    /// Recall on people at least 90 % visible within 6 m.
+    pub det_recall_unoccluded_6m: f64,
+    pub det_mean_iou: f64,
+    pub orient_mae_deg: f64,
+    pub orient_samples: usize,
+    pub latency_p50_us: f64,
+    pub latency_p99_us: f64,
+    pub latency_max_us: f64,
+    pub mean_people_per_frame: f64,
+    /// Group F1@2/3 from raw sensors, undetected people removed from the ground truth.
+    pub group_f1_raw: f64,
+    /// Group F1@2/3 from raw sensors, undetected people kept in the ground truth.
+    pub group_f1_raw_all: f64,
+    /// Group F1@2/3 from the ground-truth people in view.
+    pub group_f1_gt: f64,
+}
+
+fn angle_error_deg(a: f32, b: f32) -> f64 {
+    f64::from(wrap_angle(a - b).abs()).to_degrees()
+}
+
+/// Greedy matching by score: for each detection (best first) the unmatched truth of highest IoU
+/// at or above the threshold. Returns, per detection, the matched truth index.
+fn match_boxes(dets: &[PixelBox], truth: &[PixelBox]) -> Vec<Option<usize>> {
+    let mut taken = vec![false; truth.len()];
+    dets.iter()
+        .map(|d| {
+            let best = truth
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !taken[*i])
+                .map(|(i, t)| (i, d.iou(t)))
+                .filter(|(_, iou)| *iou >= IOU_THRESHOLD)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            best.map(|(i, _)| {
+                taken[i] = true;
+                i
+            })
+        })
+        .collect()
+}
+
+/// Evaluates the networks on `frames` scenes of generator seed `seed`, grouping with `ahc`.
+pub fn evaluate_perception(
+    detector: &mut PersonDetector,
+    orientation: &mut OrientationEstimator,
+    ahc: &AhcConfig,
+    frames: usize,
+    seed: u64,
+    progress: bool,
+) -> anyhow::Result<PerceptionEvaluation> {
+    let camera_cfg = DepthCameraConfig::default();
+    let camera = camera_cfg.camera;
+    let mut groups = AhcDetector::new(*ahc).context("invalid AHC configuration")?;
+    let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram")?;
+    let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
+    let (mut unocc_truth, mut unocc_found) = (0usize, 0usize);
+    let (mut orient_err, mut orient_n) = (0.0f64, 0usize);
+    let mut people_seen = 0usize;
+    let (mut pairs_raw, mut pairs_raw_all, mut pairs_gt) = (Vec::new(), Vec::new(), Vec::new());
+    let bar =
+        if progress { indicatif::ProgressBar::new(frames as u64) } else { indicatif::ProgressBar::hidden() };
+    let mut dets = Detections::default();
+    let mut grouping = Grouping::default();
+    render_scenes(frames, seed, camera_cfg, |r| {
+        let cam = &r.camera;
+        let depth = cam.depth_mm();
+        let (w, h) = (camera.width, camera.height);
+        let (pos, ign) = ground_truth_boxes(cam);
+        let truth: Vec<PixelBox> = pos.iter().map(|(_, b)| *b).collect();
+        let ignored: Vec<PixelBox> = ign.iter().map(|(_, b)| *b).collect();
+        people_seen += truth.len();
+
+        let start = Instant::now();
+        detector.detect(depth, w, h, &mut dets)?;
+        let mut estimates = Vec::with_capacity(dets.len());
+        for b in dets.as_slice() {
+            let (u, v) = b.centre();
+            let floor = box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d));
+            let est = match floor {
+                Some(p) => {
+                    orientation.estimate(depth, w, h, b, camera.bearing_to(r.pose, p))?.map(|e| (p, e.theta))
+                }
+                None => None,
+            };
+            estimates.push(est);
+        }
+        latency.saturating_record(start.elapsed().as_micros().max(1) as u64);
+
+        // Detection scores.
+        let matched = match_boxes(dets.as_slice(), &truth);
+        let origin = camera.origin(r.pose).truncate();
+        n_truth += truth.len();
+        for (k, (_, b)) in pos.iter().enumerate() {
+            let person = r.people[pos[k].0];
+            let view = cam.views()[pos[k].0];
+            let dist = (person.x - origin.x).hypot(person.y - origin.y);
+            if view.visible_fraction() >= 0.9 && dist <= 6.0 {
+                unocc_truth += 1;
+                if matched.contains(&Some(k)) {
+                    unocc_found += 1;
+                }
+            }
+            let _ = b;
+        }
+        let mut raw_people = Vec::new();
+        for (d, (m, est)) in dets.as_slice().iter().zip(matched.iter().zip(&estimates)) {
+            match m {
+                Some(k) => {
+                    tp += 1;
+                    iou_sum += f64::from(d.iou(&truth[*k]));
+                    let (idx, _) = pos[*k];
+                    if let Some((p, theta)) = est {
+                        if cam.views()[idx].visible_fraction() >= 0.7 {
+                            orient_err += angle_error_deg(*theta, r.people[idx].theta);
+                            orient_n += 1;
+                        }
+                        raw_people.push(Person::new(r.people[idx].id, p.x, p.y, *theta));
+                    }
+                }
+                None => {
+                    if !ignored.iter().any(|g| d.iou(g) >= IOU_THRESHOLD) {
+                        fp += 1;
+                    }
+                    if let Some((p, theta)) = est {
+                        // A false detection is a person nobody knows: an id no ground truth uses.
+                        raw_people.push(Person::new(1_000_000 + raw_people.len() as u32, p.x, p.y, *theta));
+                    }
+                }
+            }
+        }
+
+        // Groups: raw people vs ground truth people in view.
+        let in_view: Vec<u32> = pos.iter().map(|(i, _)| r.people[*i].id).collect();
+        let detected_ids: Vec<u32> = raw_people.iter().map(|p| p.id).collect();
+        let restrict = |keep: &dyn Fn(u32) -> bool| -> Vec<Vec<u32>> {
+            r.groups
+                .iter()
+                .map(|g| g.iter().copied().filter(|id| keep(*id)).collect::<Vec<u32>>())
+                .filter(|g| !g.is_empty())
+                .collect()
+        };
+        let truth_in_view = restrict(&|id| in_view.contains(&id));
+        let truth_detected = restrict(&|id| detected_ids.contains(&id));
+        let mut group_ids = |people: &[Person]| -> anyhow::Result<Vec<Vec<u32>>> {
+            let frame = Frame::from_people(0.0, people).context("too many people")?;
+            groups.detect(&frame, &mut grouping).context("AHC failed")?;
+            Ok(ids_of(&frame, &grouping))
+        };
+        let raw_groups = group_ids(&raw_people)?;
+        let gt_people: Vec<Person> = pos.iter().map(|(i, _)| r.people[*i]).collect();
+        let gt_groups = group_ids(&gt_people)?;
+        pairs_raw.push(FramePair::new(&raw_groups, &truth_detected));
+        pairs_raw_all.push(FramePair::new(&raw_groups, &truth_in_view));
+        pairs_gt.push(FramePair::new(&gt_groups, &truth_in_view));
+        bar.inc(1);
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    Ok(PerceptionEvaluation {
+        frames,
+        det_precision: ratio(tp, tp + fp),
+        det_recall: ratio(tp, n_truth),
+        det_recall_unoccluded_6m: ratio(unocc_found, unocc_truth),
+        det_mean_iou: if tp == 0 { 0.0 } else { iou_sum / tp as f64 },
+        orient_mae_deg: if orient_n == 0 { f64::NAN } else { orient_err / orient_n as f64 },
+        orient_samples: orient_n,
+        latency_p50_us: latency.value_at_quantile(0.5) as f64,
+        latency_p99_us: latency.value_at_quantile(0.99) as f64,
+        latency_max_us: latency.max() as f64,
+        mean_people_per_frame: ratio(people_seen, frames),
+        group_f1_raw: evaluate(&pairs_raw).f1_t23,
+        group_f1_raw_all: evaluate(&pairs_raw_all).f1_t23,
+        group_f1_gt: evaluate(&pairs_gt).f1_t23,
+    })
+}

@@ -1,0 +1,91 @@
+//! The detector and orientation networks: the ONNX file that training writes, run by tract onboard,
+//! computes what candle computed (to 1e-4 on random inputs), and a short training run on rendered
+//! scenes lowers the detector's loss and yields a model tract loads and decodes.
+
+use std::collections::BTreeMap;
+
+use candle_core::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sang_perception::people::encode::{DET_CHANNELS, DET_H, DET_W, GRID_CELLS, ORIENT_H, ORIENT_W};
+use sang_perception::people::onnx::{
+    OnnxNet, PersonDetector, DETECTOR_FORMAT, FORMAT_KEY, ORIENTATION_FORMAT,
+};
+use sang_perception::people::Detections;
+use sang_tools::train::cnn::{onnx_initializers, tensors_of, CnnSpec};
+use sang_tools::train::perception::{
+    detector_spec, orientation_spec, render_training_set, train_detector, PerceptionTrainOptions,
+};
+
+fn parity(spec: &CnnSpec, format: &'static str, seed: u64) {
+    let dev = Device::Cpu;
+    let params = tensors_of(&spec.init(seed, &dev).unwrap());
+    let meta = BTreeMap::from([(FORMAT_KEY.to_owned(), format.to_owned())]);
+    let onnx = spec.to_onnx(&params, &meta).unwrap();
+    let (c, h, w) = spec.input;
+    let out_len: usize = spec.output_shape().unwrap().iter().product();
+    let mut net = OnnxNet::from_bytes(&onnx, format, [1, c, h, w], out_len).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+    for _ in 0..3 {
+        let x: Vec<f32> = (0..c * h * w).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let want = spec.forward(&params, &Tensor::from_vec(x.clone(), (1, c, h, w), &dev).unwrap()).unwrap();
+        let want = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut got = vec![0.0; out_len];
+        net.run(&x, &mut got).unwrap();
+        let worst = want.iter().zip(&got).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "{format}: tract differs from candle by {worst}");
+    }
+    // The weights read back from the file are the ones written.
+    let back = onnx_initializers(&onnx, &dev).unwrap();
+    assert_eq!(back.len(), params.len());
+    for (a, b) in back.iter().zip(&params) {
+        assert_eq!(
+            a.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            b.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
+    }
+}
+
+#[test]
+fn the_detector_in_tract_equals_candle() {
+    parity(&detector_spec(), DETECTOR_FORMAT, 1);
+}
+
+#[test]
+fn the_orientation_network_in_tract_equals_candle() {
+    parity(&orientation_spec(), ORIENTATION_FORMAT, 2);
+}
+
+#[test]
+fn a_model_of_the_wrong_kind_is_refused() {
+    let spec = orientation_spec();
+    let params = tensors_of(&spec.init(0, &Device::Cpu).unwrap());
+    let meta = BTreeMap::from([(FORMAT_KEY.to_owned(), ORIENTATION_FORMAT.to_owned())]);
+    let onnx = spec.to_onnx(&params, &meta).unwrap();
+    assert!(PersonDetector::from_bytes(&onnx).is_err());
+    assert!(PersonDetector::from_bytes(b"not an onnx file").is_err());
+}
+
+#[test]
+fn a_short_detector_training_lowers_the_loss_and_loads_in_tract() {
+    let set = render_training_set(24, 5, false).unwrap();
+    assert!(set.positives > 24, "people in view: {}", set.positives);
+    let o = PerceptionTrainOptions {
+        frames: 24,
+        epochs: 4,
+        batch: 4,
+        learning_rate: 3e-3,
+        seed: 5,
+        command: "test".into(),
+    };
+    let net = train_detector(&set, &o, false).unwrap();
+    let (first, last) = (net.train_loss[0], *net.train_loss.last().unwrap());
+    assert!(last < 0.8 * first, "training loss {first} -> {last}");
+    let mut det = PersonDetector::from_bytes(&net.onnx).unwrap();
+    assert_eq!(det.metadata().get("frames").map(String::as_str), Some("24"));
+    let depth = vec![3000u16; 640 * 480];
+    let mut out = Detections::default();
+    det.detect(&depth, 640, 480, &mut out).unwrap();
+    assert_eq!(det.raw_output().len(), DET_CHANNELS * GRID_CELLS);
+    let _ = (DET_W, DET_H, ORIENT_W, ORIENT_H);
+}
