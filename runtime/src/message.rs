@@ -22,10 +22,10 @@ pub const CYCLE_NS: u64 = 100_000_000;
 pub const MAX_BEAMS: usize = 1081;
 /// Most people in one [`People`] message (and labels in one [`Groups`] message).
 pub const MAX_PEOPLE: usize = 64;
-/// Width of a [`DepthImage`] in pixels.
-pub const DEPTH_WIDTH: usize = 160;
-/// Height of a [`DepthImage`] in pixels.
-pub const DEPTH_HEIGHT: usize = 120;
+/// Most columns of a [`DepthImage`] (the simulated head camera's 640x480; DESIGN.md's sensor).
+pub const DEPTH_WIDTH: usize = 640;
+/// Most rows of a [`DepthImage`].
+pub const DEPTH_HEIGHT: usize = 480;
 /// Most stages the watchdog reports on.
 pub const MAX_STAGES: usize = 16;
 /// Floats an [`Observation`] holds: the policy's 965-float observation plus one spare, so that the
@@ -214,7 +214,8 @@ impl LidarScan {
     }
 }
 
-/// A small depth image, row-major, millimetres (0 = no return).
+/// A depth image, row-major, millimetres (0 = no return). Over half a megabyte: allocate it on the
+/// heap (`bytemuck::zeroed_box`), not on the stack.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 pub struct DepthImage {
@@ -256,6 +257,8 @@ pub struct PersonMsg {
 impl PersonMsg {
     /// `theta_head` is known.
     pub const HAS_HEAD: u32 = 1;
+    /// `theta` was not measured (a person found by the LiDAR alone): it is a placeholder.
+    pub const ORIENTATION_GUESSED: u32 = 2;
 }
 
 /// The people of one cycle.
@@ -459,7 +462,7 @@ impl Payload for LidarScan {
     const SCHEMA: &'static str = "sang.LidarScan.v1";
 }
 impl Payload for DepthImage {
-    const SCHEMA: &'static str = "sang.DepthImage.v1";
+    const SCHEMA: &'static str = "sang.DepthImage.v2";
 }
 impl Payload for People {
     const SCHEMA: &'static str = "sang.People.v1";
@@ -509,7 +512,13 @@ mod tests {
         let mut scan = LidarScan::default();
         assert_eq!(scan.set_ranges(&[1.0, 2.0, 3.0]), 0);
         roundtrip(scan);
-        roundtrip(DepthImage::default());
+        // Boxed: the image is too large for a test thread's stack.
+        let depth: Box<Stamped<DepthImage>> = bytemuck::zeroed_box();
+        let bytes = depth.as_bytes();
+        assert_eq!(bytes.len(), Stamped::<DepthImage>::SIZE);
+        let mut back: Box<Stamped<DepthImage>> = bytemuck::zeroed_box();
+        back.copy_from_bytes(bytes).unwrap();
+        assert!(*back == *depth);
         let mut people = People::default();
         assert!(people.push(PersonMsg { id: 4, x: 1.2, y: 0.5, theta: 1.57, ..Default::default() }));
         roundtrip(people);

@@ -3,15 +3,20 @@
 //! what the sensors see: a 240-beam [`LidarScan`] rendered by the simulator's ray caster (walls and
 //! people together) and the people in the robot's frame.
 //!
-//! The people are the simulator's **ground truth** (flagged [`status::GROUND_TRUTH`]) until the
-//! perception stage that detects them from LiDAR and depth lands.
+//! The people are the simulator's **ground truth** (flagged [`status::GROUND_TRUTH`]). With a depth
+//! camera attached ([`SimSource::with_depth_camera`]) the source also renders what the robot's head
+//! camera sees ([`crate::sensors::DepthCamera`]), for the people stage that finds them itself.
 //!
 //! Allocation: the crowd's ORCA solver (`dodgy_2d`) allocates while a human is actively avoiding the
 //! robot (see [`crate::sim`]); everything else in a cycle is allocation-free.
 
-use sang_runtime::message::{status, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped};
+use sang_runtime::message::{
+    status, DepthImage, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped, DEPTH_HEIGHT,
+    DEPTH_WIDTH,
+};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
+use crate::sensors::{DepthCamera, DepthCameraConfig, Pose2, SensorConfigError, SensorScene};
 use crate::sim::rays::{ray_angle, RAY_STEP_RAD};
 use crate::sim::{
     CrowdSource, DoneReason, Env, EnvConfig, RobotState, SimError, Velocity, N_RAYS, OBS_LEN, RAY_RANGE_M,
@@ -47,6 +52,14 @@ pub struct SimOutput {
     pub truth: SimTruth,
 }
 
+/// The simulated head camera: the camera, the scene it renders and the message it fills.
+#[derive(Debug)]
+struct SimCamera {
+    camera: DepthCamera,
+    scene: SensorScene,
+    msg: Box<Stamped<DepthImage>>,
+}
+
 /// One simulated episode as a source stage.
 #[derive(Debug)]
 pub struct SimSource {
@@ -54,6 +67,7 @@ pub struct SimSource {
     obs: Box<[f32; OBS_LEN]>,
     start: RobotState,
     started: bool,
+    camera: Option<SimCamera>,
 }
 
 impl SimSource {
@@ -64,7 +78,33 @@ impl SimSource {
         let mut obs = Box::new([0.0; OBS_LEN]);
         env.reset(seed, &mut obs[..])?;
         let start = *env.robot();
-        Ok(Self { env, obs, start, started: false })
+        Ok(Self { env, obs, start, started: false, camera: None })
+    }
+
+    /// Also renders a depth image each cycle with a camera configured as `cfg` (noise seeded by
+    /// `seed`); its resolution must fit a [`DepthImage`].
+    pub fn with_depth_camera(mut self, cfg: DepthCameraConfig, seed: u64) -> Result<Self, SensorConfigError> {
+        let cam = cfg.camera;
+        if cam.width > DEPTH_WIDTH || cam.height > DEPTH_HEIGHT {
+            return Err(SensorConfigError(format!(
+                "a {}x{} camera does not fit the {DEPTH_WIDTH}x{DEPTH_HEIGHT} depth message",
+                cam.width, cam.height
+            )));
+        }
+        let mut msg: Box<Stamped<DepthImage>> = bytemuck::zeroed_box();
+        msg.payload.width = cam.width as u32;
+        msg.payload.height = cam.height as u32;
+        msg.payload.fx = cam.fx;
+        msg.payload.fy = cam.fy;
+        msg.payload.cx = cam.cx;
+        msg.payload.cy = cam.cy;
+        self.camera =
+            Some(SimCamera { camera: DepthCamera::new(cfg, seed)?, scene: SensorScene::default(), msg });
+        Ok(self)
+    }
+    /// The depth image of the last cycle (with a camera attached).
+    pub fn depth(&self) -> Option<&Stamped<DepthImage>> {
+        self.camera.as_ref().map(|c| &*c.msg)
     }
     /// The environment.
     pub fn env(&self) -> &Env {
@@ -79,7 +119,17 @@ impl SimSource {
         &self.obs
     }
 
-    fn fill(&self, cycle: Cycle, out: &mut SimOutput) {
+    /// Every output of `cycle` marked FAULT.
+    fn fault(&mut self, cycle: Cycle, out: &mut SimOutput) {
+        out.scan.header = cycle.fault_header();
+        out.people.header = cycle.fault_header();
+        out.episode.header = cycle.fault_header();
+        if let Some(cam) = &mut self.camera {
+            cam.msg.header = cycle.fault_header();
+        }
+    }
+
+    fn fill(&mut self, cycle: Cycle, out: &mut SimOutput) {
         let rays = self.env.scan();
         out.scan.header = cycle.header();
         let scan = &mut out.scan.payload;
@@ -115,6 +165,15 @@ impl SimSource {
             }
         }
         out.people.header.add_dropped(dropped);
+
+        if let Some(cam) = &mut self.camera {
+            let w = self.env.world();
+            cam.scene.set([w.x_min, w.y_min, w.x_max, w.y_max], self.env.people().people());
+            cam.camera.render(&cam.scene, Pose2 { x: r.x, y: r.y, heading: r.theta });
+            let px = cam.camera.depth_mm();
+            cam.msg.payload.depth_mm[..px.len()].copy_from_slice(px);
+            cam.msg.header = cycle.header();
+        }
 
         let info = self.env.info();
         out.episode.header = cycle.header_with(status::VALID | status::GROUND_TRUTH);
@@ -160,16 +219,12 @@ impl Stage for SimSource {
     ) -> Result<(), StageError> {
         if self.started {
             if !motion.header.usable() || motion.header.cycle.saturating_add(1) != cycle.k {
-                out.scan.header = cycle.fault_header();
-                out.people.header = cycle.fault_header();
-                out.episode.header = cycle.fault_header();
+                self.fault(cycle, out);
                 return Err(StageError::Stale("plant motion"));
             }
             let cmd = Velocity { v: motion.payload.v, w: motion.payload.w };
             if let Err(e) = self.env.step_velocity(cmd, &mut self.obs[..]) {
-                out.scan.header = cycle.fault_header();
-                out.people.header = cycle.fault_header();
-                out.episode.header = cycle.fault_header();
+                self.fault(cycle, out);
                 return Err(match e {
                     SimError::EpisodeOver => StageError::Fault("the episode is over"),
                     _ => StageError::Fault("simulator step failed"),

@@ -10,6 +10,7 @@
 //! - [`project`]: the thesis's top-down projection and the metric one through the camera.
 //! - [`onnx`]: the detector and the orientation network run with tract at a fixed input size.
 //! - [`geometric`]: the model-free fallback detector from LiDAR leg clusters.
+//! - [`stage`]: the people stage of the cycle: depth image and scan -> people.
 
 pub mod boxes;
 pub mod depth;
@@ -17,6 +18,7 @@ pub mod encode;
 pub mod geometric;
 pub mod onnx;
 pub mod project;
+pub mod stage;
 
 pub use boxes::{Detections, PixelBox};
 pub use project::{CameraModel, Pose2};
