@@ -68,7 +68,7 @@ fn a_model_of_the_wrong_kind_is_refused() {
 
 #[test]
 fn a_short_detector_training_lowers_the_loss_and_loads_in_tract() {
-    let set = render_training_set(24, 5, false).unwrap();
+    let set = render_training_set(24, 5, None, false).unwrap();
     assert!(set.positives > 24, "people in view: {}", set.positives);
     let o = PerceptionTrainOptions {
         frames: 24,

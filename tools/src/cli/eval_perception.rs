@@ -31,6 +31,9 @@ pub struct EvalPerceptionArgs {
     /// Orientation ONNX file (default: the shipped one).
     #[arg(long)]
     pub orientation: Option<PathBuf>,
+    /// Lowest detector score kept (default: the detector's decoding default).
+    #[arg(long)]
+    pub threshold: Option<f32>,
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
@@ -52,6 +55,10 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         .context("loading the detector")?;
     let mut orientation = OrientationEstimator::from_bytes(&read_or(&a.orientation, SHIPPED_ORIENTATION)?)
         .context("loading the orientation network")?;
+    if let Some(t) = a.threshold {
+        anyhow::ensure!((0.0..=1.0).contains(&t), "--threshold must lie in [0, 1], got {t}");
+        detector.decode.threshold = t;
+    }
     let e = evaluate_perception(
         &mut detector,
         &mut orientation,
@@ -63,7 +70,7 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
     println!(
         "{} frames ({:.1} people in view each), seeds from {}\n\
          detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}\n\
-         orientation: mean absolute error {:.1} deg over {} people\n\
+         orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg)\n\
          detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
         e.frames,
@@ -75,6 +82,7 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         e.det_mean_iou,
         e.orient_mae_deg,
         e.orient_samples,
+        e.orient_mae_truth_box_deg,
         e.latency_p50_us,
         e.latency_p99_us,
         e.latency_max_us,

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
+use sang_perception::people::onnx::PersonDetector;
 
 use crate::train::perception::{
     render_training_set, train_detector, train_orientation, write_net, PerceptionTrainOptions,
@@ -35,6 +36,10 @@ pub struct TrainPerceptionArgs {
     /// Output ONNX file; the learning curves go to `<out without extension>.loss.png`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Orientation only: the detector whose boxes give the second crop of each person (default: the
+    /// shipped `models/detector-synthetic.onnx`), so the network learns from the boxes it gets onboard.
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -57,7 +62,21 @@ pub fn run(net: PerceptionNet, a: &TrainPerceptionArgs) -> anyhow::Result<()> {
         command: std::env::args().collect::<Vec<_>>().join(" "),
     };
     let progress = !a.quiet;
-    let set = render_training_set(a.frames, a.seed, progress).context("rendering the training scenes")?;
+    let mut detector = match net {
+        PerceptionNet::Detector => {
+            anyhow::ensure!(a.detector.is_none(), "--detector is for `sang train orientation`");
+            None
+        }
+        PerceptionNet::Orientation => {
+            let bytes = match &a.detector {
+                Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?,
+                None => crate::cli::eval_perception::SHIPPED_DETECTOR.to_vec(),
+            };
+            Some(PersonDetector::from_bytes(&bytes).context("loading the detector")?)
+        }
+    };
+    let set = render_training_set(a.frames, a.seed, detector.as_mut(), progress)
+        .context("rendering the training scenes")?;
     eprintln!(
         "rendered {} frames: {} people to detect, {} ignored (mostly hidden or tiny), {} orientation crops",
         set.frames,

@@ -45,6 +45,9 @@ pub struct PerceptionEvaluation {
     pub det_mean_iou: f64,
     pub orient_mae_deg: f64,
     pub orient_samples: usize,
+    /// The same error with the crop taken from the person's true box instead of the detected one
+    /// (what the orientation network alone gets wrong, detector box errors aside).
+    pub orient_mae_truth_box_deg: f64,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
@@ -98,6 +101,7 @@ pub fn evaluate_perception(
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
     let (mut unocc_truth, mut unocc_found) = (0usize, 0usize);
     let (mut orient_err, mut orient_n) = (0.0f64, 0usize);
+    let (mut truth_box_err, mut truth_box_n) = (0.0f64, 0usize);
     let mut people_seen = 0usize;
     let (mut pairs_raw, mut pairs_raw_all, mut pairs_gt) = (Vec::new(), Vec::new(), Vec::new());
     let bar =
@@ -156,6 +160,11 @@ pub fn evaluate_perception(
                         if cam.views()[idx].visible_fraction() >= 0.7 {
                             orient_err += angle_error_deg(*theta, r.people[idx].theta);
                             orient_n += 1;
+                            let bearing = camera.bearing_to(r.pose, *p);
+                            if let Some(e) = orientation.estimate(depth, w, h, &truth[*k], bearing)? {
+                                truth_box_err += angle_error_deg(e.theta, r.people[idx].theta);
+                                truth_box_n += 1;
+                            }
                         }
                         raw_people.push(Person::new(r.people[idx].id, p.x, p.y, *theta));
                     }
@@ -208,6 +217,11 @@ pub fn evaluate_perception(
         det_mean_iou: if tp == 0 { 0.0 } else { iou_sum / tp as f64 },
         orient_mae_deg: if orient_n == 0 { f64::NAN } else { orient_err / orient_n as f64 },
         orient_samples: orient_n,
+        orient_mae_truth_box_deg: if truth_box_n == 0 {
+            f64::NAN
+        } else {
+            truth_box_err / truth_box_n as f64
+        },
         latency_p50_us: latency.value_at_quantile(0.5) as f64,
         latency_p99_us: latency.value_at_quantile(0.99) as f64,
         latency_max_us: latency.max() as f64,

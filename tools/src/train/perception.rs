@@ -10,6 +10,8 @@
 //!   (the pixels its body covers ignoring other people) when at least half of it is visible, and is
 //!   ignored (neither person nor background) otherwise;
 //! - orientation: positives at least 70 % visible and [`MIN_CROP_PIXELS`] pixels large give a crop
+//!   from their true box shifted by up to [`CROP_JITTER`] per edge, and (with a detector) a second
+//!   crop from the detection that matches them, since onboard the crop comes from a detected box;
 //!   of their box, jittered by up to 5 % of its size per side (detections are never exact), with the
 //!   body orientation relative to the viewing ray as target.
 //!
@@ -39,8 +41,8 @@ use sang_perception::people::encode::{
     detector_input, detector_targets, orientation_input, orientation_target, DET_CHANNELS, DET_H, DET_W,
     GRID_CELLS, GRID_H, GRID_W, ORIENT_H, ORIENT_W,
 };
-use sang_perception::people::onnx::{DETECTOR_FORMAT, FORMAT_KEY, ORIENTATION_FORMAT};
-use sang_perception::people::PixelBox;
+use sang_perception::people::onnx::{PersonDetector, DETECTOR_FORMAT, FORMAT_KEY, ORIENTATION_FORMAT};
+use sang_perception::people::{Detections, PixelBox};
 use sang_perception::Person;
 
 use super::cnn::{tensors_of, CnnSpec, Layer};
@@ -217,13 +219,25 @@ pub fn ground_truth_boxes(camera: &DepthCamera) -> (IndexedBoxes, IndexedBoxes) 
     (pos, ign)
 }
 
-/// Renders the training set.
-pub fn render_training_set(frames: usize, seed: u64, progress: bool) -> anyhow::Result<RenderedSet> {
+/// Largest shift of a ground-truth box edge for an orientation crop, as a fraction of the box size:
+/// onboard the crop comes from a detected box (mean IoU with the truth about 0.6), not the true one.
+pub const CROP_JITTER: f32 = 0.15;
+
+/// Renders the training set. With `detector`, every detection that matches a cropped person
+/// (IoU >= 0.4) gives that person a second orientation crop, from the detected box: what the
+/// orientation network gets onboard.
+pub fn render_training_set(
+    frames: usize,
+    seed: u64,
+    mut detector: Option<&mut PersonDetector>,
+    progress: bool,
+) -> anyhow::Result<RenderedSet> {
     let bar = progress_bar(frames as u64, "rendering", progress);
     let mut set = RenderedSet { frames, ..RenderedSet::default() };
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0c40_f1e5);
     let mut det = [0.0f32; DET_W * DET_H];
     let mut crop = [0.0f32; ORIENT_W * ORIENT_H];
+    let mut dets = Detections::default();
     render_scenes(frames, seed, DepthCameraConfig::default(), |r| {
         let cam = &r.camera;
         let (w, h) = (cam.config().camera.width, cam.config().camera.height);
@@ -240,12 +254,15 @@ pub fn render_training_set(frames: usize, seed: u64, progress: bool) -> anyhow::
         set.det_mask.extend_from_slice(&t.box_mask);
         set.det_boxes.extend_from_slice(&t.boxes);
         let origin = cam.config().camera.origin(r.pose).truncate();
+        if let Some(d) = detector.as_deref_mut() {
+            d.detect(cam.depth_mm(), w, h, &mut dets)?;
+        }
         for (i, b) in &pos {
             let v = cam.views()[*i];
             if v.visible_fraction() < 0.7 || v.full_pixels < MIN_CROP_PIXELS {
                 continue;
             }
-            let mut jitter = |x: f32, size: f32| x + rng.random_range(-0.05..0.05) * size;
+            let mut jitter = |x: f32, size: f32| x + rng.random_range(-CROP_JITTER..CROP_JITTER) * size;
             let jb = PixelBox::new(
                 jitter(b.x0, b.width()),
                 jitter(b.y0, b.height()),
@@ -253,15 +270,18 @@ pub fn render_training_set(frames: usize, seed: u64, progress: bool) -> anyhow::
                 jitter(b.y1, b.height()),
                 1.0,
             );
-            if orientation_input(cam.depth_mm(), w, h, &jb, &mut crop).is_none() {
-                continue;
-            }
             let p = r.people[*i];
             let bearing = (p.y - origin.y).atan2(p.x - origin.x);
             let (c, s) = orientation_target(p.theta, bearing);
-            set.orient_inputs.extend_from_slice(&crop);
-            set.orient_targets.extend_from_slice(&[c, s]);
-            set.crop_frame.push(r.index);
+            let detected = dets.as_slice().iter().copied().filter(|d| d.iou(b) >= 0.4).max_by(|a, b2| a.iou(b).total_cmp(&b2.iou(b)));
+            for crop_box in std::iter::once(jb).chain(detected) {
+                if orientation_input(cam.depth_mm(), w, h, &crop_box, &mut crop).is_none() {
+                    continue;
+                }
+                set.orient_inputs.extend_from_slice(&crop);
+                set.orient_targets.extend_from_slice(&[c, s]);
+                set.crop_frame.push(r.index);
+            }
         }
         bar.inc(1);
         Ok(())
@@ -490,6 +510,7 @@ pub fn train_orientation(
             "[1, 2] biternion (cos, sin) of the body orientation relative to the viewing ray".to_owned(),
         ),
         ("crops", set.crops().to_string()),
+        ("crop_sources", format!("true box, each edge shifted up to {CROP_JITTER} of the box size; plus the matching detection's box when trained with a detector (see command)")),
         ("final_train_loss", format!("{:.5}", train_loss.last().copied().unwrap_or(f64::NAN))),
         ("final_val_loss", format!("{:.5}", val_loss.last().copied().unwrap_or(f64::NAN))),
     ];
