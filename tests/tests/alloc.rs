@@ -12,7 +12,7 @@ use sang_runtime::clock::MonotonicClock;
 use sang_runtime::executor::LockstepExecutor;
 use sang_tools::cli::run_cmd;
 use sang_tools::pipeline::replay::{self, ReplaySource};
-use sang_tools::pipeline::{self, executor_config, stage_specs, GroupsMethod, Stack};
+use sang_tools::pipeline::{self, executor_config, stage_specs, GroupsMethod, PeopleSource, Stack};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -27,7 +27,8 @@ fn the_live_stack_allocates_nothing_per_cycle_outside_the_simulators_orca() {
     let specs = stage_specs("sim");
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
     // Warm-up: one whole episode (first touches of histograms, lazy statics).
-    let (mut stack, _) = Stack::simulated(&scenario, 0, &policy, GroupsMethod::Igrowl).unwrap();
+    let (mut stack, _) =
+        Stack::simulated(&scenario, 0, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth).unwrap();
     for _ in 0..600 {
         exec.step(&mut *stack, None);
         if stack.sim.truth.done.is_some() {
@@ -39,7 +40,9 @@ fn the_live_stack_allocates_nothing_per_cycle_outside_the_simulators_orca() {
     let mut in_steps = 0;
     let mut episode = 1;
     while exec.counters().cycles - start < CYCLES {
-        let (mut stack, _) = Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl).unwrap();
+        let (mut stack, _) =
+            Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth)
+                .unwrap();
         episode += 1;
         let (_, n) = count_allocations(|| {
             while exec.counters().cycles - start < CYCLES {

@@ -173,6 +173,7 @@ fn the_candump_parser_reads_every_line_the_base_logs() {
         1,
         &policy,
         sang_tools::pipeline::GroupsMethod::Ahc,
+        sang_tools::pipeline::PeopleSource::GroundTruth,
     )
     .unwrap();
     let log = sang_tools::pipeline::faults::SharedLog::default();

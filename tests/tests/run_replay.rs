@@ -10,8 +10,7 @@ use sang_runtime::record::{self, Recorder, Replayer};
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 use sang_tools::cli::{replay_cmd, run_cmd};
-use sang_tools::pipeline::replay::PUBLISHED;
-use sang_tools::pipeline::RUN_METADATA;
+use sang_tools::pipeline::{PeopleSource, PUBLISH_ORDER, RUN_METADATA};
 
 #[test]
 fn the_same_seed_gives_the_same_digest_and_another_seed_does_not() {
@@ -23,7 +22,7 @@ fn the_same_seed_gives_the_same_digest_and_another_seed_does_not() {
     assert_eq!(a.digest, b.digest);
     assert_eq!(a.messages, b.messages);
     assert!(a.latency.cycles > 10, "{} cycles", a.latency.cycles);
-    assert_eq!(a.messages, a.latency.cycles * PUBLISHED.len() as u64);
+    assert_eq!(a.messages, a.latency.cycles * PUBLISH_ORDER.len() as u64);
     let c = run(4);
     assert_ne!(a.digest, c.digest);
     // The loop closes through CAN: once the drives are enabled the base follows the governor.
@@ -129,7 +128,7 @@ fn python_mcap_reads_the_recording() {
     let text = String::from_utf8(out.stdout).unwrap();
     let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     let cycles = live.latency.cycles;
-    for &t in &PUBLISHED {
+    for &t in &PUBLISH_ORDER {
         assert_eq!(v["topics"][topics::ALL[t].name]["count"], cycles, "{}", topics::ALL[t].name);
     }
     assert_eq!(v["topics"]["/foxglove/scan"]["schema"], "foxglove.LaserScan");
@@ -153,4 +152,32 @@ fn a_realtime_run_publishes_what_the_lockstep_run_does() {
     let r = rt.realtime.expect("wall-clock figures");
     assert!(r.lateness_max_us >= r.lateness_p50_us);
     assert!(lockstep.realtime.is_none());
+}
+
+#[test]
+fn camera_people_run_record_and_replay_bit_for_bit() {
+    // The default people source: the people stage on the simulated depth camera and the LiDAR.
+    let dir = temp_dir("camera");
+    let policy = policy_file(&dir, 21);
+    let file = dir.join("camera.mcap");
+    let mut args = run_args(&policy, 4, 1.5, Some(file.clone()));
+    args.people = PeopleSource::Camera;
+    let live = run_cmd::execute(&args, |stack, _, _| {
+        let p = &stack.people;
+        assert!(p.header.usable(), "cycle {}: people not usable", p.header.cycle);
+        assert!(!p.header.has(sang_runtime::message::status::GROUND_TRUTH), "camera people flagged as truth");
+    })
+    .unwrap();
+    assert_eq!(live.info.people, PeopleSource::Camera);
+    let cycles = live.latency.cycles;
+    assert!(cycles >= 10, "{cycles} cycles");
+    let people = live.latency.stages.iter().find(|s| s.name == "people").expect("a people stage");
+    assert_eq!(people.runs, cycles, "the people stage ran every cycle");
+    let rep = replay_cmd::execute(&file, true, None).unwrap();
+    assert_eq!(rep.mismatch, None);
+    assert_eq!(rep.cycles, cycles);
+    assert_eq!(rep.digest, live.digest);
+    // The depth image is an input: recorded every cycle.
+    let run = sang_tools::pipeline::replay::load(&file).unwrap();
+    assert!(run.cycles.iter().all(|c| c.msgs[idx::DEPTH].is_some()));
 }

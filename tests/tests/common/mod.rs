@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use sang_planner::policy::{PolicyArch, PolicyNet};
 use sang_tools::cli::run_cmd::RunArgs;
-use sang_tools::pipeline::GroupsMethod;
+use sang_tools::pipeline::{GroupsMethod, PeopleSource};
 
 /// A fresh directory under the target's temp dir.
 pub fn temp_dir(name: &str) -> PathBuf {
@@ -28,8 +28,11 @@ pub fn policy_file(dir: &Path, seed: u64) -> PathBuf {
     path
 }
 
+/// `sang run` arguments with the simulator's ground-truth people (fast: no rendering, no networks;
+/// the camera people have their own tests).
 pub fn run_args(policy: &Path, seed: u64, duration: f64, record: Option<PathBuf>) -> RunArgs {
     RunArgs {
+        people: PeopleSource::GroundTruth,
         duration,
         scenario: "synthetic".into(),
         seed,

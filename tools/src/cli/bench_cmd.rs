@@ -17,7 +17,7 @@ use serde_json::json;
 
 use crate::pipeline::report::LatencyReport;
 use crate::pipeline::{
-    self, executor_config, stage_specs, GroupsMethod, LoadedPolicy, Stack, DEFAULT_POLICY,
+    self, executor_config, stage_specs, GroupsMethod, LoadedPolicy, PeopleSource, Stack, DEFAULT_POLICY,
 };
 
 #[derive(Debug, Subcommand)]
@@ -39,6 +39,9 @@ pub struct LatencyArgs {
     /// Group detector.
     #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
     pub groups: GroupsMethod,
+    /// Where the people come from (`camera`: the people stage on the simulated depth camera).
+    #[arg(long, value_enum, default_value_t = PeopleSource::Camera)]
+    pub people: PeopleSource,
     /// Built-in scenario.
     #[arg(long, default_value = "synthetic")]
     pub scenario: String,
@@ -218,7 +221,7 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
     let mut episodes = 0u64;
     let mut goals = 0u64;
     while exec.counters().cycles < a.cycles {
-        let (mut stack, _) = Stack::simulated(&scenario, episodes, &policy, a.groups)?;
+        let (mut stack, _) = Stack::simulated(&scenario, episodes, &policy, a.groups, a.people)?;
         episodes += 1;
         while exec.counters().cycles < a.cycles {
             exec.step(&mut *stack, None);

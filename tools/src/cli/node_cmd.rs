@@ -31,7 +31,7 @@ use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 
 use crate::pipeline::foxglove::RunRecorder;
-use crate::pipeline::{self, GroupsMethod, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS};
+use crate::pipeline::{self, GroupsMethod, PeopleSource, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS};
 
 /// Stage names `sang node` accepts, by [`crate::pipeline::stage_idx`].
 pub const NODE_STAGES: [&str; 7] = ["sim", "groups", "observe", "policy", "safety", "base", "watchdog"];
@@ -157,7 +157,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         .with_context(|| format!("unknown stage {:?}; one of {}", a.stage, NODE_STAGES.join(", ")))?;
     let scenario = pipeline::scenario(&a.scenario)?;
     let policy = pipeline::load_policy(&a.policy)?;
-    let (mut stack, _) = Stack::simulated(&scenario, a.seed, &policy, a.groups)?;
+    let (mut stack, _) = Stack::simulated(&scenario, a.seed, &policy, a.groups, PeopleSource::GroundTruth)?;
     let node = IpcNode::new(&format!("sang-node-{}-{}", a.stage, std::process::id()))?;
     let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = STAGE_INPUTS[id]
         .iter()
@@ -283,7 +283,7 @@ pub fn run_multiprocess(
     // metadata: the configuration is built the same way the nodes build it).
     let mut recorder = match record {
         Some(path) => {
-            let (_, info) = Stack::simulated(&sc, seed, &loaded, groups)?;
+            let (_, info) = Stack::simulated(&sc, seed, &loaded, groups, PeopleSource::GroundTruth)?;
             Some(RunRecorder::create(path, &info)?)
         }
         None => None,

@@ -14,7 +14,9 @@ use serde_json::json;
 
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{self, executor_config, stage_specs, GroupsMethod, RunInfo, Stack, DEFAULT_POLICY};
+use crate::pipeline::{
+    self, executor_config, stage_specs, GroupsMethod, PeopleSource, RunInfo, Stack, DEFAULT_POLICY,
+};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -31,6 +33,10 @@ pub struct RunArgs {
     /// Group detector.
     #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
     pub groups: GroupsMethod,
+    /// Where the people come from: `camera` (the people stage on the simulated depth camera and
+    /// LiDAR, with the shipped networks) or `ground-truth` (the simulator's, exact).
+    #[arg(long, value_enum, default_value_t = PeopleSource::Camera)]
+    pub people: PeopleSource,
     /// Policy weights (safetensors from `sang train policy`); default models/sang-synthetic.safetensors.
     #[arg(long)]
     pub policy: Option<PathBuf>,
@@ -166,7 +172,7 @@ impl RunReport {
         let l = &self.latency;
         json!({
             "scenario": self.info.scenario, "seed": self.info.seed, "groups": self.info.groups.name(),
-            "policy": self.info.policy_path.display().to_string(), "people_source": "ground_truth",
+            "policy": self.info.policy_path.display().to_string(), "people_source": self.info.people.name(),
             "cycles": l.cycles, "done": self.done, "goal_reached": self.goal_reached(),
             "min_human_distance_m": self.min_human_distance_m, "goal_distance_m": self.goal_distance_m,
             "base_stopped_cycles": self.stopped_cycles,
@@ -201,7 +207,7 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
     let scenario = pipeline::scenario(&args.scenario)?;
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let policy = pipeline::load_policy(&path)?;
-    let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups)?;
+    let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups, args.people)?;
     let specs = stage_specs(stack.source_name());
     let lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
@@ -262,8 +268,12 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
 
 /// The live one-line status.
 fn status_line(stack: &Stack, k: u64, ns: u64) -> String {
-    let p = &stack.sim.people;
-    let gt = if p.header.has(status::GROUND_TRUTH) { " (ground truth)" } else { "" };
+    let p = &stack.people;
+    let gt = if p.header.has(status::GROUND_TRUTH) {
+        " (ground truth)".to_owned()
+    } else {
+        format!(" of {:2}", stack.sim.people.payload.count)
+    };
     let s = &stack.safe.payload;
     format!(
         "cycle {k:4}  t {:5.1} s  people {:2}{gt}  groups {:2}  cmd v {:+.2} w {:+.2}  safe v {:+.2} w {:+.2}  goal {:4.1} m  cycle {:6.0} us",
@@ -343,6 +353,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     if !(args.duration.is_finite() && args.duration >= 0.0) {
         anyhow::bail!("--duration must be a finite number of seconds >= 0, got {}", args.duration);
+    }
+    if args.people != PeopleSource::GroundTruth {
+        anyhow::bail!(
+            "--multiprocess has no people-stage node yet: add --people ground-truth (the in-process run \
+             has the camera people)"
+        );
     }
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let t0 = std::time::Instant::now();

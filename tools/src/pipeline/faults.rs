@@ -26,7 +26,7 @@ use sang_runtime::message::CYCLE_NS;
 use sang_runtime::watchdog::TripCause;
 
 use super::foxglove::RunRecorder;
-use super::{executor_config, stage_idx, stage_specs, GroupsMethod, LoadedPolicy, Stack};
+use super::{executor_config, stage_idx, stage_specs, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
 
 /// The faults the suite injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -217,7 +217,8 @@ pub fn run_fault(
 ) -> anyhow::Result<FaultRun> {
     let scenario = super::scenario("synthetic")?;
     // AHC: the cheapest detector; the safety path does not depend on which one runs.
-    let (mut stack, info) = Stack::simulated(&scenario, seed, policy, GroupsMethod::Ahc)?;
+    let (mut stack, info) =
+        Stack::simulated(&scenario, seed, policy, GroupsMethod::Ahc, PeopleSource::GroundTruth)?;
     stack.watch_overruns = true;
     let log = SharedLog::default();
     stack.base_mut().set_candump(Some(CandumpWriter::new(CandumpSink(Box::new(log.clone())), "vcan0")));

@@ -2,8 +2,10 @@
 //! `sang replay` and `sang bench latency`:
 //!
 //! ```text
-//! 0 sim | replay  -> scan, people (ground truth)     5 base (CAN master + 2 simulated drives) -> base state
-//! 1 groups        -> groups                            ^ safe command      |
+//! 0 sim | replay  -> scan, depth (camera people) or people (ground truth)
+//! 7 people        -> people (from depth and scan; camera people only)
+//! 1 groups        -> groups                          5 base (CAN master + 2 simulated drives) -> base state
+//!                                                      ^ safe command      |
 //! 2 observe       -> observation (uses base state k-1) |                   | wheel travel -> 0 sim (k+1)
 //! 3 policy        -> command                           |                   v
 //! 4 safety        -> safe command ---------------------+
@@ -12,8 +14,13 @@
 //! ```
 //!
 //! [`Stack`] owns the stages and the messages between them; nothing in a cycle allocates (the
-//! simulator's ORCA solver aside, see `sang_drivers::sim`). In replay the source is the recording's
-//! scan and people, everything downstream runs again and must give the same bytes.
+//! simulator's ORCA solver and tract's tensors in the people stage aside, see `sang_drivers::sim`
+//! and `sang_perception::people::onnx`). In replay the source is the recording's scan and depth
+//! image (or its ground-truth people), everything downstream runs again and must give the same bytes.
+//!
+//! The people come from one of two places ([`PeopleSource`]): the people stage, which detects them
+//! in the simulated depth camera's image and the LiDAR scan (the default), or the simulator's ground
+//! truth (flagged as such in every message).
 
 pub mod faults;
 pub mod foxglove;
@@ -26,6 +33,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use sang_drivers::can::master::{STOP_BUS_OFF, STOP_DRIVE_FAULT, STOP_HEARTBEAT_LOST};
 use sang_drivers::can::BaseConfig;
+use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::{
     action_table, CrowdSource, EnvConfig, PolicyKind, RobotLimits, RobotState, World, WorldConfig, N_ACTIONS,
 };
@@ -33,13 +41,17 @@ use sang_drivers::stage::{
     BaseInput, ObserveConfig, ObserveInput, ObserveStage, SimBase, SimBaseOutput, SimOutput, SimSource,
 };
 use sang_perception::ahc::AhcConfig;
+use sang_perception::people::geometric::LegDetectorConfig;
+use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+use sang_perception::people::stage::{PeopleInput, PeopleStage};
 use sang_perception::stage::{GroupDetector, GroupsStage};
 use sang_planner::policy::PolicyNet;
 use sang_planner::safety::{SafetyConfig, SafetyGovernor};
 use sang_planner::stage::{PolicyStage, SafetyInput, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};
 use sang_runtime::message::{
-    status, Groups, Header, Observation, SafeCommand, Stamped, VelocityCommand, WatchdogStatus, CYCLE_NS,
+    status, Groups, Header, Observation, People, SafeCommand, Stamped, VelocityCommand, WatchdogStatus,
+    CYCLE_NS,
 };
 use sang_runtime::topics::{self, idx};
 use sang_runtime::watchdog::{StageHealth, Watchdog, WatchdogConfig, WatchdogInput};
@@ -63,13 +75,18 @@ pub mod stage_idx {
     pub const SAFETY: usize = 4;
     /// Base (CAN).
     pub const BASE: usize = 5;
-    /// Watchdog (run after safety, before base; numbered last so the first six keep their indices).
+    /// Watchdog (run after safety, before base; numbered after the first six so they keep their
+    /// indices).
     pub const WATCHDOG: usize = 6;
+    /// People from depth and scan (run after the source; numbered last, as the watchdog).
+    pub const PEOPLE: usize = 7;
 }
 
 /// Number of stages of a [`Stack`].
-pub const N_STAGES: usize = 7;
-/// Stages the watchdog watches: every stage but itself (indices 0..6).
+pub const N_STAGES: usize = 8;
+/// Stages the watchdog watches by their health: indices 0..6, every stage but itself and the people
+/// stage. A dead or hung people stage shows as stale people, which the watchdog checks as an input
+/// (and with ground-truth people the stage does not run at all).
 const WATCHED: usize = 6;
 
 const MS: u64 = 1_000_000;
@@ -84,6 +101,7 @@ pub fn stage_specs(source: &'static str) -> [StageSpec; N_STAGES] {
         StageSpec { name: "safety", budget_ns: 2 * MS },
         StageSpec { name: "base", budget_ns: 5 * MS },
         StageSpec { name: "watchdog", budget_ns: MS },
+        StageSpec { name: "people", budget_ns: 30 * MS },
     ]
 }
 
@@ -91,6 +109,68 @@ pub fn stage_specs(source: &'static str) -> [StageSpec; N_STAGES] {
 /// leaving the rest for transport and recording), 10 Hz.
 pub fn executor_config(specs: &[StageSpec]) -> ExecutorConfig<'_> {
     ExecutorConfig { stages: specs, topics: &topics::ALL, cycle_budget_ns: 50 * MS, period_ns: CYCLE_NS }
+}
+
+/// Where a run's people come from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum PeopleSource {
+    /// The people stage: the shipped detector and orientation networks on the simulated depth
+    /// camera, LiDAR legs outside the camera's view.
+    #[default]
+    Camera,
+    /// The simulator's ground truth (every person, exact; flagged GROUND_TRUTH).
+    GroundTruth,
+}
+
+impl PeopleSource {
+    /// Name in recordings and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Camera => "camera",
+            Self::GroundTruth => "ground-truth",
+        }
+    }
+    /// Parses [`PeopleSource::name`].
+    pub fn parse(s: &str) -> anyhow::Result<Self> {
+        Ok(match s {
+            "camera" => Self::Camera,
+            "ground-truth" => Self::GroundTruth,
+            _ => bail!("unknown people source {s:?} (camera, ground-truth)"),
+        })
+    }
+    /// The topics the source stage produces (what replay feeds back in).
+    pub fn input_topics(self) -> &'static [usize] {
+        match self {
+            Self::Camera => &[idx::SCAN, idx::DEPTH, idx::EPISODE],
+            Self::GroundTruth => &[idx::SCAN, idx::PEOPLE, idx::EPISODE],
+        }
+    }
+    /// Every topic a [`Stack`] publishes, in publish order (a cycle is complete when all are there).
+    pub fn publish_order(self) -> &'static [usize] {
+        match self {
+            Self::Camera => &CAMERA_PUBLISH_ORDER,
+            Self::GroundTruth => &PUBLISH_ORDER,
+        }
+    }
+}
+
+/// The people stage with the shipped networks and the default camera and LiDAR leg detector.
+pub fn people_stage() -> anyhow::Result<PeopleStage> {
+    use crate::cli::eval_perception::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
+    let detector = PersonDetector::from_bytes(SHIPPED_DETECTOR).context("loading the shipped detector")?;
+    let orientation = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION)
+        .context("loading the shipped orientation network")?;
+    Ok(PeopleStage::new(
+        DepthCameraConfig::default().camera,
+        detector,
+        orientation,
+        LegDetectorConfig::default(),
+    ))
+}
+
+/// Seed of the simulated camera's noise in an episode seeded `seed`.
+fn camera_seed(seed: u64) -> u64 {
+    seed ^ 0xca3e_5eed
 }
 
 /// The group detector of a run.
@@ -231,6 +311,8 @@ pub struct RunInfo {
     pub seed: u64,
     /// Group detector.
     pub groups: GroupsMethod,
+    /// Where the people come from.
+    pub people: PeopleSource,
     /// Policy file.
     pub policy_path: PathBuf,
     /// FNV-1a of the policy file.
@@ -266,6 +348,7 @@ impl RunInfo {
         put("scenario", self.scenario.clone());
         put("seed", self.seed.to_string());
         put("groups", self.groups.name().into());
+        put("people", self.people.name().into());
         put("policy_path", self.policy_path.display().to_string());
         put("policy_fnv", format!("{:016x}", self.policy_fnv));
         put("labels", o.labels.to_string());
@@ -310,6 +393,8 @@ impl RunInfo {
             scenario: get("scenario")?.clone(),
             seed: get("seed")?.parse().context("metadata `seed`")?,
             groups: GroupsMethod::parse(get("groups")?)?,
+            // Recordings made before the people stage existed had ground-truth people.
+            people: m.get("people").map_or(Ok(PeopleSource::GroundTruth), |s| PeopleSource::parse(s))?,
             policy_path: PathBuf::from(get("policy_path")?),
             policy_fnv: u64::from_str_radix(get("policy_fnv")?, 16).context("metadata `policy_fnv`")?,
             observe: ObserveConfig {
@@ -337,7 +422,7 @@ pub enum Source {
 pub struct Faults {
     /// Stages that no longer run (by [`stage_idx`]): a dead or hung stage; its last output stays.
     pub skip: [bool; N_STAGES],
-    /// The sensors deliver nothing: scan and people go out marked NO_DATA.
+    /// The sensors deliver nothing: scan, depth image and people go out marked NO_DATA.
     pub sensor_dropout: bool,
     /// The policy's command is replaced by this `(v, w)` (NaN, infinite, out of range).
     pub command: Option<(f32, f32)>,
@@ -348,6 +433,7 @@ pub struct Faults {
 pub struct Stack {
     /// Where scan and people come from.
     pub source: Source,
+    people_stage: Option<Box<PeopleStage>>,
     groups: GroupsStage,
     observe: ObserveStage,
     policy: PolicyStage,
@@ -370,6 +456,10 @@ pub struct Stack {
     seen_ok: [Option<u64>; WATCHED],
     /// The source's output of the last cycle.
     pub sim: SimOutput,
+    /// The people stage's input (this cycle's depth image and scan).
+    people_in: Box<PeopleInput>,
+    /// The people of the last cycle (the people stage's, or the source's ground truth).
+    pub people: Stamped<People>,
     /// Groups of the last cycle.
     pub groups_msg: Stamped<Groups>,
     observe_in: ObserveInput,
@@ -385,17 +475,21 @@ pub struct Stack {
 }
 
 impl Stack {
-    /// A live run of `scenario` episode `seed` with `policy` and `groups`.
+    /// A live run of `scenario` episode `seed` with `policy`, `groups` and people from `people`.
     pub fn simulated(
         scenario: &Scenario,
         seed: u64,
         policy: &LoadedPolicy,
         groups: GroupsMethod,
+        people: PeopleSource,
     ) -> anyhow::Result<(Box<Self>, RunInfo)> {
         let kind = policy_kind(&policy.net);
         let env = EnvConfig::new(kind, scenario.world);
-        let sim = SimSource::new(env, CrowdSource::synthetic(scenario.generator_seed), seed)
+        let mut sim = SimSource::new(env, CrowdSource::synthetic(scenario.generator_seed), seed)
             .with_context(|| format!("building scenario {} episode {seed}", scenario.name))?;
+        if people == PeopleSource::Camera {
+            sim = sim.with_depth_camera(DepthCameraConfig::default(), camera_seed(seed))?;
+        }
         let observe = ObserveConfig {
             world: *sim.env().world(),
             goal: sim.env().goal(),
@@ -406,6 +500,7 @@ impl Stack {
             scenario: scenario.name.to_owned(),
             seed,
             groups,
+            people,
             policy_path: policy.path.clone(),
             policy_fnv: policy.fnv,
             observe,
@@ -424,8 +519,13 @@ impl Stack {
         let gov = SafetyGovernor::new(safety_config(kind)).context("safety configuration")?;
         let base = SimBase::new(BaseConfig::default(), Duration::from_nanos(CYCLE_NS), 10)
             .context("base configuration")?;
+        let people_stage = match info.people {
+            PeopleSource::Camera => Some(Box::new(people_stage()?)),
+            PeopleSource::GroundTruth => None,
+        };
         Ok(Box::new(Self {
             source,
+            people_stage,
             groups: GroupsStage::new(info.groups.detector()?),
             observe: ObserveStage::new(info.observe),
             policy: PolicyStage::new(net, actions_of(kind)),
@@ -439,6 +539,8 @@ impl Stack {
             base_in: BaseInput::default(),
             seen_ok: [None; WATCHED],
             sim: SimOutput::default(),
+            people_in: PeopleInput::boxed(),
+            people: Stamped::default(),
             groups_msg: Stamped::default(),
             observe_in: ObserveInput::default(),
             obs: Stamped::default(),
@@ -481,7 +583,7 @@ impl Stack {
     fn fill_watchdog_input(&mut self, k: u64) {
         let i = &mut self.wd_in;
         i.sensor = self.sim.scan.header;
-        i.people = self.sim.people.header;
+        i.people = self.people.header;
         let stop = self.base_out.state.payload.stop_flags;
         i.drive_heartbeat_lost = stop & STOP_HEARTBEAT_LOST != 0;
         i.drive_fault = stop & STOP_DRIVE_FAULT != 0;
@@ -514,6 +616,35 @@ impl Stack {
     pub fn groups(&self) -> &GroupsStage {
         &self.groups
     }
+    /// The people stage (camera people only).
+    pub fn people_stage(&self) -> Option<&PeopleStage> {
+        self.people_stage.as_deref()
+    }
+    /// Where the people come from.
+    pub fn people_source(&self) -> PeopleSource {
+        if self.people_stage.is_some() {
+            PeopleSource::Camera
+        } else {
+            PeopleSource::GroundTruth
+        }
+    }
+
+    /// The people stage's input for this cycle: the source's scan and depth image (faults applied).
+    fn prepare_people_input(&mut self, dropout: bool) {
+        self.people_in.scan = self.sim.scan;
+        let depth = match &self.source {
+            Source::Sim(s) => s.depth(),
+            Source::Replay(r) => r.depth(),
+        };
+        if let Some(d) = depth {
+            self.people_in.depth.header = d.header;
+            self.people_in.depth.payload = d.payload;
+        }
+        if dropout {
+            let h = &mut self.people_in.depth.header;
+            h.flags = (h.flags & !status::VALID) | status::NO_DATA;
+        }
+    }
 }
 
 impl Pipeline for Stack {
@@ -536,18 +667,30 @@ impl Pipeline for Stack {
             }
         }
         // A dead stage publishes nothing; its consumers keep its last message, now stale.
-        if !f.skip[SOURCE] {
+        if self.people_stage.is_some() {
+            if !f.skip[SOURCE] {
+                self.prepare_people_input(f.sensor_dropout);
+                ctx.publish(idx::SCAN, &self.sim.scan);
+                ctx.publish(idx::DEPTH, &self.people_in.depth);
+                ctx.publish(idx::EPISODE, &self.sim.episode);
+            }
+            if let (false, Some(stage)) = (f.skip[PEOPLE], &mut self.people_stage) {
+                let _ = ctx.stage(PEOPLE, &mut **stage, &*self.people_in, &mut self.people);
+                ctx.publish(idx::PEOPLE, &self.people);
+            }
+        } else if !f.skip[SOURCE] {
+            self.people = self.sim.people;
             ctx.publish(idx::SCAN, &self.sim.scan);
-            ctx.publish(idx::PEOPLE, &self.sim.people);
+            ctx.publish(idx::PEOPLE, &self.people);
             ctx.publish(idx::EPISODE, &self.sim.episode);
         }
 
         if !f.skip[GROUPS] {
-            let _ = ctx.stage(GROUPS, &mut self.groups, &self.sim.people, &mut self.groups_msg);
+            let _ = ctx.stage(GROUPS, &mut self.groups, &self.people, &mut self.groups_msg);
             ctx.publish(idx::GROUPS, &self.groups_msg);
         }
 
-        self.observe_in.people = self.sim.people;
+        self.observe_in.people = self.people;
         self.observe_in.groups = self.groups_msg;
         self.observe_in.base = self.base_out.state;
         if !f.skip[OBSERVE] {
@@ -593,14 +736,26 @@ impl Pipeline for Stack {
     }
 }
 
-/// The topics the source produces (replay feeds them; every other topic is re-computed and checked).
-pub const INPUT_TOPICS: [usize; 3] = [idx::SCAN, idx::PEOPLE, idx::EPISODE];
-
-/// Every topic a [`Stack`] publishes, in publish order (a cycle is complete when all are there).
+/// Every topic a [`Stack`] with ground-truth people publishes, in publish order.
 pub const PUBLISH_ORDER: [usize; 10] = [
     idx::SCAN,
     idx::PEOPLE,
     idx::EPISODE,
+    idx::GROUPS,
+    idx::OBSERVATION,
+    idx::CMD_VEL,
+    idx::SAFE_CMD,
+    idx::WATCHDOG,
+    idx::BASE_STATE,
+    idx::PLANT_MOTION,
+];
+
+/// Every topic a [`Stack`] with camera people publishes, in publish order.
+pub const CAMERA_PUBLISH_ORDER: [usize; 11] = [
+    idx::SCAN,
+    idx::DEPTH,
+    idx::EPISODE,
+    idx::PEOPLE,
     idx::GROUPS,
     idx::OBSERVATION,
     idx::CMD_VEL,
@@ -619,6 +774,7 @@ pub const STAGE_OUTPUTS: [&[usize]; N_STAGES] = [
     &[idx::SAFE_CMD],
     &[idx::BASE_STATE, idx::PLANT_MOTION],
     &[idx::WATCHDOG],
+    &[idx::PEOPLE],
 ];
 
 /// The topics each stage reads (by [`stage_idx`]) and whether from the previous cycle.
@@ -638,6 +794,7 @@ pub const STAGE_INPUTS: [&[(usize, bool)]; N_STAGES] = [
         (idx::SAFE_CMD, false),
         (idx::BASE_STATE, true),
     ],
+    &[(idx::SCAN, false), (idx::DEPTH, false)],
 ];
 
 impl Stack {
@@ -662,9 +819,13 @@ impl Stack {
                     Source::Replay(r) => r.process(cycle, &(), &mut self.sim),
                 }
             }
-            GROUPS => self.groups.process(cycle, &self.sim.people, &mut self.groups_msg),
+            PEOPLE => match &mut self.people_stage {
+                Some(p) => p.process(cycle, &self.people_in, &mut self.people),
+                None => Err(StageError::Unavailable("no people stage with ground-truth people")),
+            },
+            GROUPS => self.groups.process(cycle, &self.people, &mut self.groups_msg),
             OBSERVE => {
-                self.observe_in.people = self.sim.people;
+                self.observe_in.people = self.people;
                 self.observe_in.groups = self.groups_msg;
                 self.observe_in.base = self.base_out.state;
                 self.observe.process(cycle, &self.observe_in, &mut self.obs)
@@ -703,7 +864,8 @@ impl Stack {
     pub fn message_bytes(&self, t: usize) -> Option<&[u8]> {
         Some(match t {
             idx::SCAN => self.sim.scan.as_bytes(),
-            idx::PEOPLE => self.sim.people.as_bytes(),
+            idx::DEPTH => self.people_in.depth.as_bytes(),
+            idx::PEOPLE => self.people.as_bytes(),
             idx::EPISODE => self.sim.episode.as_bytes(),
             idx::GROUPS => self.groups_msg.as_bytes(),
             idx::OBSERVATION => self.obs.as_bytes(),
@@ -724,7 +886,8 @@ impl Stack {
     ) -> Result<(), sang_runtime::message::SizeMismatch> {
         match t {
             idx::SCAN => self.sim.scan.copy_from_bytes(bytes),
-            idx::PEOPLE => self.sim.people.copy_from_bytes(bytes),
+            idx::DEPTH => self.people_in.depth.copy_from_bytes(bytes),
+            idx::PEOPLE => self.people.copy_from_bytes(bytes),
             idx::EPISODE => self.sim.episode.copy_from_bytes(bytes),
             idx::GROUPS => self.groups_msg.copy_from_bytes(bytes),
             idx::OBSERVATION => self.obs.copy_from_bytes(bytes),

@@ -1,22 +1,20 @@
-//! Replay: a recording's inputs (scan and people) as a source stage, and a sink that checks every
-//! message the stack publishes against the recording, bit for bit.
+//! Replay: a recording's inputs (scan and depth image, or scan and ground-truth people) as a source
+//! stage, and a sink that checks every message the stack publishes against the recording, bit for
+//! bit.
 
 use std::path::Path;
 
 use anyhow::{bail, Context};
 use sang_drivers::stage::SimOutput;
 use sang_runtime::executor::{Digest, MessageSink, SinkError};
-use sang_runtime::message::{EpisodeStatus, LidarScan, People, Stamped};
+use sang_runtime::message::{DepthImage, EpisodeStatus, LidarScan, People, Stamped};
 use sang_runtime::record::{self, Replayer};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 use sang_runtime::topics::{self, idx, TopicInfo};
 
-use super::{RunInfo, RUN_METADATA};
+use super::{PeopleSource, RunInfo, RUN_METADATA};
 
 const N_TOPICS: usize = topics::ALL.len();
-
-/// The topics a [`super::Stack`] publishes every cycle; a cycle is complete when all are recorded.
-pub const PUBLISHED: [usize; 10] = super::PUBLISH_ORDER;
 
 /// One recorded cycle: the raw bytes per topic index.
 #[derive(Debug, Clone, Default)]
@@ -84,7 +82,8 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
         order.push((t, k, msg.data.to_vec()));
     }
     let truncated = rp.error().map(|e| e.to_string());
-    let complete = cycles.iter().take_while(|c| PUBLISHED.iter().all(|&t| c.msgs[t].is_some())).count();
+    let published = info.people.publish_order();
+    let complete = cycles.iter().take_while(|c| published.iter().all(|&t| c.msgs[t].is_some())).count();
     cycles.truncate(complete);
     let mut digest = Digest::default();
     let mut partial_messages = 0;
@@ -98,10 +97,12 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
     Ok(RecordedRun { info, cycles, digest, truncated, partial_messages })
 }
 
-/// A recording's scan, people and episode status as the source stage (decoded up front: a cycle only copies).
+/// A recording's inputs as the source stage (decoded up front: a cycle only copies): scan and
+/// episode status, and the depth image (camera people) or the people (ground truth).
 #[derive(Debug)]
 pub struct ReplaySource {
     inputs: Vec<(Stamped<LidarScan>, Stamped<People>, Stamped<EpisodeStatus>)>,
+    depth: Vec<Box<Stamped<DepthImage>>>,
     next: usize,
 }
 
@@ -109,16 +110,25 @@ impl ReplaySource {
     /// The inputs of `run`'s complete cycles.
     pub fn new(run: &RecordedRun) -> anyhow::Result<Self> {
         let mut inputs = Vec::with_capacity(run.cycles.len());
+        let mut depth = Vec::new();
         for (k, c) in run.cycles.iter().enumerate() {
             let get = |t: usize| {
                 c.msgs[t].as_deref().with_context(|| format!("cycle {k} lacks {}", topics::ALL[t].name))
             };
             let scan = Stamped::<LidarScan>::from_bytes(get(idx::SCAN)?)?;
-            let people = Stamped::<People>::from_bytes(get(idx::PEOPLE)?)?;
             let episode = Stamped::<EpisodeStatus>::from_bytes(get(idx::EPISODE)?)?;
+            let people = match run.info.people {
+                PeopleSource::GroundTruth => Stamped::<People>::from_bytes(get(idx::PEOPLE)?)?,
+                PeopleSource::Camera => {
+                    let mut d: Box<Stamped<DepthImage>> = bytemuck::zeroed_box();
+                    d.copy_from_bytes(get(idx::DEPTH)?)?;
+                    depth.push(d);
+                    Stamped::default()
+                }
+            };
             inputs.push((scan, people, episode));
         }
-        Ok(Self { inputs, next: 0 })
+        Ok(Self { inputs, depth, next: 0 })
     }
     /// Cycles available.
     pub fn len(&self) -> usize {
@@ -127,6 +137,10 @@ impl ReplaySource {
     /// No cycles at all.
     pub fn is_empty(&self) -> bool {
         self.inputs.is_empty()
+    }
+    /// The depth image of the last cycle replayed (recordings with camera people).
+    pub fn depth(&self) -> Option<&Stamped<DepthImage>> {
+        self.depth.get(self.next.checked_sub(1)?).map(|d| &**d)
     }
 }
 
@@ -145,7 +159,11 @@ impl Stage for ReplaySource {
             return Err(StageError::Unavailable("end of the recording"));
         };
         self.next += 1;
-        if scan.header.cycle != cycle.k || people.header.cycle != cycle.k {
+        let people_ok = match self.depth.get(self.next - 1) {
+            Some(d) => d.header.cycle == cycle.k,
+            None => people.header.cycle == cycle.k,
+        };
+        if scan.header.cycle != cycle.k || !people_ok {
             out.scan.header = cycle.fault_header();
             out.people.header = cycle.fault_header();
             return Err(StageError::BadInput("recording out of step with the executor"));

@@ -53,11 +53,13 @@ fn us(ns: u64) -> f64 {
 }
 
 impl LatencyReport {
-    /// Reads `exec`'s histograms and counters.
+    /// Reads `exec`'s histograms and counters (stages that never ran, such as the people stage with
+    /// ground-truth people, are left out).
     pub fn of<T: TimeSource>(exec: &LockstepExecutor<T>) -> Self {
         let stages: Vec<StageReport> = exec
             .stages()
             .iter()
+            .filter(|s| s.runs > 0)
             .map(|s| StageReport {
                 name: s.name,
                 runs: s.runs,

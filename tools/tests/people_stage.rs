@@ -1,0 +1,83 @@
+//! The people stage on the simulator's rendered depth image and scan: people in the camera's view
+//! come from the shipped networks near where the simulator has them, people outside it from the
+//! LiDAR (orientation flagged as guessed), and the stage degrades to the LiDAR alone, then to an
+//! error, as its inputs go missing.
+
+use sang_drivers::sensors::DepthCameraConfig;
+use sang_drivers::sim::{CrowdSource, EnvConfig, PolicyKind, WorldConfig};
+use sang_drivers::stage::{SimOutput, SimSource};
+use sang_perception::people::stage::PeopleInput;
+use sang_runtime::message::{status, People, PersonMsg, Stamped};
+use sang_runtime::stage::{Cycle, Stage, StageError};
+
+/// A simulated episode's first cycle with the default head camera: the source and its outputs.
+fn first_cycle(seed: u64) -> (SimSource, SimOutput, Box<PeopleInput>) {
+    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::ps());
+    let mut sim = SimSource::new(cfg, CrowdSource::synthetic(2023), seed)
+        .unwrap()
+        .with_depth_camera(DepthCameraConfig::default(), seed)
+        .unwrap();
+    let mut out = SimOutput::default();
+    sim.process(Cycle { k: 0, t_ns: 0 }, &Stamped::default(), &mut out).unwrap();
+    let mut input = PeopleInput::boxed();
+    input.depth = *sim.depth().unwrap();
+    input.scan = out.scan;
+    (sim, out, input)
+}
+
+fn nearest(p: &PersonMsg, truth: &People) -> f32 {
+    truth.as_slice().iter().map(|t| (t.x - p.x).hypot(t.y - p.y)).fold(f32::INFINITY, f32::min)
+}
+
+#[test]
+fn camera_people_lie_near_the_truth_and_lidar_covers_the_rest() {
+    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let (mut camera_people, mut close) = (0usize, 0usize);
+    for seed in 0..4 {
+        let (_, out, input) = first_cycle(seed);
+        let mut people = Stamped::default();
+        stage.process(Cycle { k: 0, t_ns: 0 }, &input, &mut people).unwrap();
+        assert!(people.header.usable() && !people.header.has(status::GROUND_TRUTH));
+        for p in people.payload.as_slice() {
+            assert!(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite(), "{p:?}");
+            if p.flags & PersonMsg::ORIENTATION_GUESSED == 0 {
+                camera_people += 1;
+                // Within a body width of somebody the simulator has there.
+                if nearest(p, &out.people.payload) < 0.5 {
+                    close += 1;
+                }
+            }
+        }
+    }
+    let c = stage.counters();
+    assert!(c.from_camera > 0, "the networks found nobody in 4 scenes: {c:?}");
+    assert_eq!(c.network_errors, 0);
+    assert!(close * 10 >= camera_people * 7, "{close} of {camera_people} camera people near a true one");
+}
+
+#[test]
+fn without_depth_the_lidar_serves_and_without_both_the_stage_fails() {
+    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let (_, _, mut input) = first_cycle(1);
+    input.depth.header.flags = status::NO_DATA;
+    let mut people = Stamped::default();
+    stage.process(Cycle { k: 0, t_ns: 0 }, &input, &mut people).unwrap();
+    assert!(people.payload.as_slice().iter().all(|p| p.flags & PersonMsg::ORIENTATION_GUESSED != 0));
+    assert_eq!(stage.counters().depth_unavailable, 1);
+    // Last cycle's inputs are stale in cycle 1.
+    let r = stage.process(Cycle { k: 1, t_ns: 100_000_000 }, &input, &mut people);
+    assert_eq!(r, Err(StageError::Unavailable("depth image and scan")));
+    assert!(people.header.has(status::FAULT));
+    assert_eq!(people.payload.count, 0);
+}
+
+#[test]
+fn a_depth_image_from_another_camera_is_not_used() {
+    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let (_, _, mut input) = first_cycle(2);
+    input.depth.payload.fx *= 2.0;
+    let mut people = Stamped::default();
+    stage.process(Cycle { k: 0, t_ns: 0 }, &input, &mut people).unwrap();
+    assert_eq!(stage.counters().from_camera, 0);
+    assert_eq!(stage.counters().depth_unavailable, 1);
+}
