@@ -1,9 +1,13 @@
 //! iceoryx2 transport: typed publishers and subscribers of [`Stamped`] messages on the stack's topics.
 //!
 //! Set-up (node, service, ports) allocates; publishing and receiving do not touch the heap on the
-//! caller's side. Event notification for wake-ups and the multi-process executor build on this.
+//! caller's side. [`IpcWake`] is an iceoryx2 event service for wake-ups: a process blocks in
+//! [`IpcWake::wait`] (with a timeout) until another one calls [`IpcWake::notify`] after publishing,
+//! instead of sleep-polling its subscribers.
 
 use crate::message::{Payload, Stamped};
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -62,6 +66,35 @@ impl IpcNode {
             .map_err(|e| err("open or create service", topic, e))
     }
 
+    /// Both ends of the event service `name`: a notifier and a listener (see [`IpcWake`]).
+    pub fn wake(&self, name: &str) -> Result<IpcWake, IpcError> {
+        let sname = ServiceName::new(name).map_err(|e| err("name service", name, e))?;
+        let service = self
+            .node
+            .service_builder(&sname)
+            .event()
+            .max_notifiers(WAKE_MAX_PORTS)
+            .max_listeners(WAKE_MAX_PORTS)
+            .max_nodes(WAKE_MAX_PORTS)
+            .open_or_create()
+            .map_err(|e| err("open or create event service", name, e))?;
+        let notifier = service.notifier_builder().create().map_err(|e| err("create notifier", name, e))?;
+        let listener = service.listener_builder().create().map_err(|e| err("create listener", name, e))?;
+        Ok(IpcWake { notifier, listener, _service: service })
+    }
+
+    /// Whether SIGINT or SIGTERM has arrived (without waiting).
+    pub fn interrupted(&self) -> bool {
+        self.node.wait(core::time::Duration::ZERO).is_err()
+    }
+
+    /// Removes the shared-memory resources of dead iceoryx2 nodes (processes that were killed without
+    /// releasing them); returns how many nodes were cleaned up and how many could not be.
+    pub fn cleanup_dead_nodes(&self) -> (u64, u64) {
+        let s = self.node.try_cleanup_dead_nodes();
+        (s.cleanups, s.failed_cleanups)
+    }
+
     /// A publisher of `Stamped<T>` on `topic`.
     pub fn publisher<T: Payload>(&self, topic: &str) -> Result<IpcPublisher<T>, IpcError> {
         let service = self.service::<T>(topic)?;
@@ -76,6 +109,55 @@ impl IpcNode {
         let subscriber =
             service.subscriber_builder().create().map_err(|e| err("create subscriber", topic, e))?;
         Ok(IpcSubscriber { subscriber, _service: service })
+    }
+}
+
+/// Most notifiers, listeners and nodes on one wake-up event service.
+pub const WAKE_MAX_PORTS: usize = 16;
+
+/// How an [`IpcWake::wait`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Woken {
+    /// At least one notification arrived (all pending ones are consumed).
+    Event,
+    /// The timeout passed without one.
+    Timeout,
+    /// SIGINT or SIGTERM arrived: the caller should end cleanly.
+    Interrupted,
+}
+
+/// A wake-up event service shared by every process of a run: each process notifies after it
+/// publishes, and each blocks in [`IpcWake::wait`] until some notification arrives or its timeout
+/// passes. A notification reaches every listener, so a process may wake for a message that is not
+/// for it; it checks its subscribers and waits again. A notification sent between a process's check
+/// of its subscribers and its wait is not lost: it stays pending in the listener and the wait returns
+/// at once.
+#[derive(Debug)]
+pub struct IpcWake {
+    notifier: Notifier<ipc::Service>,
+    listener: Listener<ipc::Service>,
+    _service: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+}
+
+impl IpcWake {
+    /// Wakes every listener of the service (this process's own included).
+    pub fn notify(&self) -> Result<(), IpcError> {
+        self.notifier.notify().map(|_| ()).map_err(|e| err("notify", "wake", e))
+    }
+
+    /// Blocks until a notification arrives or `timeout` passes, consuming every pending
+    /// notification. A signal other than SIGINT/SIGTERM (e.g. SIGCONT after SIGSTOP) counts as a
+    /// spurious wake-up ([`Woken::Event`]); SIGINT/SIGTERM give [`Woken::Interrupted`] when `node`
+    /// saw them.
+    pub fn wait(&self, node: &IpcNode, timeout: core::time::Duration) -> Result<Woken, IpcError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(0) => Ok(Woken::Timeout),
+            Ok(_) => Ok(Woken::Event),
+            Err(ListenerWaitError::InterruptSignal) => {
+                Ok(if node.interrupted() { Woken::Interrupted } else { Woken::Event })
+            }
+            Err(e) => Err(err("wait", "wake", e)),
+        }
     }
 }
 

@@ -46,3 +46,32 @@ fn large_scan_is_written_in_place_and_latest_wins() {
     assert_eq!(got.header.cycle, 2);
     assert_eq!(got.payload.ranges(), &[2.0_f32; 1081][..]);
 }
+
+#[test]
+fn a_wake_up_reaches_every_listener_and_none_times_out() {
+    use sang_runtime::ipc::Woken;
+    use std::time::Duration;
+    let name = unique("wake");
+    let a = IpcNode::new("sang-test-wake-a").unwrap();
+    let b = IpcNode::new("sang-test-wake-b").unwrap();
+    let wa = a.wake(&name).unwrap();
+    let wb = b.wake(&name).unwrap();
+    // Nothing notified: the wait ends by its timeout.
+    assert_eq!(wb.wait(&b, Duration::from_millis(20)).unwrap(), Woken::Timeout);
+    // A notification sent before the wait is pending, not lost; one wait consumes it.
+    wa.notify().unwrap();
+    assert_eq!(wb.wait(&b, Duration::from_secs(10)).unwrap(), Woken::Event);
+    assert_eq!(wb.wait(&b, Duration::from_millis(20)).unwrap(), Woken::Timeout);
+    // The notifier's own listener is woken too.
+    assert_eq!(wa.wait(&a, Duration::from_secs(10)).unwrap(), Woken::Event);
+    // A waiting listener wakes for a notification from another thread (a long timeout: a missed
+    // wake-up would show as Timeout).
+    let t = std::thread::spawn(move || {
+        let c = IpcNode::new("sang-test-wake-c").unwrap();
+        let wc = c.wake(&name).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        wc.notify().unwrap();
+    });
+    assert_eq!(wb.wait(&b, Duration::from_secs(30)).unwrap(), Woken::Event);
+    t.join().unwrap();
+}

@@ -159,9 +159,11 @@ fn children_of(pid: u32) -> Vec<u32> {
 fn an_interrupted_multiprocess_run_stops_its_nodes() {
     let d = dir("mp-int");
     let p = policy(&d);
-    // With these weights seed 1 runs to the 50 s time limit, long enough to be interrupted.
+    // In real time a run of seed 1 (to the 50 s time limit with these weights) is long enough to be
+    // interrupted (lockstep, it is over in about a second).
     let launcher = Command::new(env!("CARGO_BIN_EXE_sang"))
-        .args(["run", "--multiprocess", "--seed", "1", "--duration", "1000", "--json", "--policy"])
+        .args(["run", "--multiprocess", "--realtime", "--seed", "1", "--duration", "1000", "--json"])
+        .arg("--policy")
         .arg(&p)
         .stdout(std::process::Stdio::piped())
         .spawn()

@@ -73,6 +73,11 @@ impl<W: Write> CandumpWriter<W> {
         self.epoch = epoch;
         self
     }
+    /// Changes the epoch added to every stamp (an executor on the wall clock sets it each cycle so
+    /// that stamps are the wall-clock time at which the cycle ran).
+    pub fn set_epoch(&mut self, epoch: Duration) {
+        self.epoch = epoch;
+    }
     /// Sets the time stamped on the next frames.
     pub fn set_time(&mut self, now: Duration) {
         self.now = now;

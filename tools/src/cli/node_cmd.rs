@@ -1,4 +1,4 @@
-//! Multi-process lockstep: `sang node <stage>` runs one stage of the cycle as its own process, talking
+//! Multi-process stack: `sang node <stage>` runs one stage of the cycle as its own process, talking
 //! over iceoryx2 shared memory; `sang run --multiprocess` launches the seven nodes, drives cycles with
 //! the clock topic and checks that the run publishes exactly what the in-process one does.
 //!
@@ -6,23 +6,42 @@
 //! cycle k (the sim's plant motion and the observation's odometry of cycle k-1), runs its stage, and
 //! publishes its outputs; the launcher collects every topic's cycle-k message, folds them into the
 //! digest in the in-process publish order, and only then ticks k+1. A tick with period 0 ends the
-//! run. Every node builds the same configuration (scenario, seed, policy, groups) and runs only its own
-//! stage, so the stages are the same code as in-process.
+//! run. Every node builds the same configuration (scenario, seed, policy, groups; or the recording's,
+//! in replay) and runs only its own stage, so the stages are the same code as in-process.
 //!
-//! Waiting polls with iceoryx2's node wait (50 µs): simple and robust; an event service for
-//! wake-ups would remove the polling latency. SIGINT/SIGTERM end a node's loop cleanly (dropping its
-//! iceoryx2 ports releases the shared memory); the launcher kills and reaps any child still running
-//! when it returns, errors or is interrupted.
+//! Real time (`realtime`): the launcher ticks by the wall clock at 10 Hz whatever the nodes do, and
+//! collects each cycle until the next release; a cycle not complete by then is counted, not waited
+//! for. Stages still see the scheduled time `k * 100 ms`, so a complete real-time run has the
+//! lockstep digest.
+//!
+//! Waiting: every process of a run shares one iceoryx2 event service (`<prefix>/wake`); a process
+//! notifies it after publishing, and a waiting process sleeps in the listener until a notification
+//! or its deadline, never sleep-polling. Deadlines are bounded: a stage at depth d of the cycle
+//! ([`STAGE_DEPTH`]) waits for its inputs at most `d` input units after it saw the tick
+//! ([`LOCKSTEP_INPUT_UNIT`], [`REALTIME_INPUT_UNIT`]), so a dead or hung producer costs its
+//! consumers a few cycles' worth of waiting, not a hang. An input that did not come is left at its
+//! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
+//! behind. The watchdog node then sees the producer silent and trips, and the base commands zero; if
+//! the watchdog itself is dead, the base treats the missing status as no command and its driver's own
+//! 250 ms timeout stops the wheels.
+//!
+//! SIGINT/SIGTERM end a node's loop cleanly (dropping its iceoryx2 ports releases the shared memory);
+//! SIGUSR1 to the sim node injects a sensor dropout (scan and people marked NO_DATA from then on).
+//! The launcher kills and reaps any child still running when it returns, errors or is interrupted,
+//! and removes the shared memory of nodes that were killed.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use clap::Args;
 use hdrhistogram::Histogram;
+use sang_drivers::can::CandumpWriter;
+use sang_drivers::stage::CandumpSink;
 use sang_runtime::executor::{Digest, MessageSink};
-use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber};
+use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber, IpcWake, Woken};
 use sang_runtime::message::{
     BaseState, ClockTick, EpisodeStatus, Groups, Header, LidarScan, Observation, Payload, People,
     PlantMotion, SafeCommand, Stamped, VelocityCommand, WatchdogStatus, CYCLE_NS,
@@ -31,14 +50,28 @@ use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 
 use crate::pipeline::foxglove::RunRecorder;
-use crate::pipeline::{self, GroupsMethod, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS};
+use crate::pipeline::replay::ReplaySource;
+use crate::pipeline::{self, stage_idx, GroupsMethod, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS};
 
 /// Stage names `sang node` accepts, by [`crate::pipeline::stage_idx`].
 pub const NODE_STAGES: [&str; 7] = ["sim", "groups", "observe", "policy", "safety", "base", "watchdog"];
 
-const POLL: Duration = Duration::from_micros(50);
-/// How long a node or the launcher waits for a message before giving up.
-const TIMEOUT: Duration = Duration::from_secs(30);
+/// Depth of each stage in the cycle (by [`stage_idx`]): how many input units after the tick its
+/// inputs may take. Each consumer gets one unit more than its latest producer, so when a producer
+/// gives up waiting and publishes on stale inputs, its consumers still see that output.
+pub const STAGE_DEPTH: [u32; 7] = [1, 2, 3, 4, 5, 7, 6];
+/// The input unit of a lockstep run (generous: simulated time does not pass while a node waits, and
+/// on a loaded machine a node may not be scheduled for a while).
+pub const LOCKSTEP_INPUT_UNIT: Duration = Duration::from_millis(100);
+/// The input unit of a real-time run: the base, deepest at 7 units, gives up 84 ms into the 100 ms
+/// cycle.
+pub const REALTIME_INPUT_UNIT: Duration = Duration::from_millis(12);
+
+/// How long a node waits for a clock tick between checks that its launcher is alive.
+const TICK_CHECK: Duration = Duration::from_millis(100);
+/// A node whose clock has been silent this long ends (the launcher hung without ending the run);
+/// the launcher's own wait for the nodes to connect is bounded the same way.
+const CLOCK_SILENCE: Duration = Duration::from_secs(30);
 
 #[derive(Debug, Args)]
 pub struct NodeArgs {
@@ -56,6 +89,18 @@ pub struct NodeArgs {
     /// Policy weights (the same file for every node).
     #[arg(long)]
     pub policy: PathBuf,
+    /// Real-time run: short input deadlines ([`REALTIME_INPUT_UNIT`]), and a node that fell behind
+    /// takes the newest tick and accepts newer inputs instead of failing.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Replay: the source is this recording (`sang run --record`), and every stage is configured
+    /// from its metadata.
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// Base node: log every CAN frame in candump format to this file, stamped with the wall clock
+    /// (seconds since the Unix epoch) at which the base ran the cycle.
+    #[arg(long)]
+    pub candump: Option<PathBuf>,
 }
 
 trait AnyPub {
@@ -87,6 +132,10 @@ impl<T: Payload> AnySub for IpcSubscriber<T> {
 
 fn service(prefix: &str, t: usize) -> String {
     format!("{prefix}/{}", topics::ALL[t].name)
+}
+
+fn wake_service(prefix: &str) -> String {
+    format!("{prefix}/wake")
 }
 
 fn publisher(node: &IpcNode, prefix: &str, t: usize) -> anyhow::Result<Box<dyn AnyPub>> {
@@ -127,26 +176,101 @@ fn cycle_of(bytes: &[u8]) -> u64 {
     bytes.get(..8).and_then(|b| b.try_into().ok()).map_or(u64::MAX, u64::from_le_bytes)
 }
 
-/// Waits for `sub`'s message of cycle `k` (older ones are discarded). `Ok(false)`: interrupted.
-fn wait_for(node: &IpcNode, sub: &dyn AnySub, k: u64, buf: &mut Vec<u8>, what: &str) -> anyhow::Result<bool> {
-    let start = Instant::now();
-    loop {
-        while sub.recv_bytes(buf)? {
-            let c = cycle_of(buf);
-            if c == k {
-                return Ok(true);
+/// How a wait for one input ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Input {
+    /// The wanted cycle's message (or, when not strict, a newer one) is in the buffer.
+    Arrived,
+    /// The deadline passed; `older`: an older message arrived meanwhile and is in the buffer (the
+    /// freshest there is).
+    Missing { older: bool },
+    /// SIGINT/SIGTERM.
+    Interrupted,
+}
+
+/// Waits until `deadline` for `sub`'s message of cycle `k`, sleeping on `wake` between checks (older
+/// messages are passed over). `strict`: a newer cycle is a protocol error (lockstep), else it is
+/// taken (real time, after falling behind).
+struct Waiter<'a> {
+    node: &'a IpcNode,
+    wake: &'a IpcWake,
+    strict: bool,
+}
+
+impl Waiter<'_> {
+    fn wait_for(
+        &self,
+        sub: &dyn AnySub,
+        k: u64,
+        buf: &mut Vec<u8>,
+        deadline: Instant,
+        what: &str,
+    ) -> anyhow::Result<Input> {
+        let Self { node, wake, strict } = *self;
+        let mut older = false;
+        loop {
+            while sub.recv_bytes(buf)? {
+                let c = cycle_of(buf);
+                if c == k || (c > k && !strict) {
+                    return Ok(Input::Arrived);
+                }
+                if c > k {
+                    bail!("{what}: cycle {c} arrived while waiting for cycle {k}");
+                }
+                older = true;
             }
-            if c > k {
-                bail!("{what}: cycle {c} arrived while waiting for cycle {k}");
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(Input::Missing { older });
             }
-        }
-        if !node.wait(POLL) {
-            return Ok(false);
-        }
-        if start.elapsed() > TIMEOUT {
-            bail!("{what}: no message for cycle {k} within {TIMEOUT:?}");
+            if wake.wait(node, deadline - now)? == Woken::Interrupted {
+                return Ok(Input::Interrupted);
+            }
         }
     }
+}
+
+static SENSOR_DROPOUT: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_sigusr1(_: libc::c_int) {
+    SENSOR_DROPOUT.store(true, Ordering::Relaxed);
+}
+
+/// The sim node's fault hook: SIGUSR1 starts a sensor dropout.
+fn install_dropout_signal() -> anyhow::Result<()> {
+    let handler = on_sigusr1 as extern "C" fn(libc::c_int);
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    let old = unsafe { libc::signal(libc::SIGUSR1, handler as libc::sighandler_t) };
+    if old == libc::SIG_ERR {
+        bail!("installing the SIGUSR1 handler failed");
+    }
+    Ok(())
+}
+
+/// Counters a node prints when it ends (stderr), for diagnosis.
+#[derive(Debug, Default)]
+struct NodeCounters {
+    cycles: u64,
+    skipped_ticks: u64,
+    missing_inputs: u64,
+}
+
+fn build_stack(a: &NodeArgs) -> anyhow::Result<Box<Stack>> {
+    let policy = pipeline::load_policy(&a.policy)?;
+    match &a.recording {
+        Some(path) => {
+            let run = pipeline::replay::load(path)?;
+            Stack::replayed(ReplaySource::new(&run)?, &run.info, policy.net)
+        }
+        None => {
+            let scenario = pipeline::scenario(&a.scenario)?;
+            Ok(Stack::simulated(&scenario, a.seed, &policy, a.groups)?.0)
+        }
+    }
+}
+
+fn wall_since_epoch() -> Duration {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default()
 }
 
 /// `sang node <stage>`.
@@ -155,10 +279,19 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         .iter()
         .position(|s| *s == a.stage)
         .with_context(|| format!("unknown stage {:?}; one of {}", a.stage, NODE_STAGES.join(", ")))?;
-    let scenario = pipeline::scenario(&a.scenario)?;
-    let policy = pipeline::load_policy(&a.policy)?;
-    let (mut stack, _) = Stack::simulated(&scenario, a.seed, &policy, a.groups)?;
-    let node = IpcNode::new(&format!("sang-node-{}-{}", a.stage, std::process::id()))?;
+    let mut stack = build_stack(a)?;
+    if id == stage_idx::SOURCE {
+        install_dropout_signal()?;
+    }
+    if id == stage_idx::BASE {
+        if let Some(path) = &a.candump {
+            let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+            let sink = CandumpSink(Box::new(std::io::BufWriter::new(f)));
+            stack.base_mut().set_candump(Some(CandumpWriter::new(sink, "vcan0")));
+        }
+    }
+    let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
+    let wake = node.wake(&wake_service(&a.prefix))?;
     let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = STAGE_INPUTS[id]
         .iter()
         .map(|&(t, prev)| Ok((t, prev, subscriber(&node, &a.prefix, t)?)))
@@ -170,39 +303,70 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     // The clock subscriber comes last: the launcher starts ticking once every node has one, by which
     // time every other port of every node exists.
     let clock = node.subscriber::<ClockTick>(&format!("{}/{}", a.prefix, topics::CLOCK))?;
+    let unit = if a.realtime { REALTIME_INPUT_UNIT } else { LOCKSTEP_INPUT_UNIT };
+    let budget = unit * STAGE_DEPTH[id];
     let mut buf = Vec::with_capacity(8192);
     let mut tick = Stamped::<ClockTick>::default();
     let parent = std::os::unix::process::parent_id();
     let mut last_tick = Instant::now();
-    loop {
-        if !clock.receive_into(&mut tick)? {
-            if !node.wait(POLL) {
-                return Ok(());
+    let mut n = NodeCounters::default();
+    let waiter = Waiter { node: &node, wake: &wake, strict: !a.realtime };
+    let result = loop {
+        // A SIGINT/SIGTERM that arrived outside a wait is seen here.
+        if node.interrupted() {
+            break Ok(());
+        }
+        let pending = clock.receive_latest(&mut tick)?;
+        if pending == 0 {
+            if wake.wait(&node, TICK_CHECK)? == Woken::Interrupted {
+                break Ok(());
             }
             // An orphan (the launcher died without ending the run) or a silent clock ends the node.
             if std::os::unix::process::parent_id() != parent {
-                bail!("node {}: the launcher is gone", a.stage);
+                break Err(anyhow::anyhow!("node {}: the launcher is gone", a.stage));
             }
-            if last_tick.elapsed() > TIMEOUT {
-                bail!("node {}: no clock tick within {TIMEOUT:?}", a.stage);
+            if last_tick.elapsed() > CLOCK_SILENCE {
+                break Err(anyhow::anyhow!("node {}: no clock tick within {CLOCK_SILENCE:?}", a.stage));
             }
             continue;
         }
         last_tick = Instant::now();
+        n.skipped_ticks += pending as u64 - 1;
         if tick.payload.period_ns == 0 {
-            return Ok(());
+            break Ok(());
         }
+        let deadline = last_tick + budget;
         let k = tick.header.cycle;
         let cycle = Cycle { k, t_ns: tick.header.t_valid_ns };
+        let mut interrupted = false;
         for (t, prev, sub) in &inputs {
             if *prev && k == 0 {
                 continue;
             }
             let want = if *prev { k - 1 } else { k };
-            if !wait_for(&node, sub.as_ref(), want, &mut buf, topics::ALL[*t].name)? {
-                return Ok(());
+            let name = topics::ALL[*t].name;
+            match waiter.wait_for(sub.as_ref(), want, &mut buf, deadline, name)? {
+                Input::Arrived => stack.set_message_bytes(*t, &buf)?,
+                Input::Missing { older } => {
+                    n.missing_inputs += 1;
+                    if older {
+                        stack.set_message_bytes(*t, &buf)?;
+                    }
+                }
+                Input::Interrupted => {
+                    interrupted = true;
+                    break;
+                }
             }
-            stack.set_message_bytes(*t, &buf)?;
+        }
+        if interrupted {
+            break Ok(());
+        }
+        stack.faults.sensor_dropout = SENSOR_DROPOUT.load(Ordering::Relaxed);
+        if let Some(log) = stack.base_mut().candump_mut() {
+            // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
+            // sets the scheduled time, to which this epoch is added).
+            log.set_epoch(wall_since_epoch().saturating_sub(Duration::from_nanos(cycle.t_ns)));
         }
         // Errors show as FAULT headers in the outputs, exactly as in-process.
         let _ = stack.run_stage(id, cycle);
@@ -210,7 +374,23 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             let bytes = stack.message_bytes(*t).context("output topic")?;
             p.send_bytes(bytes)?;
         }
+        wake.notify()?;
+        if let Some(log) = stack.base_mut().candump_mut() {
+            // So the log is complete whenever the run ends (one write per cycle).
+            let _ = std::io::Write::flush(log.writer_mut());
+        }
+        n.cycles += 1;
+    };
+    if n.skipped_ticks > 0 || n.missing_inputs > 0 {
+        eprintln!(
+            "node {}: {} cycles, {} ticks skipped (fell behind), {} inputs missing at their deadline",
+            a.stage, n.cycles, n.skipped_ticks, n.missing_inputs
+        );
     }
+    if let Some(mut log) = stack.base_mut().take_candump() {
+        let _ = std::io::Write::flush(log.writer_mut());
+    }
+    result
 }
 
 /// Kills and reaps the children that are still running when dropped (error, early return, panic).
@@ -238,14 +418,74 @@ impl Children {
     }
 }
 
+/// The process ids of a run's nodes, by [`NODE_STAGES`] order (for fault injection).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NodePids(pub [u32; 7]);
+
+impl NodePids {
+    /// The pid of `stage` (a [`NODE_STAGES`] name).
+    pub fn of(&self, stage: &str) -> Option<u32> {
+        NODE_STAGES.iter().position(|s| *s == stage).map(|i| self.0[i])
+    }
+}
+
+/// What a multi-process run is.
+#[derive(Debug, Clone)]
+pub struct MultiprocessConfig<'a> {
+    /// Built-in scenario (ignored with `recording`).
+    pub scenario: &'a str,
+    /// Episode seed (ignored with `recording`).
+    pub seed: u64,
+    /// Group detector (ignored with `recording`).
+    pub groups: GroupsMethod,
+    /// Policy weights.
+    pub policy: &'a Path,
+    /// Most cycles to run.
+    pub max_cycles: u64,
+    /// Record every topic to this MCAP file (complete cycles).
+    pub record: Option<&'a Path>,
+    /// Tick by the wall clock at 10 Hz instead of lockstep.
+    pub realtime: bool,
+    /// The base node logs the CAN bus here (candump format, wall-clock stamps).
+    pub candump: Option<&'a Path>,
+    /// Replay this recording's inputs instead of simulating.
+    pub recording: Option<&'a Path>,
+    /// Nodes may die or hang (fault injection): the run goes on and its end does not fail for it.
+    pub faults: bool,
+}
+
+impl<'a> MultiprocessConfig<'a> {
+    /// A lockstep simulated run, nothing recorded.
+    pub fn new(
+        scenario: &'a str,
+        seed: u64,
+        groups: GroupsMethod,
+        policy: &'a Path,
+        max_cycles: u64,
+    ) -> Self {
+        Self {
+            scenario,
+            seed,
+            groups,
+            policy,
+            max_cycles,
+            record: None,
+            realtime: false,
+            candump: None,
+            recording: None,
+            faults: false,
+        }
+    }
+}
+
 /// What a multi-process run did.
 #[derive(Debug, Clone)]
 pub struct MultiprocessReport {
-    /// Wall time per cycle, from the clock tick to the last topic's message, ns.
+    /// Wall time per cycle, from the clock tick to the last topic's message, ns (complete cycles).
     pub cycle_ns: Histogram<u64>,
     /// Cycles run.
     pub cycles: u64,
-    /// Digest of every message, in the in-process publish order.
+    /// Digest of every message of the complete cycles, in the in-process publish order.
     pub digest: u64,
     /// Messages folded in.
     pub messages: u64,
@@ -255,6 +495,12 @@ pub struct MultiprocessReport {
     pub interrupted: bool,
     /// Messages the recorder refused.
     pub record_errors: u64,
+    /// Real time: cycles whose messages were not all there by the next release (overruns).
+    pub incomplete_cycles: u64,
+    /// Real time: largest lateness of a tick after its scheduled release, ns.
+    pub release_lateness_max_ns: u64,
+    /// Nodes whose shared memory the launcher had to clean up (killed nodes).
+    pub dead_nodes_cleaned: u64,
 }
 
 fn done_name(d: u32) -> Option<&'static str> {
@@ -272,20 +518,54 @@ pub fn run_multiprocess(
     scenario: &str,
     seed: u64,
     groups: GroupsMethod,
-    policy: &std::path::Path,
+    policy: &Path,
     max_cycles: u64,
-    record: Option<&std::path::Path>,
+    record: Option<&Path>,
 ) -> anyhow::Result<MultiprocessReport> {
-    // Fail here, with the in-process message, rather than in seven children.
-    let sc = pipeline::scenario(scenario)?;
+    let mut cfg = MultiprocessConfig::new(scenario, seed, groups, policy, max_cycles);
+    cfg.record = record;
+    run_multiprocess_with(&cfg, &mut |_, _, _| Ok(()))
+}
+
+/// Sleeps until `t`, spinning the last 2 ms (the sleep's wake-up latency stays out of the release).
+fn sleep_until(t: Instant) {
+    let spin = Duration::from_millis(2);
+    let now = Instant::now();
+    if t > now + spin {
+        std::thread::sleep(t - now - spin);
+    }
+    while Instant::now() < t {
+        core::hint::spin_loop();
+    }
+}
+
+/// Sends `sig` to `pid` (a child of this process).
+pub fn signal(pid: u32, sig: libc::c_int) -> anyhow::Result<()> {
+    let pid = libc::pid_t::try_from(pid).context("pid out of range")?;
+    // SAFETY: kill(2) has no memory-safety preconditions.
+    if unsafe { libc::kill(pid, sig) } != 0 {
+        bail!("kill({pid}, {sig}) failed: {}", std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Launches the seven nodes and runs `cfg`. `before_cycle(k, release, pids)` is called before cycle
+/// `k` is released (at `release`, in real time): the fault bench injects from there.
+pub fn run_multiprocess_with(
+    cfg: &MultiprocessConfig<'_>,
+    before_cycle: &mut dyn FnMut(u64, Instant, &NodePids) -> anyhow::Result<()>,
+) -> anyhow::Result<MultiprocessReport> {
+    let policy = cfg.policy;
     let loaded = pipeline::load_policy(policy)?;
-    // The launcher sees every message, so it records them as the in-process run does (same
-    // metadata: the configuration is built the same way the nodes build it).
-    let mut recorder = match record {
-        Some(path) => {
-            let (_, info) = Stack::simulated(&sc, seed, &loaded, groups)?;
-            Some(RunRecorder::create(path, &info)?)
-        }
+    // Fail here, with the in-process message, rather than in seven children. The launcher sees every
+    // message, so it records them as the in-process run does (same metadata: the configuration is
+    // built the same way the nodes build it).
+    let info = match cfg.recording {
+        Some(path) => pipeline::replay::load(path)?.info,
+        None => Stack::simulated(&pipeline::scenario(cfg.scenario)?, cfg.seed, &loaded, cfg.groups)?.1,
+    };
+    let mut recorder = match cfg.record {
+        Some(path) => Some(RunRecorder::create(path, &info)?),
         None => None,
     };
     let pid = std::process::id();
@@ -295,18 +575,34 @@ pub fn run_multiprocess(
     let exe = std::env::current_exe().context("locating the sang binary")?;
     let mut children = Children(Vec::new());
     for name in NODE_STAGES {
-        let child = Command::new(&exe)
-            .args(["node", name, "--prefix", &prefix, "--scenario", scenario, "--seed", &seed.to_string()])
-            .args(["--groups", groups.name()])
+        let mut cmd = Command::new(&exe);
+        cmd.args(["node", name, "--prefix", &prefix, "--scenario", cfg.scenario])
+            .args(["--seed", &cfg.seed.to_string(), "--groups", cfg.groups.name()])
             .arg("--policy")
-            .arg(policy)
+            .arg(policy);
+        if cfg.realtime {
+            cmd.arg("--realtime");
+        }
+        if let Some(r) = cfg.recording {
+            cmd.arg("--recording").arg(r);
+        }
+        if let (Some(c), "base") = (cfg.candump, name) {
+            cmd.arg("--candump").arg(c);
+        }
+        let child = cmd
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
             .spawn()
             .with_context(|| format!("starting node {name}"))?;
         children.0.push((name, child));
     }
-    let node = IpcNode::new(&format!("sang-launcher-{pid}"))?;
+    let mut pids = [0; 7];
+    for (p, (_, c)) in pids.iter_mut().zip(&children.0) {
+        *p = c.id();
+    }
+    let pids = NodePids(pids);
+    let node = IpcNode::new(&format!("{prefix}-launcher"))?;
+    let wake = node.wake(&wake_service(&prefix))?;
     let clock = node.publisher::<ClockTick>(&format!("{prefix}/{}", topics::CLOCK))?;
     let subs: Vec<(usize, Box<dyn AnySub>)> = PUBLISH_ORDER
         .iter()
@@ -321,6 +617,9 @@ pub fn run_multiprocess(
         done: None,
         interrupted: false,
         record_errors: 0,
+        incomplete_cycles: 0,
+        release_lateness_max_ns: 0,
+        dead_nodes_cleaned: 0,
     };
     let start = Instant::now();
     while clock.subscribers() < NODE_STAGES.len() {
@@ -329,26 +628,67 @@ pub fn run_multiprocess(
             report.interrupted = true;
             return Ok(report);
         }
-        if start.elapsed() > TIMEOUT {
-            bail!("the nodes did not connect within {TIMEOUT:?}");
+        if start.elapsed() > CLOCK_SILENCE {
+            bail!("the nodes did not connect within {CLOCK_SILENCE:?}");
         }
     }
     let mut digest = Digest::default();
     let mut bufs: Vec<Vec<u8>> = PUBLISH_ORDER.iter().map(|_| Vec::with_capacity(8192)).collect();
-    'run: for k in 0..max_cycles {
+    let period = Duration::from_nanos(CYCLE_NS);
+    // Lockstep: the deepest node gives up after 7 units, the launcher one unit later.
+    let lockstep_budget = LOCKSTEP_INPUT_UNIT * (STAGE_DEPTH.iter().copied().max().unwrap_or(7) + 1);
+    let epoch = Instant::now() + Duration::from_millis(20);
+    let waiter = Waiter { node: &node, wake: &wake, strict: !cfg.realtime };
+    'run: for k in 0..cfg.max_cycles {
+        let release = epoch + period.saturating_mul(u32::try_from(k).unwrap_or(u32::MAX));
+        if node.interrupted() {
+            report.interrupted = true;
+            break;
+        }
+        before_cycle(k, release, &pids)?;
+        if cfg.realtime {
+            sleep_until(release);
+        }
         let tick = Stamped::new(Header::valid(k, k * CYCLE_NS), ClockTick { period_ns: CYCLE_NS });
         let t0 = Instant::now();
+        if cfg.realtime {
+            let late = t0.saturating_duration_since(release).as_nanos() as u64;
+            report.release_lateness_max_ns = report.release_lateness_max_ns.max(late);
+        }
         clock.send(&tick)?;
+        wake.notify()?;
+        // Real time: collect until shortly before the next release; lockstep: until every node has
+        // had its full input budget.
+        let deadline =
+            if cfg.realtime { release + period - Duration::from_millis(3) } else { t0 + lockstep_budget };
+        let mut complete = true;
         for ((t, sub), buf) in subs.iter().zip(bufs.iter_mut()) {
-            if !wait_for(&node, sub.as_ref(), k, buf, topics::ALL[*t].name)
-                .with_context(|| format!("cycle {k}"))
-                .inspect_err(|_| {
-                    let _ = children.check();
-                })?
+            let name = topics::ALL[*t].name;
+            match waiter
+                .wait_for(sub.as_ref(), k, buf, deadline, name)
+                .with_context(|| format!("cycle {k}"))?
             {
-                report.interrupted = true;
-                break 'run;
+                Input::Arrived if cycle_of(buf) == k => {}
+                Input::Arrived | Input::Missing { .. } => {
+                    if !cfg.realtime {
+                        children.check().with_context(|| format!("cycle {k}: no {name}"))?;
+                        bail!("cycle {k}: no message on {name} within {lockstep_budget:?}");
+                    }
+                    complete = false;
+                }
+                Input::Interrupted => {
+                    report.interrupted = true;
+                    break 'run;
+                }
             }
+        }
+        report.cycles += 1;
+        if !complete {
+            report.incomplete_cycles += 1;
+            if !cfg.faults {
+                children.check().with_context(|| format!("cycle {k}"))?;
+            }
+            continue;
         }
         report.cycle_ns.saturating_record((t0.elapsed().as_nanos() as u64).max(1));
         for ((t, _), buf) in subs.iter().zip(&bufs) {
@@ -359,7 +699,6 @@ pub fn run_multiprocess(
                 }
             }
         }
-        report.cycles += 1;
         let ep = &bufs[PUBLISH_ORDER.iter().position(|&t| t == idx::EPISODE).unwrap_or(0)];
         let done = Stamped::<EpisodeStatus>::from_bytes(ep).map(|m| m.payload.done).unwrap_or(0);
         if let Some(d) = done_name(done) {
@@ -367,8 +706,17 @@ pub fn run_multiprocess(
             break;
         }
     }
-    // End the run; nodes that do not exit in time are killed when `children` drops.
+    // End the run: a hung (stopped) node is continued so that it can end cleanly too; nodes that do
+    // not exit in time are killed when `children` drops.
+    if cfg.faults {
+        for (_, c) in &mut children.0 {
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = signal(c.id(), libc::SIGCONT);
+            }
+        }
+    }
     let _ = clock.send(&Stamped::new(Header::valid(report.cycles, 0), ClockTick { period_ns: 0 }));
+    let _ = wake.notify();
     let stop = Instant::now();
     while stop.elapsed() < Duration::from_secs(5)
         && children.0.iter_mut().any(|(_, c)| matches!(c.try_wait(), Ok(None)))
@@ -377,11 +725,14 @@ pub fn run_multiprocess(
     }
     for (name, c) in &mut children.0 {
         if let Ok(Some(s)) = c.try_wait() {
-            if !s.success() && !report.interrupted {
+            if !s.success() && !report.interrupted && !cfg.faults {
                 bail!("node {name} failed ({s})");
             }
         }
     }
+    drop(children);
+    // Nodes killed by a signal could not release their shared memory: remove it now.
+    report.dead_nodes_cleaned = node.cleanup_dead_nodes().0;
     report.digest = digest.value();
     report.messages = digest.messages();
     if let Some(r) = recorder {

@@ -44,8 +44,9 @@ pub struct RunArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Run every stage as its own process (`sang node <stage>`) over iceoryx2, lockstep on the clock
-    /// topic; prints the digest, which equals the in-process run's.
-    #[arg(long, conflicts_with = "realtime")]
+    /// topic; prints the digest, which equals the in-process run's. With `--realtime` the launcher
+    /// ticks by the wall clock and counts cycles not complete by the next release.
+    #[arg(long)]
     pub multiprocess: bool,
     /// Release cycles by the wall clock at 10 Hz (a 50 s episode takes 50 s) instead of as fast as
     /// possible; stages see the same scheduled times, so the digest is the lockstep run's.
@@ -346,14 +347,16 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     }
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let t0 = std::time::Instant::now();
-    let r = super::node_cmd::run_multiprocess(
+    let mut cfg = super::node_cmd::MultiprocessConfig::new(
         &args.scenario,
         args.seed,
         args.groups,
         &path,
         (args.duration * 10.0).round() as u64,
-        args.record.as_deref(),
-    )?;
+    );
+    cfg.record = args.record.as_deref();
+    cfg.realtime = args.realtime;
+    let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(()))?;
     let wall = t0.elapsed().as_secs_f64();
     println!(
         "multi-process run: {} cycles in {wall:.2} s wall ({:.0} us per cycle), episode: {}{}",
@@ -371,6 +374,13 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
         h.max() as f64 / 1e3
     );
     println!("digest {:016x} over {} messages", r.digest, r.messages);
+    if args.realtime {
+        println!(
+            "real time: {} cycles not complete by the next release, tick lateness max {:.1} us",
+            r.incomplete_cycles,
+            r.release_lateness_max_ns as f64 / 1e3
+        );
+    }
     if let Some(p) = &args.record {
         println!("recorded {} messages to {} ({} refused)", r.messages, p.display(), r.record_errors);
     }
@@ -380,7 +390,8 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
             json!({
                 "multiprocess": true, "cycles": r.cycles, "done": r.done, "goal_reached": r.done == Some("goal"),
                 "digest": format!("{:016x}", r.digest), "messages": r.messages, "interrupted": r.interrupted,
-                "wall_s": wall, "cycle_p50_us": q(0.5), "cycle_p99_us": q(0.99), "cycle_max_us": h.max() as f64 / 1e3
+                "wall_s": wall, "realtime": args.realtime, "incomplete_cycles": r.incomplete_cycles,
+                "release_lateness_max_us": r.release_lateness_max_ns as f64 / 1e3, "cycle_p50_us": q(0.5), "cycle_p99_us": q(0.99), "cycle_max_us": h.max() as f64 / 1e3
             })
         );
     }

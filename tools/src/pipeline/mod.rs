@@ -657,10 +657,16 @@ impl Stack {
         match id {
             SOURCE => {
                 let motion = self.base_out.motion;
-                match &mut self.source {
+                let r = match &mut self.source {
                     Source::Sim(s) => s.process(cycle, &motion, &mut self.sim),
                     Source::Replay(r) => r.process(cycle, &(), &mut self.sim),
+                };
+                if self.faults.sensor_dropout {
+                    for h in [&mut self.sim.scan.header, &mut self.sim.people.header] {
+                        h.flags = (h.flags & !status::VALID) | status::NO_DATA;
+                    }
                 }
+                r
             }
             GROUPS => self.groups.process(cycle, &self.sim.people, &mut self.groups_msg),
             OBSERVE => {
