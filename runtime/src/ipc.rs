@@ -112,6 +112,27 @@ impl IpcNode {
     }
 }
 
+/// iceoryx2 nodes on this machine whose name starts with `prefix`, alive and dead (dead ones are
+/// processes killed without releasing their shared memory): `(alive, dead)`. A run that cleaned up
+/// after itself leaves none.
+pub fn nodes_named(prefix: &str) -> Result<(usize, usize), IpcError> {
+    use iceoryx2::node::{NodeState, NodeView};
+    let (mut alive, mut dead) = (0, 0);
+    let named = |d: &Option<iceoryx2::node::NodeDetails>| {
+        d.as_ref().is_some_and(|d| d.name().as_str().starts_with(prefix))
+    };
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        match &state {
+            NodeState::Alive(v) if named(v.details()) => alive += 1,
+            NodeState::Dead(v) if named(v.details()) => dead += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err("list nodes", prefix, e))?;
+    Ok((alive, dead))
+}
+
 /// Most notifiers, listeners and nodes on one wake-up event service.
 pub const WAKE_MAX_PORTS: usize = 16;
 

@@ -75,3 +75,13 @@ fn a_wake_up_reaches_every_listener_and_none_times_out() {
     assert_eq!(wb.wait(&b, Duration::from_secs(30)).unwrap(), Woken::Event);
     t.join().unwrap();
 }
+
+#[test]
+fn nodes_are_listed_by_name_while_they_live() {
+    let prefix = format!("sang-test-list-{}", std::process::id());
+    assert_eq!(sang_runtime::ipc::nodes_named(&prefix).unwrap(), (0, 0));
+    let node = IpcNode::new(&format!("{prefix}-a")).unwrap();
+    assert_eq!(sang_runtime::ipc::nodes_named(&prefix).unwrap(), (1, 0));
+    drop(node);
+    assert_eq!(sang_runtime::ipc::nodes_named(&prefix).unwrap(), (0, 0));
+}

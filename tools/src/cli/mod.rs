@@ -7,6 +7,7 @@ pub mod data_cmd;
 pub mod eval_groups;
 pub mod eval_nav;
 pub mod faults_cmd;
+pub mod faults_mp;
 pub mod groups_cmd;
 pub mod growl_args;
 pub mod node_cmd;

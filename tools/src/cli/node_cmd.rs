@@ -280,9 +280,6 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         .position(|s| *s == a.stage)
         .with_context(|| format!("unknown stage {:?}; one of {}", a.stage, NODE_STAGES.join(", ")))?;
     let mut stack = build_stack(a)?;
-    if id == stage_idx::SOURCE {
-        install_dropout_signal()?;
-    }
     if id == stage_idx::BASE {
         if let Some(path) = &a.candump {
             let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
@@ -292,6 +289,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     }
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
+    if id == stage_idx::SOURCE {
+        // After iceoryx2's signal handler is set up (it captures SIGUSR1 too, lazily, on first use).
+        let _ = node.interrupted();
+        install_dropout_signal()?;
+    }
     let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = STAGE_INPUTS[id]
         .iter()
         .map(|&(t, prev)| Ok((t, prev, subscriber(&node, &a.prefix, t)?)))
@@ -382,10 +384,12 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         n.cycles += 1;
     };
     if n.skipped_ticks > 0 || n.missing_inputs > 0 {
-        eprintln!(
-            "node {}: {} cycles, {} ticks skipped (fell behind), {} inputs missing at their deadline",
+        // One write, so that the lines of nodes ending together do not interleave.
+        let line = format!(
+            "node {}: {} cycles, {} ticks skipped (fell behind), {} inputs missing at their deadline\n",
             a.stage, n.cycles, n.skipped_ticks, n.missing_inputs
         );
+        let _ = std::io::Write::write_all(&mut std::io::stderr().lock(), line.as_bytes());
     }
     if let Some(mut log) = stack.base_mut().take_candump() {
         let _ = std::io::Write::flush(log.writer_mut());
@@ -501,6 +505,8 @@ pub struct MultiprocessReport {
     pub release_lateness_max_ns: u64,
     /// Nodes whose shared memory the launcher had to clean up (killed nodes).
     pub dead_nodes_cleaned: u64,
+    /// The run's prefix of iceoryx2 node and service names.
+    pub prefix: String,
 }
 
 fn done_name(d: u32) -> Option<&'static str> {
@@ -524,11 +530,11 @@ pub fn run_multiprocess(
 ) -> anyhow::Result<MultiprocessReport> {
     let mut cfg = MultiprocessConfig::new(scenario, seed, groups, policy, max_cycles);
     cfg.record = record;
-    run_multiprocess_with(&cfg, &mut |_, _, _| Ok(()))
+    run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))
 }
 
 /// Sleeps until `t`, spinning the last 2 ms (the sleep's wake-up latency stays out of the release).
-fn sleep_until(t: Instant) {
+pub fn sleep_until(t: Instant) {
     let spin = Duration::from_millis(2);
     let now = Instant::now();
     if t > now + spin {
@@ -550,10 +556,11 @@ pub fn signal(pid: u32, sig: libc::c_int) -> anyhow::Result<()> {
 }
 
 /// Launches the seven nodes and runs `cfg`. `before_cycle(k, release, pids)` is called before cycle
-/// `k` is released (at `release`, in real time): the fault bench injects from there.
+/// `k` is released (at `release`, in real time): the fault bench injects from there; `false` ends
+/// the run.
 pub fn run_multiprocess_with(
     cfg: &MultiprocessConfig<'_>,
-    before_cycle: &mut dyn FnMut(u64, Instant, &NodePids) -> anyhow::Result<()>,
+    before_cycle: &mut dyn FnMut(u64, Instant, &NodePids) -> anyhow::Result<bool>,
 ) -> anyhow::Result<MultiprocessReport> {
     let policy = cfg.policy;
     let loaded = pipeline::load_policy(policy)?;
@@ -620,6 +627,7 @@ pub fn run_multiprocess_with(
         incomplete_cycles: 0,
         release_lateness_max_ns: 0,
         dead_nodes_cleaned: 0,
+        prefix: prefix.clone(),
     };
     let start = Instant::now();
     while clock.subscribers() < NODE_STAGES.len() {
@@ -645,7 +653,9 @@ pub fn run_multiprocess_with(
             report.interrupted = true;
             break;
         }
-        before_cycle(k, release, &pids)?;
+        if !before_cycle(k, release, &pids)? {
+            break;
+        }
         if cfg.realtime {
             sleep_until(release);
         }
