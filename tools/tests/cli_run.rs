@@ -132,6 +132,10 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
     assert_eq!(a["messages"], b["messages"]);
     assert_eq!(a["digest"], b["digest"], "multi-process and in-process publish the same bytes");
     assert_eq!(b["interrupted"], false);
+    // The drives in their own process behind the shared-memory CAN bus: the same bytes again.
+    let hil = sang(&[&["run", "--multiprocess", "--ipc-can"][..], &args[..]].concat());
+    assert!(hil.status.success(), "{}", String::from_utf8_lossy(&hil.stderr));
+    assert_eq!(last_json(&hil)["digest"], a["digest"]);
     // The multi-process recording replays bit for bit through the in-process stages.
     let r = sang(&["replay", rec.to_str().unwrap(), "--verify", "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
@@ -192,4 +196,53 @@ fn an_interrupted_multiprocess_run_stops_its_nodes() {
     for k in kids {
         assert!(!Path::new(&format!("/proc/{k}")).exists(), "node {k} outlived the launcher");
     }
+}
+
+#[test]
+fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches_the_recording() {
+    let d = dir("rt-replay");
+    let p = policy(&d);
+    let rec = d.join("short.mcap");
+    let args = ["--policy", p.to_str().unwrap(), "--seed", "2", "--duration", "3", "--groups", "ahc"];
+    let live =
+        sang(&[&["run", "--quiet", "--json", "--record", rec.to_str().unwrap()][..], &args[..]].concat());
+    assert!(live.status.success(), "{}", String::from_utf8_lossy(&live.stderr));
+    let live = last_json(&live);
+    // Recorded timing: 30 cycles at 10 Hz on the wall clock, about 3 s.
+    let o = sang(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v = last_json(&o);
+    assert_eq!(v["realtime"], true);
+    assert_eq!(v["cycles"], live["cycles"]);
+    assert_eq!(v["recorded_cycles"], live["cycles"]);
+    assert_eq!(v["overruns"], 0, "{v}");
+    assert!(v["release_lateness_max_us"].as_f64().is_some());
+    assert_eq!(v["matched"], true, "{v}");
+    assert_eq!(v["digest"], live["digest"], "the processes and the CAN bus reproduce the live run");
+    // A tampered recording is reported as not matching (and fails --verify).
+    let tampered = d.join("tampered.mcap");
+    let bytes = record::read_file(&rec).unwrap();
+    let meta = record::read_metadata(&bytes).unwrap();
+    let mut w = Recorder::create(&tampered, &topics::ALL, 10).unwrap();
+    for (name, m) in meta.into_iter().filter(|(n, _)| n == sang_tools::pipeline::RUN_METADATA) {
+        w.write_metadata(&name, m).unwrap();
+    }
+    for msg in Replayer::new(&bytes).unwrap().filter(|m| m.is_raw()) {
+        let t = topics::ALL.iter().position(|t| t.name == msg.topic()).unwrap();
+        let mut data = msg.data.to_vec();
+        let k = u64::from_le_bytes(data[..8].try_into().unwrap());
+        if t == idx::BASE_STATE && k == 12 {
+            data[40] ^= 0x01;
+        }
+        w.write(t, Cycle { k, t_ns: msg.log_time }, &data).unwrap();
+    }
+    w.finish().unwrap();
+    let o = sang(&["replay", tampered.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    assert!(!o.status.success());
+    assert_eq!(last_json(&o)["matched"], false);
 }

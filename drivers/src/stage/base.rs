@@ -13,7 +13,9 @@ use sang_runtime::message::{status, BaseState, PlantMotion, SafeCommand, Stamped
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::can::master::ConfigError;
-use crate::can::{BaseCommand, BaseConfig, BaseDriver, CandumpWriter, MemBus, SimDrive, SimDriveConfig};
+use crate::can::{
+    BaseCommand, BaseConfig, BaseDriver, CanBus, CandumpWriter, MemBus, SimDrive, SimDriveConfig,
+};
 
 /// What the base reads each cycle: the governor's command and the watchdog's verdict.
 ///
@@ -136,16 +138,110 @@ impl SimBase {
     pub fn missing_commands(&self) -> u64 {
         self.missing_commands
     }
+}
 
-    fn travel_m(&self, side: usize, before: f64, after: f64) -> f64 {
-        let inv = if side == 0 { self.cfg.invert_left } else { self.cfg.invert_right };
-        let d = (after - before) / self.cfg.counts_per_metre();
-        if inv {
-            -d
-        } else {
-            d
+/// The command the base takes in `cycle`: `(command, fresh, watchdog_stop)`. A tripped, fresh
+/// watchdog status commands zero; a command counts only together with this cycle's watchdog status.
+fn take_command(cycle: Cycle, input: &BaseInput) -> (Option<BaseCommand>, bool, bool) {
+    let safe = &input.safe;
+    let wd = &input.watchdog;
+    let wd_fresh = wd.header.usable() && wd.header.cycle == cycle.k;
+    let fresh = safe.header.usable() && safe.header.cycle == cycle.k && wd_fresh;
+    if wd_fresh && wd.payload.tripped != 0 {
+        (Some(BaseCommand { v: 0.0, w: 0.0 }), fresh, true)
+    } else {
+        (fresh.then_some(BaseCommand { v: safe.payload.v, w: safe.payload.w }), fresh, false)
+    }
+}
+
+/// One master cycle on `bus` (logged to `candump` if set).
+fn run_master<B: CanBus>(
+    master: &mut BaseDriver,
+    candump: Option<&mut CandumpWriter<CandumpSink>>,
+    now: Duration,
+    cmd: Option<BaseCommand>,
+    bus: B,
+) -> crate::can::BaseState {
+    match candump {
+        Some(log) => {
+            log.set_time(now);
+            master.process(now, cmd, &mut log.wrap(bus))
+        }
+        None => {
+            let mut bus = bus;
+            master.process(now, cmd, &mut bus)
         }
     }
+}
+
+/// The driver's report as the base's output message.
+fn base_state(
+    cfg: &BaseConfig,
+    s: &crate::can::BaseState,
+    cycle: Cycle,
+    fresh: bool,
+    safe: &Stamped<SafeCommand>,
+    out: &mut Stamped<BaseState>,
+) {
+    let k = cfg.counts_per_metre();
+    let wheel = |side: usize| {
+        let inv = if side == 0 { cfg.invert_left } else { cfg.invert_right };
+        let mps = f64::from(s.drives[side].velocity_actual) / k * if inv { -1.0 } else { 1.0 };
+        (mps / f64::from(cfg.wheel_radius_m)) as f32
+    };
+    out.header = cycle.header();
+    out.header.t_source_ns = if fresh { safe.header.t_source_ns } else { cycle.t_ns };
+    out.payload = BaseState {
+        x: s.odom.x,
+        y: s.odom.y,
+        heading: s.odom.heading,
+        v: s.odom.v,
+        w: s.odom.w,
+        wheel_left: wheel(0),
+        wheel_right: wheel(1),
+        stop_flags: s.stop_flags,
+        info_flags: s.info_flags,
+        reserved: 0,
+    };
+}
+
+fn travel_m(cfg: &BaseConfig, side: usize, before: f64, after: f64) -> f64 {
+    let inv = if side == 0 { cfg.invert_left } else { cfg.invert_right };
+    let d = (after - before) / cfg.counts_per_metre();
+    if inv {
+        -d
+    } else {
+        d
+    }
+}
+
+/// Runs the drives for the coming period in `ticks` steps of `tick` (`step(drive, j, t)` runs drive
+/// `j` at `t` on its bus port) and writes the body motion their true travel gives.
+fn run_drives(
+    cfg: &BaseConfig,
+    drives: &mut [SimDrive; 2],
+    ticks: u32,
+    tick: Duration,
+    cycle: Cycle,
+    mut step: impl FnMut(&mut SimDrive, usize, Duration),
+    out: &mut Stamped<PlantMotion>,
+) {
+    let now = Duration::from_nanos(cycle.t_ns);
+    let before = [drives[0].position(), drives[1].position()];
+    for i in 0..ticks {
+        let t = now + tick * i;
+        for (j, d) in drives.iter_mut().enumerate() {
+            step(d, j, t);
+        }
+    }
+    let dl = travel_m(cfg, 0, before[0], drives[0].position());
+    let dr = travel_m(cfg, 1, before[1], drives[1].position());
+    let dt = (tick * ticks).as_secs_f64().max(1e-9);
+    out.header = cycle.header_with(status::VALID | status::GROUND_TRUTH);
+    out.payload = PlantMotion {
+        v: (0.5 * (dl + dr) / dt) as f32,
+        w: ((dr - dl) / f64::from(cfg.track_width_m) / dt) as f32,
+    };
 }
 
 impl Stage for SimBase {
@@ -166,61 +262,135 @@ impl Stage for SimBase {
         out: &mut Self::Output,
     ) -> Result<(), StageError> {
         let now = Duration::from_nanos(cycle.t_ns);
-        let safe = &input.safe;
-        let wd = &input.watchdog;
-        let wd_fresh = wd.header.usable() && wd.header.cycle == cycle.k;
-        let fresh = safe.header.usable() && safe.header.cycle == cycle.k && wd_fresh;
-        let cmd = if wd_fresh && wd.payload.tripped != 0 {
-            self.watchdog_stops += 1;
-            Some(BaseCommand { v: 0.0, w: 0.0 })
-        } else {
-            fresh.then_some(BaseCommand { v: safe.payload.v, w: safe.payload.w })
-        };
-        if !fresh {
-            self.missing_commands += 1;
+        let (cmd, fresh, wd_stop) = take_command(cycle, input);
+        self.watchdog_stops += u64::from(wd_stop);
+        self.missing_commands += u64::from(!fresh);
+        let s = run_master(&mut self.master, self.candump.as_mut(), now, cmd, self.bus.port(0));
+        let bus = &mut self.bus;
+        let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut bus.port(j + 1));
+        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, cycle, step, &mut out.motion);
+        base_state(&self.cfg, &s, cycle, fresh, &input.safe, &mut out.state);
+        Ok(())
+    }
+}
+
+/// The master half of [`SimBase`] on a bus of its own, with the drives elsewhere: in another process
+/// over the shared-memory bus ([`DriveRig`] behind an [`crate::can::IpcCanBus`]), or real hardware.
+/// Same command handling and the same output as [`SimBase`]'s state; the plant motion is the drives'.
+#[derive(Debug)]
+pub struct MasterBase<B: CanBus> {
+    cfg: BaseConfig,
+    master: BaseDriver,
+    bus: B,
+    missing_commands: u64,
+    watchdog_stops: u64,
+    candump: Option<CandumpWriter<CandumpSink>>,
+}
+
+impl<B: CanBus> MasterBase<B> {
+    /// The master with `cfg` on `bus`.
+    pub fn new(cfg: BaseConfig, bus: B) -> Result<Self, ConfigError> {
+        Ok(Self {
+            cfg,
+            master: BaseDriver::new(cfg)?,
+            bus,
+            missing_commands: 0,
+            watchdog_stops: 0,
+            candump: None,
+        })
+    }
+    /// Logs every frame the master sends and reads (see [`SimBase::set_candump`]).
+    pub fn set_candump(&mut self, log: Option<CandumpWriter<CandumpSink>>) {
+        self.candump = log;
+    }
+    /// The candump log.
+    pub fn candump_mut(&mut self) -> Option<&mut CandumpWriter<CandumpSink>> {
+        self.candump.as_mut()
+    }
+    /// The master.
+    pub fn driver(&self) -> &BaseDriver {
+        &self.master
+    }
+    /// Cycles without a fresh safe command.
+    pub fn missing_commands(&self) -> u64 {
+        self.missing_commands
+    }
+    /// Cycles in which the watchdog's trip turned the command into a zero.
+    pub fn watchdog_stops(&self) -> u64 {
+        self.watchdog_stops
+    }
+}
+
+impl<B: CanBus + core::fmt::Debug> Stage for MasterBase<B> {
+    type Input = BaseInput;
+    type Output = Stamped<BaseState>;
+
+    fn name(&self) -> &'static str {
+        "base"
+    }
+
+    fn process(
+        &mut self,
+        cycle: Cycle,
+        input: &Self::Input,
+        out: &mut Self::Output,
+    ) -> Result<(), StageError> {
+        let now = Duration::from_nanos(cycle.t_ns);
+        let (cmd, fresh, wd_stop) = take_command(cycle, input);
+        self.watchdog_stops += u64::from(wd_stop);
+        self.missing_commands += u64::from(!fresh);
+        let s = run_master(&mut self.master, self.candump.as_mut(), now, cmd, &mut self.bus);
+        base_state(&self.cfg, &s, cycle, fresh, &input.safe, out);
+        Ok(())
+    }
+}
+
+/// The drive half of [`SimBase`]: the two simulated CiA 402 drives, each on its own bus port, run
+/// for one period per call after the master's cycle. With [`MasterBase`] on the same bus it makes the
+/// same frames and the same plant motion as [`SimBase`].
+#[derive(Debug)]
+pub struct DriveRig<B: CanBus> {
+    cfg: BaseConfig,
+    drives: [SimDrive; 2],
+    ports: [B; 2],
+    ticks: u32,
+    tick: Duration,
+}
+
+impl<B: CanBus> DriveRig<B> {
+    /// The drives of `cfg` (left on `ports[0]`, right on `ports[1]`), periods of `period` in `ticks`
+    /// steps, as [`SimBase::new`].
+    pub fn new(cfg: BaseConfig, ports: [B; 2], period: Duration, ticks: u32) -> Self {
+        let ticks = ticks.max(1);
+        Self {
+            cfg,
+            drives: [
+                SimDrive::new(SimDriveConfig::new(cfg.left_node)),
+                SimDrive::new(SimDriveConfig::new(cfg.right_node)),
+            ],
+            ports,
+            ticks,
+            tick: period / ticks,
         }
-        let s = match self.candump.as_mut() {
-            Some(log) => {
-                log.set_time(now);
-                self.master.process(now, cmd, &mut log.wrap(self.bus.port(0)))
-            }
-            None => self.master.process(now, cmd, &mut self.bus.port(0)),
-        };
-        let before = [self.drives[0].position(), self.drives[1].position()];
-        for i in 0..self.ticks {
-            let t = now + self.tick * i;
-            for (j, d) in self.drives.iter_mut().enumerate() {
-                d.process(t, &mut self.bus.port(j + 1));
-            }
-        }
-        let dl = self.travel_m(0, before[0], self.drives[0].position());
-        let dr = self.travel_m(1, before[1], self.drives[1].position());
-        let dt = (self.tick * self.ticks).as_secs_f64().max(1e-9);
-        out.motion.header = cycle.header_with(status::VALID | status::GROUND_TRUTH);
-        out.motion.payload = PlantMotion {
-            v: (0.5 * (dl + dr) / dt) as f32,
-            w: ((dr - dl) / f64::from(self.cfg.track_width_m) / dt) as f32,
-        };
-        let k = self.cfg.counts_per_metre();
-        let wheel = |side: usize| {
-            let inv = if side == 0 { self.cfg.invert_left } else { self.cfg.invert_right };
-            let mps = f64::from(s.drives[side].velocity_actual) / k * if inv { -1.0 } else { 1.0 };
-            (mps / f64::from(self.cfg.wheel_radius_m)) as f32
-        };
-        out.state.header = cycle.header();
-        out.state.header.t_source_ns = if fresh { safe.header.t_source_ns } else { cycle.t_ns };
-        out.state.payload = BaseState {
-            x: s.odom.x,
-            y: s.odom.y,
-            heading: s.odom.heading,
-            v: s.odom.v,
-            w: s.odom.w,
-            wheel_left: wheel(0),
-            wheel_right: wheel(1),
-            stop_flags: s.stop_flags,
-            info_flags: s.info_flags,
-            reserved: 0,
-        };
+    }
+    /// The drives.
+    pub fn drives(&self) -> &[SimDrive; 2] {
+        &self.drives
+    }
+}
+
+impl<B: CanBus + core::fmt::Debug> Stage for DriveRig<B> {
+    type Input = ();
+    type Output = Stamped<PlantMotion>;
+
+    fn name(&self) -> &'static str {
+        "drives"
+    }
+
+    fn process(&mut self, cycle: Cycle, _: &(), out: &mut Self::Output) -> Result<(), StageError> {
+        let ports = &mut self.ports;
+        let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut ports[j]);
+        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, cycle, step, out);
         Ok(())
     }
 }
@@ -312,5 +482,41 @@ mod tests {
         assert!(rpdo_targets(&log(), t(23)).iter().all(|&(_, v)| v > 0), "200 ms: within the timeout");
         step(&mut b, &mut input, &mut out, 24, false, false);
         assert_eq!(rpdo_targets(&log(), t(24)), vec![(0x201, 0), (0x202, 0)]);
+    }
+
+    #[test]
+    fn master_and_drive_rig_over_the_shared_memory_bus_match_the_in_memory_base_bit_for_bit() {
+        use crate::can::IpcCanBus;
+        let period = Duration::from_millis(100);
+        let bus = format!("test-rig-{}", std::process::id());
+        let mut sim = SimBase::new(BaseConfig::default(), period, 10).unwrap();
+        let mut master = MasterBase::new(BaseConfig::default(), IpcCanBus::open(&bus, 0).unwrap()).unwrap();
+        let ports = [IpcCanBus::open(&bus, 1).unwrap(), IpcCanBus::open(&bus, 2).unwrap()];
+        let mut rig = DriveRig::new(BaseConfig::default(), ports, period, 10);
+        let (mut a, mut state, mut motion) =
+            (SimBaseOutput::default(), Stamped::<BaseState>::default(), Stamped::<PlantMotion>::default());
+        let mut input = BaseInput::default();
+        for k in 0..80u64 {
+            let c = Cycle { k, t_ns: k * 100_000_000 };
+            // Drive, turn, a watchdog trip at 40, silence from 60 (the driver's timeout).
+            let v = if k < 30 { 0.4 } else { 0.6 };
+            let w = if k % 20 < 10 { 0.3 } else { -0.2 };
+            if k < 60 {
+                input.safe = Stamped::new(c.header(), SafeCommand { v, w, flags: 0, reserved: 0 });
+                input.watchdog.header = c.header();
+                input.watchdog.payload.tripped = u32::from((40..45).contains(&k));
+            }
+            sim.process(c, &input, &mut a).unwrap();
+            master.process(c, &input, &mut state).unwrap();
+            rig.process(c, &(), &mut motion).unwrap();
+            assert_eq!(a.state.as_bytes(), state.as_bytes(), "base state, cycle {k}");
+            assert_eq!(a.motion.as_bytes(), motion.as_bytes(), "plant motion, cycle {k}");
+        }
+        assert!(a.state.payload.x > 1.0, "the base drove: {:?}", a.state.payload);
+        assert_ne!(a.state.payload.stop_flags, 0, "and stopped by its timeout");
+        assert_eq!(
+            (master.watchdog_stops(), master.missing_commands()),
+            (sim.watchdog_stops(), sim.missing_commands())
+        );
     }
 }

@@ -26,6 +26,6 @@ pub mod base;
 pub mod observe;
 pub mod sim_source;
 
-pub use base::{BaseInput, CandumpSink, SimBase, SimBaseOutput};
+pub use base::{BaseInput, CandumpSink, DriveRig, MasterBase, SimBase, SimBaseOutput};
 pub use observe::{ObserveConfig, ObserveInput, ObserveStage};
 pub use sim_source::{SimOutput, SimSource, SimTruth};

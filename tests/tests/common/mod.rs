@@ -40,5 +40,6 @@ pub fn run_args(policy: &Path, seed: u64, duration: f64, record: Option<PathBuf>
         quiet: true,
         realtime: false,
         multiprocess: false,
+        ipc_can: false,
     }
 }

@@ -38,8 +38,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use clap::Args;
 use hdrhistogram::Histogram;
-use sang_drivers::can::CandumpWriter;
-use sang_drivers::stage::CandumpSink;
+use sang_drivers::can::{BaseConfig, CandumpWriter, IpcCanBus};
+use sang_drivers::stage::{BaseInput, CandumpSink, DriveRig, MasterBase};
 use sang_runtime::executor::{Digest, MessageSink};
 use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber, IpcWake, Woken};
 use sang_runtime::message::{
@@ -101,6 +101,10 @@ pub struct NodeArgs {
     /// (seconds since the Unix epoch) at which the base ran the cycle.
     #[arg(long)]
     pub candump: Option<PathBuf>,
+    /// Base and drives nodes: the base's master and the simulated drives talk over this
+    /// shared-memory CAN bus (`sang/can/<NAME>`), each in its own process.
+    #[arg(long)]
+    pub can_bus: Option<String>,
 }
 
 trait AnyPub {
@@ -247,6 +251,61 @@ fn install_dropout_signal() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The node that runs the simulated drives behind the shared-memory CAN bus (with `--can-bus`).
+pub const DRIVES_NODE: &str = "drives";
+const DRIVES_ID: usize = NODE_STAGES.len();
+/// Depth of the drives node: after the base.
+const DRIVES_DEPTH: u32 = 8;
+/// The base's inputs when its drives are behind the shared-memory bus: also the drives' motion of the
+/// previous cycle, so the master reads the bus only after the drives have run their period.
+const MASTER_INPUTS: &[(usize, bool)] =
+    &[(idx::SAFE_CMD, false), (idx::WATCHDOG, false), (idx::PLANT_MOTION, true)];
+const MASTER_OUTPUTS: &[usize] = &[idx::BASE_STATE];
+/// The drives run once the master has sent this cycle's frames (its state is published after).
+const DRIVES_INPUTS: &[(usize, bool)] = &[(idx::BASE_STATE, false)];
+const DRIVES_OUTPUTS: &[usize] = &[idx::PLANT_MOTION];
+
+/// What a node runs.
+enum Runner {
+    /// One stage of the stack.
+    Stack(usize),
+    /// The CANopen master on the shared-memory bus.
+    Master(Box<MasterBase<IpcCanBus>>),
+    /// The simulated drives on the shared-memory bus.
+    Drives(Box<DriveRig<IpcCanBus>>),
+}
+
+impl Runner {
+    fn tables(&self) -> (&'static [(usize, bool)], &'static [usize], u32) {
+        match self {
+            Self::Stack(id) => (STAGE_INPUTS[*id], STAGE_OUTPUTS[*id], STAGE_DEPTH[*id]),
+            Self::Master(_) => (MASTER_INPUTS, MASTER_OUTPUTS, STAGE_DEPTH[stage_idx::BASE]),
+            Self::Drives(_) => (DRIVES_INPUTS, DRIVES_OUTPUTS, DRIVES_DEPTH),
+        }
+    }
+
+    fn run(&mut self, stack: &mut Stack, cycle: Cycle) {
+        use sang_runtime::stage::Stage;
+        // Errors show as FAULT headers in the outputs.
+        let _ = match self {
+            Self::Stack(id) => stack.run_stage(*id, cycle),
+            Self::Master(m) => {
+                let input = BaseInput { safe: stack.safe, watchdog: stack.wd };
+                m.process(cycle, &input, &mut stack.base_out.state)
+            }
+            Self::Drives(d) => d.process(cycle, &(), &mut stack.base_out.motion),
+        };
+    }
+
+    fn candump<'a>(&'a mut self, stack: &'a mut Stack) -> Option<&'a mut CandumpWriter<CandumpSink>> {
+        match self {
+            Self::Stack(_) => stack.base_mut().candump_mut(),
+            Self::Master(m) => m.candump_mut(),
+            Self::Drives(_) => None,
+        }
+    }
+}
+
 /// Counters a node prints when it ends (stderr), for diagnosis.
 #[derive(Debug, Default)]
 struct NodeCounters {
@@ -275,18 +334,44 @@ fn wall_since_epoch() -> Duration {
 
 /// `sang node <stage>`.
 pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
-    let id = NODE_STAGES
-        .iter()
-        .position(|s| *s == a.stage)
-        .with_context(|| format!("unknown stage {:?}; one of {}", a.stage, NODE_STAGES.join(", ")))?;
+    let id = match NODE_STAGES.iter().position(|s| *s == a.stage) {
+        Some(i) => i,
+        None if a.stage == DRIVES_NODE => DRIVES_ID,
+        None => bail!("unknown stage {:?}; one of {}, {DRIVES_NODE}", a.stage, NODE_STAGES.join(", ")),
+    };
     let mut stack = build_stack(a)?;
-    if id == stage_idx::BASE {
-        if let Some(path) = &a.candump {
+    let candump = match &a.candump {
+        Some(path) if id == stage_idx::BASE => {
             let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-            let sink = CandumpSink(Box::new(std::io::BufWriter::new(f)));
-            stack.base_mut().set_candump(Some(CandumpWriter::new(sink, "vcan0")));
+            Some(CandumpWriter::new(CandumpSink(Box::new(std::io::BufWriter::new(f))), "vcan0"))
         }
-    }
+        _ => None,
+    };
+    // The CAN bus ports exist before the clock subscriber, so no frame is sent before every port
+    // can receive it.
+    let mut runner = match (id, &a.can_bus) {
+        (stage_idx::BASE, Some(bus)) => {
+            let port = IpcCanBus::open(bus, 0)?;
+            let mut m = MasterBase::new(BaseConfig::default(), port).context("base configuration")?;
+            m.set_candump(candump);
+            Runner::Master(Box::new(m))
+        }
+        (DRIVES_ID, Some(bus)) => {
+            let ports = [IpcCanBus::open(bus, 1)?, IpcCanBus::open(bus, 2)?];
+            Runner::Drives(Box::new(DriveRig::new(
+                BaseConfig::default(),
+                ports,
+                Duration::from_nanos(CYCLE_NS),
+                10,
+            )))
+        }
+        (DRIVES_ID, None) => bail!("the drives node needs --can-bus"),
+        _ => {
+            stack.base_mut().set_candump(candump);
+            Runner::Stack(id)
+        }
+    };
+    let (input_table, output_table, depth) = runner.tables();
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
     if id == stage_idx::SOURCE {
@@ -294,11 +379,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         let _ = node.interrupted();
         install_dropout_signal()?;
     }
-    let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = STAGE_INPUTS[id]
+    let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = input_table
         .iter()
         .map(|&(t, prev)| Ok((t, prev, subscriber(&node, &a.prefix, t)?)))
         .collect::<anyhow::Result<_>>()?;
-    let outputs: Vec<(usize, Box<dyn AnyPub>)> = STAGE_OUTPUTS[id]
+    let outputs: Vec<(usize, Box<dyn AnyPub>)> = output_table
         .iter()
         .map(|&t| Ok((t, publisher(&node, &a.prefix, t)?)))
         .collect::<anyhow::Result<_>>()?;
@@ -306,7 +391,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     // time every other port of every node exists.
     let clock = node.subscriber::<ClockTick>(&format!("{}/{}", a.prefix, topics::CLOCK))?;
     let unit = if a.realtime { REALTIME_INPUT_UNIT } else { LOCKSTEP_INPUT_UNIT };
-    let budget = unit * STAGE_DEPTH[id];
+    let budget = unit * depth;
     let mut buf = Vec::with_capacity(8192);
     let mut tick = Stamped::<ClockTick>::default();
     let parent = std::os::unix::process::parent_id();
@@ -365,19 +450,19 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             break Ok(());
         }
         stack.faults.sensor_dropout = SENSOR_DROPOUT.load(Ordering::Relaxed);
-        if let Some(log) = stack.base_mut().candump_mut() {
+        if let Some(log) = runner.candump(&mut stack) {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
             // sets the scheduled time, to which this epoch is added).
             log.set_epoch(wall_since_epoch().saturating_sub(Duration::from_nanos(cycle.t_ns)));
         }
         // Errors show as FAULT headers in the outputs, exactly as in-process.
-        let _ = stack.run_stage(id, cycle);
+        runner.run(&mut stack, cycle);
         for (t, p) in &outputs {
             let bytes = stack.message_bytes(*t).context("output topic")?;
             p.send_bytes(bytes)?;
         }
         wake.notify()?;
-        if let Some(log) = stack.base_mut().candump_mut() {
+        if let Some(log) = runner.candump(&mut stack) {
             // So the log is complete whenever the run ends (one write per cycle).
             let _ = std::io::Write::flush(log.writer_mut());
         }
@@ -391,7 +476,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         );
         let _ = std::io::Write::write_all(&mut std::io::stderr().lock(), line.as_bytes());
     }
-    if let Some(mut log) = stack.base_mut().take_candump() {
+    if let Some(log) = runner.candump(&mut stack) {
         let _ = std::io::Write::flush(log.writer_mut());
     }
     result
@@ -456,6 +541,9 @@ pub struct MultiprocessConfig<'a> {
     pub recording: Option<&'a Path>,
     /// Nodes may die or hang (fault injection): the run goes on and its end does not fail for it.
     pub faults: bool,
+    /// The simulated drives run in their own process (`sang node drives`) behind a shared-memory CAN
+    /// bus to the base's master, as hardware would be.
+    pub ipc_can: bool,
 }
 
 impl<'a> MultiprocessConfig<'a> {
@@ -478,6 +566,7 @@ impl<'a> MultiprocessConfig<'a> {
             candump: None,
             recording: None,
             faults: false,
+            ipc_can: false,
         }
     }
 }
@@ -581,7 +670,9 @@ pub fn run_multiprocess_with(
     let prefix = format!("sang-mp-{pid}-{nanos}");
     let exe = std::env::current_exe().context("locating the sang binary")?;
     let mut children = Children(Vec::new());
-    for name in NODE_STAGES {
+    let bus = format!("{prefix}-can");
+    let drives: &[&'static str] = if cfg.ipc_can { &[DRIVES_NODE] } else { &[] };
+    for &name in NODE_STAGES.iter().chain(drives) {
         let mut cmd = Command::new(&exe);
         cmd.args(["node", name, "--prefix", &prefix, "--scenario", cfg.scenario])
             .args(["--seed", &cfg.seed.to_string(), "--groups", cfg.groups.name()])
@@ -596,6 +687,9 @@ pub fn run_multiprocess_with(
         if let (Some(c), "base") = (cfg.candump, name) {
             cmd.arg("--candump").arg(c);
         }
+        if cfg.ipc_can && (name == "base" || name == DRIVES_NODE) {
+            cmd.args(["--can-bus", &bus]);
+        }
         let child = cmd
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -603,6 +697,7 @@ pub fn run_multiprocess_with(
             .with_context(|| format!("starting node {name}"))?;
         children.0.push((name, child));
     }
+    let n_nodes = children.0.len();
     let mut pids = [0; 7];
     for (p, (_, c)) in pids.iter_mut().zip(&children.0) {
         *p = c.id();
@@ -630,7 +725,7 @@ pub fn run_multiprocess_with(
         prefix: prefix.clone(),
     };
     let start = Instant::now();
-    while clock.subscribers() < NODE_STAGES.len() {
+    while clock.subscribers() < n_nodes {
         children.check()?;
         if !node.wait(Duration::from_millis(2)) {
             report.interrupted = true;
@@ -643,8 +738,9 @@ pub fn run_multiprocess_with(
     let mut digest = Digest::default();
     let mut bufs: Vec<Vec<u8>> = PUBLISH_ORDER.iter().map(|_| Vec::with_capacity(8192)).collect();
     let period = Duration::from_nanos(CYCLE_NS);
-    // Lockstep: the deepest node gives up after 7 units, the launcher one unit later.
-    let lockstep_budget = LOCKSTEP_INPUT_UNIT * (STAGE_DEPTH.iter().copied().max().unwrap_or(7) + 1);
+    // Lockstep: the deepest node (the drives, when there) gives up after 8 units, the launcher one
+    // unit later.
+    let lockstep_budget = LOCKSTEP_INPUT_UNIT * (DRIVES_DEPTH + 1);
     let epoch = Instant::now() + Duration::from_millis(20);
     let waiter = Waiter { node: &node, wake: &wake, strict: !cfg.realtime };
     'run: for k in 0..cfg.max_cycles {

@@ -1,5 +1,12 @@
 //! `sang replay F.mcap [--verify]`: feeds a recording's inputs (scan, people) through the same stages
 //! and, with `--verify`, compares every message they publish with the recording, bit for bit.
+//!
+//! `--realtime`: hardware-in-the-loop replay. The recorded inputs go at the recorded timing (10 Hz,
+//! wall clock) through the multi-process stack (`sang node` per stage, replay source instead of the
+//! simulator) down to the base's CANopen master, which talks over the shared-memory CAN bus to the
+//! simulated drives in their own process, standing in for the hardware. Reported: cycles not complete
+//! by the next release (overruns), the latest tick, and whether the digest of everything published
+//! equals the recording's.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +16,7 @@ use sang_runtime::clock::MonotonicClock;
 use sang_runtime::executor::LockstepExecutor;
 use serde_json::json;
 
+use super::node_cmd::{run_multiprocess_with, MultiprocessConfig};
 use crate::pipeline::replay::{self, Mismatch, ReplaySource, VerifySink};
 use crate::pipeline::report::LatencyReport;
 use crate::pipeline::{executor_config, load_policy, stage_specs, Stack};
@@ -26,6 +34,11 @@ pub struct ReplayArgs {
     /// Print the result as one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
+    /// Replay at the recorded 10 Hz on the wall clock through the multi-process stack, the drives
+    /// behind a shared-memory CAN bus in their own process; with `--verify`, fail unless every cycle
+    /// was complete in time and the digest equals the recording's.
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 /// What a replay did.
@@ -91,7 +104,114 @@ pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Resu
     })
 }
 
+/// What a real-time (hardware-in-the-loop) replay did.
+#[derive(Debug, Clone)]
+pub struct RealtimeReplayReport {
+    /// Complete cycles in the recording.
+    pub recorded_cycles: u64,
+    /// Cycles released.
+    pub cycles: u64,
+    /// Cycles whose messages were not all there by the next release.
+    pub overruns: u64,
+    /// Largest lateness of a release, µs.
+    pub release_lateness_max_us: f64,
+    /// Tick to last message, p50 and max, µs (complete cycles).
+    pub cycle_p50_us: f64,
+    /// See `cycle_p50_us`.
+    pub cycle_max_us: f64,
+    /// Digest of the complete cycles.
+    pub digest: u64,
+    /// The recording's digest.
+    pub recorded_digest: u64,
+}
+
+impl RealtimeReplayReport {
+    /// Every cycle ran in time and the outputs are the recording's, bit for bit.
+    pub fn matched(&self) -> bool {
+        self.overruns == 0 && self.cycles == self.recorded_cycles && self.digest == self.recorded_digest
+    }
+}
+
+/// Replays `file` in real time through the multi-process stack (see the module documentation).
+pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<RealtimeReplayReport> {
+    let run = replay::load(file)?;
+    if run.cycles.is_empty() {
+        bail!("{} holds no complete cycle", file.display());
+    }
+    let path = policy.map(Path::to_path_buf).unwrap_or_else(|| run.info.policy_path.clone());
+    let loaded = load_policy(&path)?;
+    if loaded.fnv != run.info.policy_fnv {
+        bail!(
+            "policy {} (fnv {:016x}) is not the one recorded (fnv {:016x}); pass the recorded file with --policy",
+            path.display(),
+            loaded.fnv,
+            run.info.policy_fnv
+        );
+    }
+    let n = run.cycles.len() as u64;
+    let mut cfg = MultiprocessConfig::new(&run.info.scenario, run.info.seed, run.info.groups, &path, n);
+    cfg.recording = Some(file);
+    cfg.realtime = true;
+    cfg.ipc_can = true;
+    let r = run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
+    if r.interrupted {
+        bail!("interrupted after {} cycles", r.cycles);
+    }
+    let h = &r.cycle_ns;
+    Ok(RealtimeReplayReport {
+        recorded_cycles: n,
+        cycles: r.cycles,
+        overruns: r.incomplete_cycles,
+        release_lateness_max_us: r.release_lateness_max_ns as f64 / 1e3,
+        cycle_p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+        cycle_max_us: h.max() as f64 / 1e3,
+        digest: r.digest,
+        recorded_digest: run.digest.value(),
+    })
+}
+
+fn run_realtime(args: &ReplayArgs) -> anyhow::Result<()> {
+    let r = execute_realtime(&args.file, args.policy.as_deref())?;
+    println!(
+        "real-time replay through the multi-process stack, drives behind the shared-memory CAN bus: {} of {} cycles",
+        r.cycles, r.recorded_cycles
+    );
+    println!(
+        "overruns (cycles not complete by the next release) {}  release lateness max {:.1} us  tick to last message p50 {:.1} us max {:.1} us",
+        r.overruns, r.release_lateness_max_us, r.cycle_p50_us, r.cycle_max_us
+    );
+    println!(
+        "digest {:016x}, recorded {:016x}: {}",
+        r.digest,
+        r.recorded_digest,
+        if r.matched() {
+            "outputs match the recording bit for bit"
+        } else {
+            "outputs DIFFER from the recording"
+        }
+    );
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "realtime": true, "cycles": r.cycles, "recorded_cycles": r.recorded_cycles, "overruns": r.overruns,
+                "release_lateness_max_us": r.release_lateness_max_us, "cycle_p50_us": r.cycle_p50_us,
+                "cycle_max_us": r.cycle_max_us, "digest": format!("{:016x}", r.digest),
+                "recorded_digest": format!("{:016x}", r.recorded_digest), "matched": r.matched(),
+                "verify": args.verify, "ok": !args.verify || r.matched()
+            })
+        );
+    }
+    if args.verify && !r.matched() {
+        bail!("the real-time replay does not match the recording");
+    }
+    Ok(())
+}
+
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    if args.realtime {
+        return run_realtime(args);
+    }
     let r = execute(&args.file, args.verify, args.policy.as_deref())?;
     if let Some(t) = &r.truncated {
         println!("recording ends early ({t}); replaying its {} complete cycles", r.cycles);

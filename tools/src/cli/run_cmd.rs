@@ -48,6 +48,10 @@ pub struct RunArgs {
     /// ticks by the wall clock and counts cycles not complete by the next release.
     #[arg(long)]
     pub multiprocess: bool,
+    /// With `--multiprocess`: the simulated drives run in their own process behind a shared-memory
+    /// CAN bus (iceoryx2) to the base's CANopen master, as hardware would; same digest.
+    #[arg(long, requires = "multiprocess")]
+    pub ipc_can: bool,
     /// Release cycles by the wall clock at 10 Hz (a 50 s episode takes 50 s) instead of as fast as
     /// possible; stages see the same scheduled times, so the digest is the lockstep run's.
     #[arg(long)]
@@ -356,6 +360,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     );
     cfg.record = args.record.as_deref();
     cfg.realtime = args.realtime;
+    cfg.ipc_can = args.ipc_can;
     let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
     let wall = t0.elapsed().as_secs_f64();
     println!(
