@@ -46,8 +46,8 @@ pub struct LatencyArgs {
     /// network of the trainer's default size (seeded) is timed instead, and the output says so.
     #[arg(long)]
     pub policy: Option<PathBuf>,
-    /// Also run the stack as six processes (`sang node`) over iceoryx2 for the same number of cycles
-    /// and report its wall time per cycle.
+    /// Also run the stack as seven processes (`sang node`) over iceoryx2 for the same number of
+    /// cycles and report its wall time per cycle.
     #[arg(long)]
     pub multiprocess: bool,
     /// Print one JSON object on the last line of stdout.
@@ -257,7 +257,7 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
     let q = |h: &Histogram<u64>, x: f64| h.value_at_quantile(x) as f64 / 1e3;
     if let Some(h) = &mp {
         println!(
-            "multi-process lockstep (6 processes over iceoryx2, 50 us polling), {} cycles: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us per cycle",
+            "multi-process lockstep (7 processes over iceoryx2, event wake-ups), {} cycles: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us per cycle",
             h.len(),
             q(h, 0.5),
             q(h, 0.99),
