@@ -3,6 +3,7 @@
 //! iceoryx2 transport helpers, the watchdog and the allocation counter.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod affinity;
 pub mod alloc_counter;
 pub mod clock;
 pub mod executor;

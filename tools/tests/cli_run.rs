@@ -97,6 +97,7 @@ fn bench_latency_reports_the_design_fields() {
         "--ipc-samples",
         "200",
         "--multiprocess",
+        "--pin",
         "--policy",
         p.to_str().unwrap(),
         "--json",
@@ -114,6 +115,22 @@ fn bench_latency_reports_the_design_fields() {
     assert_eq!(v["ipc_hop"]["safe_cmd"]["samples"], 200);
     assert_eq!(v["multiprocess"]["cycles"], 60);
     assert!(v["multiprocess"]["p99_us"].as_f64().is_some());
+    // Pinned: every stage was only ever seen on the CPU it was pinned to.
+    let only_on_its_cpu = |what: &str, x: &serde_json::Value| {
+        let cpu = x["cpu"].as_u64().unwrap().to_string();
+        let seen = x["seen"].as_object().unwrap();
+        assert_eq!(seen.keys().collect::<Vec<_>>(), vec![&cpu], "{what}: {x}");
+        assert!(seen[&cpu].as_u64().unwrap() > 0, "{what}: {x}");
+    };
+    let pinning = &v["pinning"];
+    for (stage, x) in pinning["in_process"].as_object().unwrap() {
+        only_on_its_cpu(stage, x);
+    }
+    let nodes = pinning["multiprocess"].as_object().unwrap();
+    assert_eq!(nodes.len(), sang_tools::cli::node_cmd::NODE_STAGES.len());
+    for (node, x) in nodes {
+        only_on_its_cpu(node, x);
+    }
 }
 
 #[test]

@@ -50,9 +50,21 @@ pub struct LatencyArgs {
     /// cycles and report its wall time per cycle.
     #[arg(long)]
     pub multiprocess: bool,
+    /// Pin the in-process stack's thread to the last CPU this process may use, and each multi-process
+    /// node to one CPU (round-robin in cycle order); report which CPU each stage ran on (sampled
+    /// every cycle).
+    #[arg(long)]
+    pub pin: bool,
     /// Print one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Where the in-process stack ran with `--pin`.
+#[derive(Debug, Clone)]
+struct InProcessCpus {
+    pinned: usize,
+    seen: std::collections::BTreeMap<usize, u64>,
 }
 
 /// iceoryx2 hop figures for one message size.
@@ -99,7 +111,10 @@ pub fn ipc_hop<T: Payload + Default>(node: &IpcNode, topic: &str, n: u64) -> any
 
 /// Multi-process episodes (seeds 0, 1, ...) until `cycles` cycles have run; the merged histogram of
 /// wall time per cycle.
-fn multiprocess_cycles(a: &LatencyArgs, policy: &LoadedPolicy) -> anyhow::Result<Histogram<u64>> {
+fn multiprocess_cycles(
+    a: &LatencyArgs,
+    policy: &LoadedPolicy,
+) -> anyhow::Result<(Histogram<u64>, Vec<super::node_cmd::NodeCpus>)> {
     let file = if policy.path.exists() {
         policy.path.clone()
     } else {
@@ -110,23 +125,35 @@ fn multiprocess_cycles(a: &LatencyArgs, policy: &LoadedPolicy) -> anyhow::Result
     };
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).context("histogram")?;
     let mut seed = 0;
+    let mut cpus: Vec<super::node_cmd::NodeCpus> = Vec::new();
     while hist.len() < a.cycles {
-        let r = super::node_cmd::run_multiprocess(
+        let mut cfg = super::node_cmd::MultiprocessConfig::new(
             &a.scenario,
             seed,
             a.groups,
             &file,
             a.cycles - hist.len(),
-            None,
-        )?;
+        );
+        cfg.pin = a.pin;
+        let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
         anyhow::ensure!(!r.interrupted && r.cycles > 0, "the multi-process run was interrupted");
         hist.add(&r.cycle_ns).context("merging histograms")?;
+        for c in r.cpus {
+            match cpus.iter_mut().find(|x| x.node == c.node) {
+                Some(x) => {
+                    for (cpu, n) in c.seen {
+                        *x.seen.entry(cpu).or_default() += n;
+                    }
+                }
+                None => cpus.push(c),
+            }
+        }
         seed += 1;
     }
     if !policy.path.exists() {
         let _ = std::fs::remove_file(&file);
     }
-    Ok(hist)
+    Ok((hist, cpus))
 }
 
 /// Publisher thread to a busy-polling subscriber thread, each send stamped with a monotonic clock
@@ -217,16 +244,31 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
         .context("building the executor")?;
     let mut episodes = 0u64;
     let mut goals = 0u64;
+    let allowed = sang_runtime::affinity::allowed_cpus().context("reading the CPU affinity")?;
+    let mut in_cpus = match (a.pin, allowed.last()) {
+        (true, Some(&cpu)) => {
+            sang_runtime::affinity::pin(0, cpu).with_context(|| format!("pinning to CPU {cpu}"))?;
+            Some(InProcessCpus { pinned: cpu, seen: Default::default() })
+        }
+        _ => None,
+    };
     while exec.counters().cycles < a.cycles {
         let (mut stack, _) = Stack::simulated(&scenario, episodes, &policy, a.groups)?;
         episodes += 1;
         while exec.counters().cycles < a.cycles {
             exec.step(&mut *stack, None);
+            if let (Some(c), Some(cpu)) = (in_cpus.as_mut(), sang_runtime::affinity::current_cpu()) {
+                *c.seen.entry(cpu).or_default() += 1;
+            }
             if let Some(d) = stack.sim.truth.done {
                 goals += u64::from(d.name() == "goal");
                 break;
             }
         }
+    }
+    if in_cpus.is_some() {
+        // Unpinned again: the hop threads and the launcher share the CPUs as usual.
+        sang_runtime::affinity::pin_set(0, &allowed).context("restoring the CPU affinity")?;
     }
     let l = LatencyReport::of(&exec);
     let node = IpcNode::new("sang-bench-latency")?;
@@ -253,8 +295,27 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
         "iceoryx2 hop (thread to busy-polling thread) safe_cmd {} B: p50 {:.2} us  p99 {:.2} us  max {:.2} us  ({} of {} arrived)",
         h.bytes, h.p50_us, h.p99_us, h.max_us, h.samples, a.ipc_samples
     );
-    let mp = if a.multiprocess { Some(multiprocess_cycles(a, &policy)?) } else { None };
+    let (mp, mp_cpus) = match a.multiprocess {
+        true => {
+            let (h, c) = multiprocess_cycles(a, &policy)?;
+            (Some(h), c)
+        }
+        false => (None, Vec::new()),
+    };
     let q = |h: &Histogram<u64>, x: f64| h.value_at_quantile(x) as f64 / 1e3;
+    let seen = |m: &std::collections::BTreeMap<usize, u64>| {
+        m.iter().map(|(c, n)| format!("cpu {c}: {n}")).collect::<Vec<_>>().join(", ")
+    };
+    if let Some(c) = &in_cpus {
+        println!(
+            "pinned: in-process stack (every stage, one thread) to CPU {}; cycles seen on {}",
+            c.pinned,
+            seen(&c.seen)
+        );
+    }
+    for c in &mp_cpus {
+        println!("pinned: node {} to CPU {}; cycles last seen on {}", c.node, c.pinned, seen(&c.seen));
+    }
     if let Some(h) = &mp {
         println!(
             "multi-process lockstep (7 processes over iceoryx2, event wake-ups), {} cycles: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us per cycle",
@@ -269,6 +330,20 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
         let mpj = mp.as_ref().map(|h| {
             json!({"cycles": h.len(), "p50_us": q(h, 0.5), "p99_us": q(h, 0.99), "p999_us": q(h, 0.999), "max_us": h.max() as f64 / 1e3})
         });
+        let seen_json = |m: &std::collections::BTreeMap<usize, u64>| {
+            m.iter().map(|(c, n)| (c.to_string(), json!(n))).collect::<serde_json::Map<_, _>>()
+        };
+        let pinning = in_cpus.as_ref().map(|c| {
+            let stages: serde_json::Map<_, _> = specs
+                .iter()
+                .map(|s| (s.name.to_owned(), json!({"cpu": c.pinned, "seen": seen_json(&c.seen)})))
+                .collect();
+            let nodes: serde_json::Map<_, _> = mp_cpus
+                .iter()
+                .map(|n| (n.node.to_owned(), json!({"cpu": n.pinned, "seen": seen_json(&n.seen)})))
+                .collect();
+            json!({"in_process": stages, "multiprocess": nodes})
+        });
         let hop = |h: HopReport| json!({"bytes": h.bytes, "samples": h.samples, "p50_us": h.p50_us, "p99_us": h.p99_us, "max_us": h.max_us});
         println!(
             "{}",
@@ -278,7 +353,7 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
                 "e2e_p999_us": l.e2e_p999_us, "e2e_max_us": l.e2e_max_us, "deadline_misses": l.deadline_misses,
                 "allocs_per_cycle": l.allocs_per_cycle,
                 "ipc_hop": {"safe_cmd": hop(hop_cmd), "scan": hop(hop_scan), "thread_to_thread": hop(hop_threads)},
-                "multiprocess": mpj
+                "multiprocess": mpj, "pinning": pinning
             })
         );
     }

@@ -544,6 +544,9 @@ pub struct MultiprocessConfig<'a> {
     /// The simulated drives run in their own process (`sang node drives`) behind a shared-memory CAN
     /// bus to the base's master, as hardware would be.
     pub ipc_can: bool,
+    /// Pin each node to one of the CPUs this process may use, round-robin in cycle order, and
+    /// sample after every cycle which CPU each node last ran on.
+    pub pin: bool,
 }
 
 impl<'a> MultiprocessConfig<'a> {
@@ -567,6 +570,7 @@ impl<'a> MultiprocessConfig<'a> {
             recording: None,
             faults: false,
             ipc_can: false,
+            pin: false,
         }
     }
 }
@@ -596,6 +600,20 @@ pub struct MultiprocessReport {
     pub dead_nodes_cleaned: u64,
     /// The run's prefix of iceoryx2 node and service names.
     pub prefix: String,
+    /// With `pin`: per node, the CPU it was pinned to and how many cycles it was last seen on each
+    /// CPU (sampled after every complete cycle from `/proc/<pid>/stat`).
+    pub cpus: Vec<NodeCpus>,
+}
+
+/// Where one node ran (see [`MultiprocessReport::cpus`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeCpus {
+    /// The node's stage name.
+    pub node: &'static str,
+    /// The CPU it was pinned to.
+    pub pinned: usize,
+    /// Cycles it was last seen on each CPU, by CPU.
+    pub seen: std::collections::BTreeMap<usize, u64>,
 }
 
 fn done_name(d: u32) -> Option<&'static str> {
@@ -632,6 +650,27 @@ pub fn sleep_until(t: Instant) {
     while Instant::now() < t {
         core::hint::spin_loop();
     }
+}
+
+/// Makes `cmd`'s process start pinned to `cpu` (set in the child before it runs the program, so every
+/// thread it starts inherits it).
+fn pin_before_exec(cmd: &mut Command, cpu: usize) -> anyhow::Result<()> {
+    use std::os::unix::process::CommandExt;
+    anyhow::ensure!(cpu < 8 * std::mem::size_of::<libc::cpu_set_t>(), "cpu {cpu} out of range");
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes an index below its capacity.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    unsafe { libc::CPU_SET(cpu, &mut set) };
+    // SAFETY: the closure only makes one async-signal-safe system call on a set built beforehand, and
+    // builds its error from errno without allocating.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    Ok(())
 }
 
 /// Sends `sig` to `pid` (a child of this process).
@@ -672,7 +711,13 @@ pub fn run_multiprocess_with(
     let mut children = Children(Vec::new());
     let bus = format!("{prefix}-can");
     let drives: &[&'static str] = if cfg.ipc_can { &[DRIVES_NODE] } else { &[] };
-    for &name in NODE_STAGES.iter().chain(drives) {
+    let allowed = if cfg.pin {
+        sang_runtime::affinity::allowed_cpus().context("reading the CPU affinity")?
+    } else {
+        Vec::new()
+    };
+    let mut pinned = Vec::new();
+    for (i, &name) in NODE_STAGES.iter().chain(drives).enumerate() {
         let mut cmd = Command::new(&exe);
         cmd.args(["node", name, "--prefix", &prefix, "--scenario", cfg.scenario])
             .args(["--seed", &cfg.seed.to_string(), "--groups", cfg.groups.name()])
@@ -689,6 +734,10 @@ pub fn run_multiprocess_with(
         }
         if cfg.ipc_can && (name == "base" || name == DRIVES_NODE) {
             cmd.args(["--can-bus", &bus]);
+        }
+        if let Some(&cpu) = allowed.get(i % allowed.len().max(1)) {
+            pin_before_exec(&mut cmd, cpu)?;
+            pinned.push(cpu);
         }
         let child = cmd
             .stdout(Stdio::null())
@@ -723,6 +772,11 @@ pub fn run_multiprocess_with(
         release_lateness_max_ns: 0,
         dead_nodes_cleaned: 0,
         prefix: prefix.clone(),
+        cpus: pinned
+            .iter()
+            .zip(&children.0)
+            .map(|(&cpu, (node, _))| NodeCpus { node, pinned: cpu, seen: Default::default() })
+            .collect(),
     };
     let start = Instant::now();
     while clock.subscribers() < n_nodes {
@@ -797,6 +851,11 @@ pub fn run_multiprocess_with(
             continue;
         }
         report.cycle_ns.saturating_record((t0.elapsed().as_nanos() as u64).max(1));
+        for (c, (_, child)) in report.cpus.iter_mut().zip(&children.0) {
+            if let Some(cpu) = sang_runtime::affinity::last_cpu_of(child.id()) {
+                *c.seen.entry(cpu).or_default() += 1;
+            }
+        }
         for ((t, _), buf) in subs.iter().zip(&bufs) {
             digest.add(*t as u16, buf);
             if let Some(r) = recorder.as_mut() {
