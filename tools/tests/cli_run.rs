@@ -263,3 +263,67 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     assert!(!o.status.success());
     assert_eq!(last_json(&o)["matched"], false);
 }
+
+/// One `sang node <stage>` driven by the test as its launcher: ticks on the clock topic, its inputs
+/// never published. The node must not hang: it runs on its stale inputs once its deadline passes.
+fn lone_node<T: sang_runtime::message::Payload>(
+    stage: &str,
+    output: &str,
+) -> Vec<sang_runtime::message::Stamped<T>> {
+    use sang_runtime::ipc::IpcNode;
+    use sang_runtime::message::{ClockTick, Header, Stamped};
+    use std::time::{Duration, Instant};
+    let d = dir(&format!("lone-{stage}"));
+    let p = policy(&d);
+    let prefix = format!("sang-test-lone-{stage}-{}", std::process::id());
+    let node = IpcNode::new(&format!("{prefix}-test")).unwrap();
+    let wake = node.wake(&format!("{prefix}/wake")).unwrap();
+    let clock = node.publisher::<ClockTick>(&format!("{prefix}/{}", topics::CLOCK)).unwrap();
+    let out = node.subscriber::<T>(&format!("{prefix}/{output}")).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sang"))
+        .args(["node", stage, "--prefix", &prefix, "--groups", "ahc", "--policy"])
+        .arg(&p)
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while clock.subscribers() == 0 {
+        assert!(start.elapsed() < Duration::from_secs(60), "the node never connected");
+        assert!(child.try_wait().unwrap().is_none(), "the node exited");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut got = Vec::new();
+    for k in 0..3u64 {
+        clock
+            .send(&Stamped::new(Header::valid(k, k * 100_000_000), ClockTick { period_ns: 100_000_000 }))
+            .unwrap();
+        wake.notify().unwrap();
+        // A generous wait, not a timing bound: a hung node would never publish.
+        let mut m = Stamped::<T>::default();
+        let start = Instant::now();
+        while !out.receive_into(&mut m).unwrap() {
+            assert!(start.elapsed() < Duration::from_secs(60), "{stage}: no output for cycle {k}: it hangs");
+            wake.wait(&node, Duration::from_millis(100)).unwrap();
+        }
+        got.push(m);
+    }
+    clock.send(&Stamped::new(Header::valid(3, 0), ClockTick { period_ns: 0 })).unwrap();
+    wake.notify().unwrap();
+    assert!(child.wait().unwrap().success());
+    got
+}
+
+#[test]
+fn a_node_whose_inputs_never_come_runs_on_stale_ones_and_commands_a_stop() {
+    use sang_runtime::message::{BaseState, SafeCommand};
+    // The governor with no command from the policy: it publishes every cycle, and a zero.
+    for (k, m) in lone_node::<SafeCommand>("safety", topics::SAFE_CMD).iter().enumerate() {
+        assert_eq!(m.header.cycle, k as u64);
+        assert_eq!((m.payload.v, m.payload.w), (0.0, 0.0), "cycle {k}: {m:?}");
+    }
+    // The base with neither command nor watchdog status: it runs every cycle, stopped.
+    for (k, m) in lone_node::<BaseState>("base", topics::BASE_STATE).iter().enumerate() {
+        assert_eq!(m.header.cycle, k as u64);
+        assert_ne!(m.payload.stop_flags, 0, "cycle {k}: {m:?}");
+        assert_eq!((m.payload.wheel_left, m.payload.wheel_right), (0.0, 0.0), "cycle {k}: {m:?}");
+    }
+}
