@@ -896,7 +896,9 @@ pub fn run_multiprocess_with(
         }
     }
     drop(children);
-    // Nodes killed by a signal could not release their shared memory: remove it now.
+    // Nodes killed by a signal could not release their shared memory: remove it now (iceoryx2's
+    // default configuration also does so whenever a node is created or dropped; this covers
+    // configurations that do not).
     report.dead_nodes_cleaned = node.cleanup_dead_nodes().0;
     report.digest = digest.value();
     report.messages = digest.messages();
