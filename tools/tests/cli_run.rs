@@ -283,6 +283,7 @@ fn lone_node<T: sang_runtime::message::Payload>(
     let mut child = Command::new(env!("CARGO_BIN_EXE_sang"))
         .args(["node", stage, "--prefix", &prefix, "--groups", "ahc", "--policy"])
         .arg(&p)
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let start = Instant::now();
@@ -308,7 +309,11 @@ fn lone_node<T: sang_runtime::message::Payload>(
     }
     clock.send(&Stamped::new(Header::valid(3, 0), ClockTick { period_ns: 0 })).unwrap();
     wake.notify().unwrap();
-    assert!(child.wait().unwrap().success());
+    // It ends, and says that a lockstep run on stale inputs is not the in-process one.
+    assert!(
+        !child.wait().unwrap().success(),
+        "{stage}: ran on stale inputs in lockstep yet reported success"
+    );
     got
 }
 

@@ -23,7 +23,9 @@
 //! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
 //! behind. The watchdog node then sees the producer silent and trips, and the base commands zero; if
 //! the watchdog itself is dead, the base treats the missing status as no command and its driver's own
-//! 250 ms timeout stops the wheels.
+//! 250 ms timeout stops the wheels. In a lockstep run a node that had to do so exits with an error at
+//! the end (its outputs are no longer the in-process ones), so the launcher fails rather than print a
+//! digest that silently differs.
 //!
 //! SIGINT/SIGTERM end a node's loop cleanly (dropping its iceoryx2 ports releases the shared memory);
 //! SIGUSR1 to the sim node injects a sensor dropout (scan and people marked NO_DATA from then on).
@@ -478,6 +480,15 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     }
     if let Some(log) = runner.candump(&mut stack) {
         let _ = std::io::Write::flush(log.writer_mut());
+    }
+    // Lockstep promises the in-process bytes; a stage that ran on a stale input broke that promise
+    // (the stop path still worked), so the node says so by failing.
+    if result.is_ok() && !a.realtime && n.missing_inputs > 0 {
+        bail!(
+            "node {}: {} inputs missed their deadline in a lockstep run; its outputs are not the in-process ones",
+            a.stage,
+            n.missing_inputs
+        );
     }
     result
 }
