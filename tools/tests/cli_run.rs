@@ -241,6 +241,8 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     assert!(v["release_lateness_max_us"].as_f64().is_some());
     assert_eq!(v["matched"], true, "{v}");
     assert_eq!(v["digest"], live["digest"], "the processes and the CAN bus reproduce the live run");
+    assert_eq!(v["identical_messages"], live["messages"]);
+    assert!(v["mismatch"].is_null());
     // A tampered recording is reported as not matching (and fails --verify).
     let tampered = d.join("tampered.mcap");
     let bytes = record::read_file(&rec).unwrap();
@@ -261,7 +263,13 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     w.finish().unwrap();
     let o = sang(&["replay", tampered.to_str().unwrap(), "--realtime", "--verify", "--json"]);
     assert!(!o.status.success());
-    assert_eq!(last_json(&o)["matched"], false);
+    let v = last_json(&o);
+    assert_eq!(v["matched"], false);
+    assert_eq!(
+        v["mismatch"],
+        serde_json::json!({"topic": topics::BASE_STATE, "cycle": 12, "byte": 40}),
+        "{v}"
+    );
 }
 
 /// One `sang node <stage>` driven by the test as its launcher: ticks on the clock topic, its inputs

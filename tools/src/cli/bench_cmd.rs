@@ -135,7 +135,7 @@ fn multiprocess_cycles(
             a.cycles - hist.len(),
         );
         cfg.pin = a.pin;
-        let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
+        let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
         anyhow::ensure!(!r.interrupted && r.cycles > 0, "the multi-process run was interrupted");
         hist.add(&r.cycle_ns).context("merging histograms")?;
         for c in r.cpus {

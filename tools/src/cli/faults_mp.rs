@@ -166,7 +166,7 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
         }
         Ok(true)
     };
-    let report = run_multiprocess_with(&cfg, &mut hook);
+    let report = run_multiprocess_with(&cfg, &mut hook, None);
     cancel.store(true, Ordering::SeqCst);
     let fault_cycle = match injector {
         Some((k, h)) => {

@@ -648,7 +648,7 @@ pub fn run_multiprocess(
 ) -> anyhow::Result<MultiprocessReport> {
     let mut cfg = MultiprocessConfig::new(scenario, seed, groups, policy, max_cycles);
     cfg.record = record;
-    run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))
+    run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)
 }
 
 /// Sleeps until `t`, spinning the last 2 ms (the sleep's wake-up latency stays out of the release).
@@ -696,10 +696,11 @@ pub fn signal(pid: u32, sig: libc::c_int) -> anyhow::Result<()> {
 
 /// Launches the seven nodes and runs `cfg`. `before_cycle(k, release, pids)` is called before cycle
 /// `k` is released (at `release`, in real time): the fault bench injects from there; `false` ends
-/// the run.
+/// the run. `sink` sees every message of every complete cycle (the real-time replay checks them).
 pub fn run_multiprocess_with(
     cfg: &MultiprocessConfig<'_>,
     before_cycle: &mut dyn FnMut(u64, Instant, &NodePids) -> anyhow::Result<bool>,
+    mut sink: Option<&mut dyn MessageSink>,
 ) -> anyhow::Result<MultiprocessReport> {
     let policy = cfg.policy;
     let loaded = pipeline::load_policy(policy)?;
@@ -869,6 +870,9 @@ pub fn run_multiprocess_with(
         }
         for ((t, _), buf) in subs.iter().zip(&bufs) {
             digest.add(*t as u16, buf);
+            if let Some(s) = sink.as_deref_mut() {
+                let _ = s.on_message(&topics::ALL[*t], Cycle { k, t_ns: k * CYCLE_NS }, buf);
+            }
             if let Some(r) = recorder.as_mut() {
                 if r.on_message(&topics::ALL[*t], Cycle { k, t_ns: k * CYCLE_NS }, buf).is_err() {
                     report.record_errors += 1;

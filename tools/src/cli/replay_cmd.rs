@@ -123,12 +123,19 @@ pub struct RealtimeReplayReport {
     pub digest: u64,
     /// The recording's digest.
     pub recorded_digest: u64,
+    /// Messages equal to the recording's.
+    pub equal: u64,
+    /// The first message that differs from the recording's.
+    pub mismatch: Option<Mismatch>,
 }
 
 impl RealtimeReplayReport {
     /// Every cycle ran in time and the outputs are the recording's, bit for bit.
     pub fn matched(&self) -> bool {
-        self.overruns == 0 && self.cycles == self.recorded_cycles && self.digest == self.recorded_digest
+        self.overruns == 0
+            && self.cycles == self.recorded_cycles
+            && self.digest == self.recorded_digest
+            && self.mismatch.is_none()
     }
 }
 
@@ -153,7 +160,8 @@ pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<Re
     cfg.recording = Some(file);
     cfg.realtime = true;
     cfg.ipc_can = true;
-    let r = run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
+    let mut verify = VerifySink::new(&run);
+    let r = run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), Some(&mut verify))?;
     if r.interrupted {
         bail!("interrupted after {} cycles", r.cycles);
     }
@@ -167,6 +175,8 @@ pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<Re
         cycle_max_us: h.max() as f64 / 1e3,
         digest: r.digest,
         recorded_digest: run.digest.value(),
+        equal: verify.equal,
+        mismatch: verify.first.clone(),
     })
 }
 
@@ -198,7 +208,8 @@ fn run_realtime(args: &ReplayArgs) -> anyhow::Result<()> {
                 "release_lateness_max_us": r.release_lateness_max_us, "cycle_p50_us": r.cycle_p50_us,
                 "cycle_max_us": r.cycle_max_us, "digest": format!("{:016x}", r.digest),
                 "recorded_digest": format!("{:016x}", r.recorded_digest), "matched": r.matched(),
-                "verify": args.verify, "ok": !args.verify || r.matched()
+                "verify": args.verify, "ok": !args.verify || r.matched(), "identical_messages": r.equal,
+                "mismatch": r.mismatch.as_ref().map(|m| json!({"topic": m.topic, "cycle": m.cycle, "byte": m.byte}))
             })
         );
     }

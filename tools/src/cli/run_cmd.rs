@@ -361,7 +361,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     cfg.record = args.record.as_deref();
     cfg.realtime = args.realtime;
     cfg.ipc_can = args.ipc_can;
-    let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true))?;
+    let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
     let wall = t0.elapsed().as_secs_f64();
     println!(
         "multi-process run: {} cycles in {wall:.2} s wall ({:.0} us per cycle), episode: {}{}",
