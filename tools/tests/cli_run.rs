@@ -242,6 +242,7 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     assert_eq!(v["matched"], true, "{v}");
     assert_eq!(v["digest"], live["digest"], "the processes and the CAN bus reproduce the live run");
     assert_eq!(v["identical_messages"], live["messages"]);
+    assert_eq!(v["leftover_nodes"], 0, "every process and CAN port released its shared memory");
     assert!(v["mismatch"].is_null());
     // A tampered recording is reported as not matching (and fails --verify).
     let tampered = d.join("tampered.mcap");

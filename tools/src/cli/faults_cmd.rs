@@ -126,7 +126,7 @@ fn faults_multiprocess(a: &FaultsArgs, policy: &crate::pipeline::LoadedPolicy) -
             }
             ended_zero += usize::from(r.ended_at_zero);
             not_moving += usize::from(!r.moving_before);
-            leftover += r.leftover_nodes.0 + r.leftover_nodes.1;
+            leftover += r.leftover_nodes;
             cleaned += r.dead_nodes_cleaned;
             incomplete += r.incomplete_cycles;
         }

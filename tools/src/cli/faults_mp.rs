@@ -92,8 +92,8 @@ pub struct MpFaultRun {
     pub incomplete_cycles: u64,
     /// Killed nodes whose shared memory the launcher removed.
     pub dead_nodes_cleaned: u64,
-    /// iceoryx2 nodes of the run's prefix still listed after it (alive, dead): should be none.
-    pub leftover_nodes: (usize, usize),
+    /// iceoryx2 nodes of the run still listed after it, alive or dead: should be none.
+    pub leftover_nodes: usize,
 }
 
 /// splitmix64.
@@ -177,7 +177,6 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
     };
     let report = report?;
     let t_fault = when.lock().map_err(|_| anyhow::anyhow!("poisoned"))?.unwrap_or(Duration::MAX);
-    let leftover_nodes = sang_runtime::ipc::nodes_named(&report.prefix)?;
     let text = std::fs::read_to_string(&log).with_context(|| format!("reading {}", log.display()))?;
     let targets = rpdo_targets(&text, nodes)?;
     let zero = |v: &[Option<i32>; 2]| v.iter().all(|x| *x == Some(0));
@@ -203,7 +202,7 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
         pairs_after: targets.iter().filter(|(t, _)| *t >= t_fault).count(),
         incomplete_cycles: report.incomplete_cycles,
         dead_nodes_cleaned: report.dead_nodes_cleaned,
-        leftover_nodes,
+        leftover_nodes: report.leftover_nodes,
     })
 }
 

@@ -611,6 +611,9 @@ pub struct MultiprocessReport {
     pub dead_nodes_cleaned: u64,
     /// The run's prefix of iceoryx2 node and service names.
     pub prefix: String,
+    /// iceoryx2 nodes of the run (its nodes, the launcher's, the CAN bus ports) still listed, alive
+    /// or dead, once it is over: none, when everything was cleaned up.
+    pub leftover_nodes: usize,
     /// With `pin`: per node, the CPU it was pinned to and how many cycles it was last seen on each
     /// CPU (sampled after every complete cycle from `/proc/<pid>/stat`).
     pub cpus: Vec<NodeCpus>,
@@ -784,6 +787,7 @@ pub fn run_multiprocess_with(
         release_lateness_max_ns: 0,
         dead_nodes_cleaned: 0,
         prefix: prefix.clone(),
+        leftover_nodes: 0,
         cpus: pinned
             .iter()
             .zip(&children.0)
@@ -915,6 +919,13 @@ pub fn run_multiprocess_with(
     // default configuration also does so whenever a node is created or dropped; this covers
     // configurations that do not).
     report.dead_nodes_cleaned = node.cleanup_dead_nodes().0;
+    drop((wake, clock, subs, node));
+    // What is left of the run (nothing, when every node ended or was cleaned up): its nodes and the
+    // CAN bus ports.
+    for p in [prefix.clone(), format!("sang-can-{bus}")] {
+        let (alive, dead) = sang_runtime::ipc::nodes_named(&p)?;
+        report.leftover_nodes += alive + dead;
+    }
     report.digest = digest.value();
     report.messages = digest.messages();
     if let Some(r) = recorder {

@@ -127,6 +127,8 @@ pub struct RealtimeReplayReport {
     pub equal: u64,
     /// The first message that differs from the recording's.
     pub mismatch: Option<Mismatch>,
+    /// iceoryx2 nodes of the run left behind (alive or dead) once it was over.
+    pub leftover_nodes: usize,
 }
 
 impl RealtimeReplayReport {
@@ -177,6 +179,7 @@ pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<Re
         recorded_digest: run.digest.value(),
         equal: verify.equal,
         mismatch: verify.first.clone(),
+        leftover_nodes: r.leftover_nodes,
     })
 }
 
@@ -208,7 +211,7 @@ fn run_realtime(args: &ReplayArgs) -> anyhow::Result<()> {
                 "release_lateness_max_us": r.release_lateness_max_us, "cycle_p50_us": r.cycle_p50_us,
                 "cycle_max_us": r.cycle_max_us, "digest": format!("{:016x}", r.digest),
                 "recorded_digest": format!("{:016x}", r.recorded_digest), "matched": r.matched(),
-                "verify": args.verify, "ok": !args.verify || r.matched(), "identical_messages": r.equal,
+                "verify": args.verify, "ok": !args.verify || r.matched(), "identical_messages": r.equal, "leftover_nodes": r.leftover_nodes,
                 "mismatch": r.mismatch.as_ref().map(|m| json!({"topic": m.topic, "cycle": m.cycle, "byte": m.byte}))
             })
         );
