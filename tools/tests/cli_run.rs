@@ -97,6 +97,7 @@ fn bench_latency_reports_the_design_fields() {
         "--ipc-samples",
         "200",
         "--multiprocess",
+        "--pin",
         "--policy",
         p.to_str().unwrap(),
         "--json",
@@ -114,6 +115,22 @@ fn bench_latency_reports_the_design_fields() {
     assert_eq!(v["ipc_hop"]["safe_cmd"]["samples"], 200);
     assert_eq!(v["multiprocess"]["cycles"], 60);
     assert!(v["multiprocess"]["p99_us"].as_f64().is_some());
+    // Pinned: every stage was only ever seen on the CPU it was pinned to.
+    let only_on_its_cpu = |what: &str, x: &serde_json::Value| {
+        let cpu = x["cpu"].as_u64().unwrap().to_string();
+        let seen = x["seen"].as_object().unwrap();
+        assert_eq!(seen.keys().collect::<Vec<_>>(), vec![&cpu], "{what}: {x}");
+        assert!(seen[&cpu].as_u64().unwrap() > 0, "{what}: {x}");
+    };
+    let pinning = &v["pinning"];
+    for (stage, x) in pinning["in_process"].as_object().unwrap() {
+        only_on_its_cpu(stage, x);
+    }
+    let nodes = pinning["multiprocess"].as_object().unwrap();
+    assert_eq!(nodes.len(), sang_tools::cli::node_cmd::NODE_STAGES.len());
+    for (node, x) in nodes {
+        only_on_its_cpu(node, x);
+    }
 }
 
 #[test]
@@ -132,6 +149,10 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
     assert_eq!(a["messages"], b["messages"]);
     assert_eq!(a["digest"], b["digest"], "multi-process and in-process publish the same bytes");
     assert_eq!(b["interrupted"], false);
+    // The drives in their own process behind the shared-memory CAN bus: the same bytes again.
+    let hil = sang(&[&["run", "--multiprocess", "--ipc-can"][..], &args[..]].concat());
+    assert!(hil.status.success(), "{}", String::from_utf8_lossy(&hil.stderr));
+    assert_eq!(last_json(&hil)["digest"], a["digest"]);
     // The multi-process recording replays bit for bit through the in-process stages.
     let r = sang(&["replay", rec.to_str().unwrap(), "--verify", "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
@@ -159,9 +180,11 @@ fn children_of(pid: u32) -> Vec<u32> {
 fn an_interrupted_multiprocess_run_stops_its_nodes() {
     let d = dir("mp-int");
     let p = policy(&d);
-    // With these weights seed 1 runs to the 50 s time limit, long enough to be interrupted.
+    // In real time a run of seed 1 (to the 50 s time limit with these weights) is long enough to be
+    // interrupted (lockstep, it is over in about a second).
     let launcher = Command::new(env!("CARGO_BIN_EXE_sang"))
-        .args(["run", "--multiprocess", "--seed", "1", "--duration", "1000", "--json", "--policy"])
+        .args(["run", "--multiprocess", "--realtime", "--seed", "1", "--duration", "1000", "--json"])
+        .arg("--policy")
         .arg(&p)
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -189,5 +212,132 @@ fn an_interrupted_multiprocess_run_stops_its_nodes() {
     assert_eq!(v["interrupted"], true, "{text}");
     for k in kids {
         assert!(!Path::new(&format!("/proc/{k}")).exists(), "node {k} outlived the launcher");
+    }
+}
+
+#[test]
+fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches_the_recording() {
+    let d = dir("rt-replay");
+    let p = policy(&d);
+    let rec = d.join("short.mcap");
+    let args = ["--policy", p.to_str().unwrap(), "--seed", "2", "--duration", "3", "--groups", "ahc"];
+    let live =
+        sang(&[&["run", "--quiet", "--json", "--record", rec.to_str().unwrap()][..], &args[..]].concat());
+    assert!(live.status.success(), "{}", String::from_utf8_lossy(&live.stderr));
+    let live = last_json(&live);
+    // Recorded timing: 30 cycles at 10 Hz on the wall clock, about 3 s.
+    let o = sang(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v = last_json(&o);
+    assert_eq!(v["realtime"], true);
+    assert_eq!(v["cycles"], live["cycles"]);
+    assert_eq!(v["recorded_cycles"], live["cycles"]);
+    assert_eq!(v["overruns"], 0, "{v}");
+    assert!(v["release_lateness_max_us"].as_f64().is_some());
+    assert_eq!(v["matched"], true, "{v}");
+    assert_eq!(v["digest"], live["digest"], "the processes and the CAN bus reproduce the live run");
+    assert_eq!(v["identical_messages"], live["messages"]);
+    assert_eq!(v["leftover_nodes"], 0, "every process and CAN port released its shared memory");
+    assert!(v["mismatch"].is_null());
+    // A tampered recording is reported as not matching (and fails --verify).
+    let tampered = d.join("tampered.mcap");
+    let bytes = record::read_file(&rec).unwrap();
+    let meta = record::read_metadata(&bytes).unwrap();
+    let mut w = Recorder::create(&tampered, &topics::ALL, 10).unwrap();
+    for (name, m) in meta.into_iter().filter(|(n, _)| n == sang_tools::pipeline::RUN_METADATA) {
+        w.write_metadata(&name, m).unwrap();
+    }
+    for msg in Replayer::new(&bytes).unwrap().filter(|m| m.is_raw()) {
+        let t = topics::ALL.iter().position(|t| t.name == msg.topic()).unwrap();
+        let mut data = msg.data.to_vec();
+        let k = u64::from_le_bytes(data[..8].try_into().unwrap());
+        if t == idx::BASE_STATE && k == 12 {
+            data[40] ^= 0x01;
+        }
+        w.write(t, Cycle { k, t_ns: msg.log_time }, &data).unwrap();
+    }
+    w.finish().unwrap();
+    let o = sang(&["replay", tampered.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    assert!(!o.status.success());
+    let v = last_json(&o);
+    assert_eq!(v["matched"], false);
+    assert_eq!(
+        v["mismatch"],
+        serde_json::json!({"topic": topics::BASE_STATE, "cycle": 12, "byte": 40}),
+        "{v}"
+    );
+}
+
+/// One `sang node <stage>` driven by the test as its launcher: ticks on the clock topic, its inputs
+/// never published. The node must not hang: it runs on its stale inputs once its deadline passes.
+fn lone_node<T: sang_runtime::message::Payload>(
+    stage: &str,
+    output: &str,
+) -> Vec<sang_runtime::message::Stamped<T>> {
+    use sang_runtime::ipc::IpcNode;
+    use sang_runtime::message::{ClockTick, Header, Stamped};
+    use std::time::{Duration, Instant};
+    let d = dir(&format!("lone-{stage}"));
+    let p = policy(&d);
+    let prefix = format!("sang-test-lone-{stage}-{}", std::process::id());
+    let node = IpcNode::new(&format!("{prefix}-test")).unwrap();
+    let wake = node.wake(&format!("{prefix}/wake")).unwrap();
+    let clock = node.publisher::<ClockTick>(&format!("{prefix}/{}", topics::CLOCK)).unwrap();
+    let out = node.subscriber::<T>(&format!("{prefix}/{output}")).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sang"))
+        .args(["node", stage, "--prefix", &prefix, "--groups", "ahc", "--policy"])
+        .arg(&p)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while clock.subscribers() == 0 {
+        assert!(start.elapsed() < Duration::from_secs(60), "the node never connected");
+        assert!(child.try_wait().unwrap().is_none(), "the node exited");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut got = Vec::new();
+    for k in 0..3u64 {
+        clock
+            .send(&Stamped::new(Header::valid(k, k * 100_000_000), ClockTick { period_ns: 100_000_000 }))
+            .unwrap();
+        wake.notify().unwrap();
+        // A generous wait, not a timing bound: a hung node would never publish.
+        let mut m = Stamped::<T>::default();
+        let start = Instant::now();
+        while !out.receive_into(&mut m).unwrap() {
+            assert!(start.elapsed() < Duration::from_secs(60), "{stage}: no output for cycle {k}: it hangs");
+            wake.wait(&node, Duration::from_millis(100)).unwrap();
+        }
+        got.push(m);
+    }
+    clock.send(&Stamped::new(Header::valid(3, 0), ClockTick { period_ns: 0 })).unwrap();
+    wake.notify().unwrap();
+    // It ends, and says that a lockstep run on stale inputs is not the in-process one.
+    assert!(
+        !child.wait().unwrap().success(),
+        "{stage}: ran on stale inputs in lockstep yet reported success"
+    );
+    got
+}
+
+#[test]
+fn a_node_whose_inputs_never_come_runs_on_stale_ones_and_commands_a_stop() {
+    use sang_runtime::message::{BaseState, SafeCommand};
+    // The governor with no command from the policy: it publishes every cycle, and a zero.
+    for (k, m) in lone_node::<SafeCommand>("safety", topics::SAFE_CMD).iter().enumerate() {
+        assert_eq!(m.header.cycle, k as u64);
+        assert_eq!((m.payload.v, m.payload.w), (0.0, 0.0), "cycle {k}: {m:?}");
+    }
+    // The base with neither command nor watchdog status: it runs every cycle, stopped.
+    for (k, m) in lone_node::<BaseState>("base", topics::BASE_STATE).iter().enumerate() {
+        assert_eq!(m.header.cycle, k as u64);
+        assert_ne!(m.payload.stop_flags, 0, "cycle {k}: {m:?}");
+        assert_eq!((m.payload.wheel_left, m.payload.wheel_right), (0.0, 0.0), "cycle {k}: {m:?}");
     }
 }
