@@ -8,6 +8,7 @@ pub mod eval_groups;
 pub mod eval_nav;
 pub mod eval_perception;
 pub mod faults_cmd;
+pub mod faults_mp;
 pub mod groups_cmd;
 pub mod growl_args;
 pub mod node_cmd;

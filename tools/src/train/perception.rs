@@ -273,7 +273,12 @@ pub fn render_training_set(
             let p = r.people[*i];
             let bearing = (p.y - origin.y).atan2(p.x - origin.x);
             let (c, s) = orientation_target(p.theta, bearing);
-            let detected = dets.as_slice().iter().copied().filter(|d| d.iou(b) >= 0.4).max_by(|a, b2| a.iou(b).total_cmp(&b2.iou(b)));
+            let detected = dets
+                .as_slice()
+                .iter()
+                .copied()
+                .filter(|d| d.iou(b) >= 0.4)
+                .max_by(|a, b2| a.iou(b).total_cmp(&b2.iou(b)));
             for crop_box in std::iter::once(jb).chain(detected) {
                 if orientation_input(cam.depth_mm(), w, h, &crop_box, &mut crop).is_none() {
                     continue;
