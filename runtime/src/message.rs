@@ -219,8 +219,8 @@ impl LidarScan {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable, ZeroCopySend)]
 pub struct DepthImage {
-    /// Depth per pixel in mm, `DEPTH_WIDTH * DEPTH_HEIGHT` entries, row-major; only the top-left
-    /// `width x height` block is used.
+    /// Depth per pixel in mm: the first `width * height` entries, row-major (row stride `width`);
+    /// the rest are zero.
     pub depth_mm: [u16; DEPTH_WIDTH * DEPTH_HEIGHT],
     /// Used width, at most [`DEPTH_WIDTH`].
     pub width: u32,

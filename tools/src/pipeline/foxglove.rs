@@ -1,7 +1,9 @@
 //! The run recorder: every topic raw (the bit-exact record, [`Recorder`]) plus Foxglove channels so a
 //! run opens in Foxglove: `foxglove.LaserScan` (the scan), `foxglove.SceneUpdate` (people with their
-//! facing, group hulls, the robot, the hall and the goal) and `foxglove.FrameTransform` (map -> odom
-//! from the start pose, odom -> base_link from odometry).
+//! facing, group hulls, the robot, the hall and the goal), `foxglove.FrameTransform` (map -> odom
+//! from the start pose, odom -> base_link from odometry) and `foxglove.RawImage` (the depth image,
+//! every 4th pixel of every 4th row, `16UC1` millimetres: a quarter-size view; the raw topic keeps
+//! every pixel).
 //!
 //! Foxglove messages are written as JSON with JSON-Schema schemas (Foxglove's documented
 //! `jsonschema`/`json` encodings) through the `mcap` crate the recorder already uses, not with the
@@ -15,8 +17,9 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::Context;
+use base64::Engine;
 use sang_runtime::executor::{MessageSink, SinkError};
-use sang_runtime::message::{BaseState, Groups, LidarScan, People, Stamped};
+use sang_runtime::message::{BaseState, DepthImage, Groups, LidarScan, People, Stamped};
 use sang_runtime::record::{ExtraChannel, Recorder};
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, TopicInfo};
@@ -58,6 +61,20 @@ fn laser_scan_schema() -> Value {
         }
     })
 }
+
+fn raw_image_schema() -> Value {
+    json!({
+        "title": "foxglove.RawImage", "type": "object",
+        "properties": {
+            "timestamp": time_schema(), "frame_id": {"type": "string"}, "width": {"type": "integer"},
+            "height": {"type": "integer"}, "encoding": {"type": "string"}, "step": {"type": "integer"},
+            "data": {"type": "string", "contentEncoding": "base64"}
+        }
+    })
+}
+
+/// Subsampling of the depth view (every `DEPTH_VIEW_STEP`-th pixel and row).
+const DEPTH_VIEW_STEP: usize = 4;
 
 fn frame_transform_schema() -> Value {
     json!({
@@ -180,6 +197,7 @@ struct Channels {
     scan: ExtraChannel,
     scene: ExtraChannel,
     tf: ExtraChannel,
+    depth: ExtraChannel,
 }
 
 /// Records a run: raw topics, run metadata and Foxglove channels.
@@ -187,6 +205,7 @@ pub struct RunRecorder {
     rec: Recorder<BufWriter<File>>,
     ch: Channels,
     people: Stamped<People>,
+    depth: Box<Stamped<DepthImage>>,
     foxglove_errors: u64,
 }
 
@@ -210,8 +229,10 @@ impl RunRecorder {
             scan: add("/foxglove/scan", "foxglove.LaserScan", laser_scan_schema())?,
             scene: add("/foxglove/scene", "foxglove.SceneUpdate", scene_update_schema())?,
             tf: add("/foxglove/tf", "foxglove.FrameTransform", frame_transform_schema())?,
+            depth: add("/foxglove/depth", "foxglove.RawImage", raw_image_schema())?,
         };
-        let mut me = Self { rec, ch, people: Stamped::default(), foxglove_errors: 0 };
+        let depth = bytemuck::zeroed_box();
+        let mut me = Self { rec, ch, people: Stamped::default(), depth, foxglove_errors: 0 };
         me.write_static(info)?;
         Ok(me)
     }
@@ -272,6 +293,25 @@ impl RunRecorder {
             topics::PEOPLE => {
                 self.people = Stamped::<People>::from_bytes(bytes)?;
                 Ok(())
+            }
+            topics::DEPTH => {
+                self.depth.copy_from_bytes(bytes)?;
+                let img = &self.depth.payload;
+                let (w, h) = (img.width as usize, img.height as usize);
+                let (vw, vh) = (w / DEPTH_VIEW_STEP, h / DEPTH_VIEW_STEP);
+                let mut data = Vec::with_capacity(2 * vw * vh);
+                for v in 0..vh {
+                    for u in 0..vw {
+                        let d = img.depth_mm.get(v * DEPTH_VIEW_STEP * w + u * DEPTH_VIEW_STEP).copied();
+                        data.extend_from_slice(&d.unwrap_or(0).to_le_bytes());
+                    }
+                }
+                let v = json!({
+                    "timestamp": stamp(t), "frame_id": "camera", "width": vw, "height": vh,
+                    "encoding": "16UC1", "step": 2 * vw,
+                    "data": base64::engine::general_purpose::STANDARD.encode(&data)
+                });
+                self.write_json(self.ch.depth, t, &v)
             }
             topics::GROUPS => {
                 let g = Stamped::<Groups>::from_bytes(bytes)?;
