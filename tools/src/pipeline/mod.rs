@@ -823,6 +823,9 @@ impl Stack {
                         h.flags = (h.flags & !status::VALID) | status::NO_DATA;
                     }
                 }
+                if self.people_stage.is_none() {
+                    self.people = self.sim.people;
+                }
                 r
             }
             PEOPLE => match &mut self.people_stage {
