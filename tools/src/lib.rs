@@ -7,5 +7,6 @@ pub mod data;
 pub mod detect;
 pub mod eval;
 pub mod pipeline;
+pub mod teleop;
 pub mod train;
 pub mod tune;

@@ -3,7 +3,8 @@
 use clap::{Parser, Subcommand};
 use sang_runtime::alloc_counter::CountingAllocator;
 use sang_tools::cli::{
-    bench_cmd, data_cmd, eval_groups, eval_nav, groups_cmd, node_cmd, replay_cmd, run_cmd, train_cmd,
+    bench_cmd, data_cmd, eval_groups, eval_nav, groups_cmd, node_cmd, replay_cmd, run_cmd, teleop_cmd,
+    train_cmd,
 };
 
 // Counts this thread's allocations so `sang run` and `sang bench` can report allocations per cycle
@@ -43,11 +44,14 @@ enum Command {
     /// Train models (GROWL / iGROWL group detectors, navigation policies).
     #[command(subcommand)]
     Train(train_cmd::TrainCommand),
+    /// Drive the simulated robot from the terminal (or a key file) and record the episode.
+    Teleop(teleop_cmd::TeleopArgs),
 }
 
 #[derive(Debug, Subcommand)]
 enum RenderCommand {
-    /// A top-down PNG of one evaluation episode: robot path, people, group hulls, goal.
+    /// A top-down PNG and/or GIF animation of one episode (evaluation or episode file): robot
+    /// path, people, group hulls, goal; --side-by-side for two episodes in one animation.
     Episode(eval_nav::RenderEpisodeArgs),
 }
 
@@ -74,5 +78,6 @@ fn main() -> anyhow::Result<()> {
         Command::Data(d) => data_cmd::run(d),
         Command::Train(t) => train_cmd::run(t),
         Command::Render(RenderCommand::Episode(a)) => eval_nav::run_render(a),
+        Command::Teleop(a) => teleop_cmd::run(a),
     }
 }

@@ -8,10 +8,12 @@ use anyhow::Context;
 use clap::Args;
 use serde_json::{json, Value};
 
+use crate::eval::episode_log::{self, EpisodeLog};
 use crate::eval::nav::{
     load_crowd, metric_columns, report_markdown, resolve_driver, run_episodes, summarise, welch, CrowdPart,
-    NavEvalOptions,
+    NavEvalOptions, NavSummary,
 };
+use crate::eval::render;
 use crate::train::policy::Setting;
 use sang_drivers::sim::CrowdRecording;
 
@@ -40,38 +42,18 @@ pub struct EvalNavArgs {
     /// docs/nav_results.md); the other flags but --episodes and --seed are ignored.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Score the episodes of these episode files (e.g. `sang teleop` recordings) instead of
+    /// running a policy; --policy, --setting, --crowd, --episodes, --seed, --compare do not apply.
+    #[arg(long, num_args = 1..)]
+    pub episodes_from: Vec<PathBuf>,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
 }
 
-pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
-    if let Some(path) = &a.report {
-        let cmd =
-            format!("sang eval nav --report {} --episodes {} --seed {}", path.display(), a.episodes, a.seed);
-        let md = report_markdown(a.episodes, a.seed, &cmd)?;
-        std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
-        print!("{md}");
-        return Ok(());
-    }
-    let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
-    let synthetic = crowd.is_none();
-    let run_one = |spec: &str| -> anyhow::Result<(String, Vec<crate::eval::nav::EpisodeRecord>)> {
-        let (kind, mut driver, label) = resolve_driver(spec, synthetic, a.seed)?;
-        let opts = NavEvalOptions {
-            crowd: crowd.clone(),
-            episodes: a.episodes,
-            seed: a.seed,
-            ..NavEvalOptions::new(kind, a.setting)
-        };
-        Ok((label, run_episodes(&opts, &mut driver)?))
-    };
-    let (label, eps) = run_one(&a.policy)?;
-    let s = summarise(&eps);
+fn print_summary(label: &str, on: &str, s: &NavSummary) {
     println!(
-        "{label} on {} ({} setting), {} episodes: success {:.1} %, collisions {:.1} % (people {:.1} %), timeouts {:.1} %",
-        crowd.as_ref().map_or("synthetic crowds", |c| c.name.as_str()),
-        a.setting.name(),
+        "{label} on {on}, {} episodes: success {:.1} %, collisions {:.1} % (people {:.1} %), timeouts {:.1} %",
         s.episodes,
         100.0 * s.success_rate,
         100.0 * s.collision_rate,
@@ -92,6 +74,73 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
         s.personal_intrusions,
         100.0 * s.personal_intrusion_rate
     );
+}
+
+/// `--episodes-from`: the recorded episodes, scored as a live evaluation scores its own.
+fn score_files(a: &EvalNavArgs) -> anyhow::Result<()> {
+    let mut eps = Vec::new();
+    let mut stopped = 0usize;
+    let mut drivers: Vec<String> = Vec::new();
+    for path in &a.episodes_from {
+        for log in episode_log::load(path)? {
+            match episode_log::score_log(&log).with_context(|| format!("scoring {}", path.display()))? {
+                Some(rec) => eps.push(rec),
+                None => stopped += 1,
+            }
+            if !drivers.contains(&log.header.driver) {
+                drivers.push(log.header.driver.clone());
+            }
+        }
+    }
+    if stopped > 0 {
+        eprintln!("{stopped} episode(s) stopped before their end (no outcome) are not scored");
+    }
+    anyhow::ensure!(!eps.is_empty(), "no finished episode to score");
+    let s = summarise(&eps);
+    let files: Vec<String> = a.episodes_from.iter().map(|p| p.display().to_string()).collect();
+    print_summary(&drivers.join(", "), &files.join(", "), &s);
+    if a.json {
+        let mut obj = serde_json::to_value(s)?;
+        if let Value::Object(m) = &mut obj {
+            m.insert("unscored_stopped".into(), json!(stopped));
+        }
+        println!("{obj}");
+    }
+    Ok(())
+}
+
+pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
+    if let Some(path) = &a.report {
+        let cmd =
+            format!("sang eval nav --report {} --episodes {} --seed {}", path.display(), a.episodes, a.seed);
+        let md = report_markdown(a.episodes, a.seed, &cmd)?;
+        std::fs::write(path, &md).with_context(|| format!("writing {}", path.display()))?;
+        print!("{md}");
+        return Ok(());
+    }
+    if !a.episodes_from.is_empty() {
+        return score_files(a);
+    }
+    let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
+    let synthetic = crowd.is_none();
+    let run_one = |spec: &str| -> anyhow::Result<(String, Vec<crate::eval::nav::EpisodeRecord>)> {
+        let (kind, mut driver, label) = resolve_driver(spec, synthetic, a.seed)?;
+        let opts = NavEvalOptions {
+            crowd: crowd.clone(),
+            episodes: a.episodes,
+            seed: a.seed,
+            ..NavEvalOptions::new(kind, a.setting)
+        };
+        Ok((label, run_episodes(&opts, &mut driver)?))
+    };
+    let (label, eps) = run_one(&a.policy)?;
+    let s = summarise(&eps);
+    let on = format!(
+        "{} ({} setting)",
+        crowd.as_ref().map_or("synthetic crowds", |c| c.name.as_str()),
+        a.setting.name()
+    );
+    print_summary(&label, &on, &s);
     let mut obj = serde_json::to_value(s)?;
     if let Some(other) = &a.compare {
         let (olabel, oeps) = run_one(other)?;
@@ -118,12 +167,20 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `sang render episode`: a top-down PNG of one evaluation episode.
+/// `sang render episode`: a top-down PNG and/or a GIF animation of one episode, either an
+/// evaluation episode driven by `--policy` or one read from an episode file (`--from`).
 #[derive(Debug, Args)]
 pub struct RenderEpisodeArgs {
     /// As `sang eval nav --policy`.
     #[arg(long, default_value = "sang")]
     pub policy: String,
+    /// Draw an episode file's episode instead of running `--policy` (e.g. one `sang teleop`
+    /// recorded); `--policy`, `--setting`, `--crowd`, `--episode`, `--seed` then do not apply.
+    #[arg(long)]
+    pub from: Option<PathBuf>,
+    /// Which episode of the `--from` file (0 = the first).
+    #[arg(long, default_value_t = 0)]
+    pub index: usize,
     #[arg(long, value_enum, default_value = "cpp")]
     pub setting: Setting,
     #[arg(long, default_value = "synthetic")]
@@ -135,34 +192,106 @@ pub struct RenderEpisodeArgs {
     pub episode: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The top-down PNG of the whole episode.
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
+    /// A looping GIF of the episode, one frame every `--every` steps.
+    #[arg(long)]
+    pub animation: Option<PathBuf>,
+    /// A second episode for the animation's right-hand panel (Navigation Turing Test): a policy
+    /// as `--policy` (run on the same evaluation episode), or an episode file (`.jsonl`).
+    #[arg(long)]
+    pub side_by_side: Option<String>,
+    #[arg(long, default_value_t = 2)]
+    pub every: usize,
+    /// Width of one panel (PNG or animation), pixels.
+    #[arg(long, default_value_t = 480)]
+    pub width: u32,
+    /// Write the episode (and the side-by-side one) as an episode file.
+    #[arg(long)]
+    pub save: Option<PathBuf>,
 }
 
 /// The crowd `spec` names, by default its held-out part: the second half of SALSA-CPP (the policies
 /// train on the first), all of anything else.
-fn load_held_out_crowd(spec: &str, part: Option<CrowdPart>) -> anyhow::Result<Option<CrowdRecording>> {
+pub fn load_held_out_crowd(spec: &str, part: Option<CrowdPart>) -> anyhow::Result<Option<CrowdRecording>> {
     let part = part.unwrap_or(if spec == "salsa-cpp" { CrowdPart::SecondHalf } else { CrowdPart::All });
     load_crowd(spec, part)
 }
 
-pub fn run_render(a: &RenderEpisodeArgs) -> anyhow::Result<()> {
+/// The episode a render argument names: an episode file (`from`, episode `index`) or evaluation
+/// episode `a.episode` driven by `policy`.
+fn render_source(
+    a: &RenderEpisodeArgs,
+    policy: &str,
+    from: Option<&std::path::Path>,
+    index: usize,
+) -> anyhow::Result<EpisodeLog> {
+    if let Some(path) = from {
+        let mut logs = episode_log::load(path)?;
+        anyhow::ensure!(
+            index < logs.len(),
+            "{} holds {} episodes; --index {index} is past them",
+            path.display(),
+            logs.len()
+        );
+        return Ok(logs.swap_remove(index));
+    }
     let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
-    let (kind, mut driver, label) = resolve_driver(&a.policy, crowd.is_none(), a.seed)?;
+    let (kind, mut driver, label) = resolve_driver(policy, crowd.is_none(), a.seed)?;
     let opts = NavEvalOptions {
         crowd,
         episodes: a.episode + 1,
         seed: a.seed,
         ..NavEvalOptions::new(kind, a.setting)
     };
-    let trace = crate::eval::nav::trace_episode(&opts, &mut driver, a.episode)?;
-    crate::eval::nav::render_episode_png(&trace, &a.out)?;
-    println!(
-        "wrote {}: {label}, episode {} ({} after {} steps)",
-        a.out.display(),
-        a.episode,
-        trace.record.outcome,
-        trace.record.steps
+    crate::eval::nav::trace_episode(&opts, &mut driver, a.episode, &label)
+}
+
+pub fn run_render(a: &RenderEpisodeArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.out.is_some() || a.animation.is_some() || a.save.is_some(),
+        "nothing to write: give --out F.png, --animation F.gif or --save F.jsonl"
     );
+    let log = render_source(a, &a.policy, a.from.as_deref(), a.index)?;
+    let second = match &a.side_by_side {
+        Some(spec) if spec.ends_with(".jsonl") => {
+            Some(render_source(a, spec, Some(std::path::Path::new(spec)), 0)?)
+        }
+        Some(spec) => Some(render_source(a, spec, None, 0)?),
+        None => None,
+    };
+    let describe = |l: &EpisodeLog| {
+        format!(
+            "{} (seed {}, {} after {} steps)",
+            l.header.driver,
+            l.header.seed,
+            l.outcome().unwrap_or("stopped"),
+            l.steps.len().saturating_sub(1)
+        )
+    };
+    if let Some(path) = &a.out {
+        render::render_png(&log, a.width, path)?;
+        println!("wrote {}: {}", path.display(), describe(&log));
+    }
+    if let Some(path) = &a.animation {
+        let logs: Vec<&EpisodeLog> = std::iter::once(&log).chain(second.as_ref()).collect();
+        let opts = render::AnimationOptions { width: a.width, every: a.every };
+        let frames = render::render_gif(&logs, opts, path)?;
+        match &second {
+            Some(s) => println!(
+                "wrote {} ({frames} frames): left {}, right {}",
+                path.display(),
+                describe(&log),
+                describe(s)
+            ),
+            None => println!("wrote {} ({frames} frames): {}", path.display(), describe(&log)),
+        }
+    }
+    if let Some(path) = &a.save {
+        let logs: Vec<EpisodeLog> = std::iter::once(log).chain(second).collect();
+        episode_log::save(path, &logs)?;
+        println!("wrote {}: {} episode(s)", path.display(), logs.len());
+    }
     Ok(())
 }

@@ -12,5 +12,6 @@ pub mod growl_args;
 pub mod node_cmd;
 pub mod replay_cmd;
 pub mod run_cmd;
+pub mod teleop_cmd;
 pub mod train_cmd;
 pub mod train_policy_args;

@@ -12,13 +12,18 @@
 
 use anyhow::{ensure, Context};
 use sang_drivers::sim::{CrowdRecording, RecordedFrame};
-use sang_perception::{Frame, Grouping, MAX_PEOPLE};
+use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
+
+use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, VecEnv, N_ACTIONS, OBS_LEN};
+use sang_drivers::sim::{
+    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity, N_ACTIONS,
+    OBS_LEN,
+};
 use sang_drivers::synthetic::CrowdConfig;
 use sang_planner::policy::{LstmState, PolicyNet};
 use sang_planner::reward::{
@@ -200,40 +205,33 @@ pub fn eval_seeds(seed: u64) -> (u64, u64) {
     (seed.wrapping_add(0x4556_414C_0000_0000), seed.wrapping_add(0x4556_414C_4E41_5600))
 }
 
-/// Runs the evaluation episodes with `driver`.
-pub fn run_episodes(opts: &NavEvalOptions, driver: &mut Driver) -> anyhow::Result<Vec<EpisodeRecord>> {
-    let mut config = EnvConfig::new(opts.policy, opts.setting.world());
-    config.t_max_steps = opts.t_max_steps;
-    let (gen_seed, ep_seed) = eval_seeds(opts.seed);
-    let source = match &opts.crowd {
-        Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
-        None => CrowdSource::Synthetic { config: opts.synthetic.clone(), generator_seed: gen_seed },
-    };
-    if let Driver::Net(net) = driver {
-        let want = if opts.policy.sees_group_labels() { 4 } else { 3 };
-        ensure!(
-            net.arch().channels == want,
-            "the network reads {} ray channels but the {} robot's observation has {want}",
-            net.arch().channels,
-            opts.policy.name()
-        );
-    }
-    let params = match opts.policy {
-        PolicyKind::Sang => RewardParams::sang(),
-        PolicyKind::Do2019 => RewardParams::do2019(),
-    };
-    let mut env = Env::new(config, source)?;
-    let mut obs = vec![0.0f32; OBS_LEN];
-    let mut rng = ChaCha8Rng::seed_from_u64(match driver {
-        Driver::Random(s) => *s,
-        Driver::Net(_) => 0,
-    });
-    let mut out = Vec::with_capacity(opts.episodes);
-    for k in 0..opts.episodes {
-        let seed = VecEnv::episode_seed(ep_seed, 0, k as u64);
-        env.reset(seed, &mut obs)?;
-        let mut state = LstmState::default();
-        let mut rec = EpisodeRecord {
+/// What a driver asks the robot to do for one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// One of the robot's 14 actions.
+    Action(usize),
+    /// A velocity, clamped to the robot's limits by the simulator (teleoperation).
+    Velocity(Velocity),
+}
+
+/// Accumulates one episode's metrics step by step. The evaluation loop, the teleoperation loop
+/// and the scoring of recorded episode files ([`super::episode_log::score_log`]) all feed it the
+/// same [`StepInfo`] and people, so they score with the same code.
+#[derive(Debug, Clone)]
+pub struct EpisodeScorer {
+    rec: EpisodeRecord,
+    prev: RobotState,
+    params: RewardParams,
+}
+
+impl EpisodeScorer {
+    /// A new episode `seed` of the `kind` robot, starting at `start`.
+    pub fn new(seed: u64, kind: PolicyKind, start: RobotState) -> Self {
+        let params = match kind {
+            PolicyKind::Sang => RewardParams::sang(),
+            PolicyKind::Do2019 => RewardParams::do2019(),
+        };
+        let rec = EpisodeRecord {
             seed,
             outcome: DoneReason::Timeout.name(),
             steps: 0,
@@ -246,64 +244,178 @@ pub fn run_episodes(opts: &NavEvalOptions, driver: &mut Driver) -> anyhow::Resul
             personal_intrusions: 0,
             episode_return: 0.0,
         };
-        let mut prev = *env.robot();
-        loop {
-            let a = match driver {
-                Driver::Net(net) => net.act(&obs, &mut state)?.action,
-                Driver::Random(_) => rng.random_range(0..N_ACTIONS),
-            };
-            let o = env.step(a, &mut obs)?;
-            let r = o.info.robot;
-            rec.steps = o.info.step;
-            rec.path_length_m += f64::from((r.x - prev.x).hypot(r.y - prev.y));
-            rec.angle_turned_rad += f64::from(sang_perception::scene::wrap_angle(r.theta - prev.theta).abs());
-            prev = r;
-            let p = [r.x, r.y];
-            let people = env.people().people();
-            let body = o.info.robot_radius;
-            let mut intimate = false;
-            let mut personal = false;
-            for q in people.iter().filter(|q| q.is_finite()) {
-                let d = (q.x - p[0]).hypot(q.y - p[1]);
-                rec.min_dist_humans_m = rec.min_dist_humans_m.min(f64::from(d));
-                intimate |= d - body < INTIMATE_M;
-                personal |= d - body < PERSONAL_M;
-            }
-            rec.intimate_intrusions += u32::from(intimate);
-            rec.personal_intrusions += u32::from(personal);
-            let mut breach = false;
-            for_each_group(people, env.grouping(), |members| {
-                let c = centroid(members);
-                rec.min_dist_group_centroids_m =
-                    rec.min_dist_group_centroids_m.min(f64::from((c[0] - p[0]).hypot(c[1] - p[1])));
-                breach |= in_ospace(p, members);
-            });
-            rec.ospace_breaches += u32::from(breach);
-            let input = RewardInput {
-                robot: p,
-                people,
-                grouping: env.grouping(),
-                goal_distance: o.info.goal_distance,
-                prev_goal_distance: o.info.prev_goal_distance,
-                collided_obstacle: o.info.collided_wall,
-                collided_human: o.info.collided_human,
-                reached_goal: o.info.reached_goal,
-            };
-            rec.episode_return += f64::from(reward(&params, &input).total());
-            if let Some(d) = o.done {
-                rec.outcome = d.name();
-                break;
-            }
+        Self { rec, prev: start, params }
+    }
+
+    /// Scores one step: `info` after it, the people and grouping then, and how it ended.
+    pub fn step(
+        &mut self,
+        info: &StepInfo,
+        people: &[Person],
+        grouping: &Grouping,
+        done: Option<DoneReason>,
+    ) {
+        let rec = &mut self.rec;
+        let r = info.robot;
+        let prev = self.prev;
+        rec.steps = info.step;
+        rec.path_length_m += f64::from((r.x - prev.x).hypot(r.y - prev.y));
+        rec.angle_turned_rad += f64::from(sang_perception::scene::wrap_angle(r.theta - prev.theta).abs());
+        self.prev = r;
+        let p = [r.x, r.y];
+        let body = info.robot_radius;
+        let mut intimate = false;
+        let mut personal = false;
+        for q in people.iter().filter(|q| q.is_finite()) {
+            let d = (q.x - p[0]).hypot(q.y - p[1]);
+            rec.min_dist_humans_m = rec.min_dist_humans_m.min(f64::from(d));
+            intimate |= d - body < INTIMATE_M;
+            personal |= d - body < PERSONAL_M;
         }
+        rec.intimate_intrusions += u32::from(intimate);
+        rec.personal_intrusions += u32::from(personal);
+        let mut breach = false;
+        for_each_group(people, grouping, |members| {
+            let c = centroid(members);
+            rec.min_dist_group_centroids_m =
+                rec.min_dist_group_centroids_m.min(f64::from((c[0] - p[0]).hypot(c[1] - p[1])));
+            breach |= in_ospace(p, members);
+        });
+        rec.ospace_breaches += u32::from(breach);
+        let input = RewardInput {
+            robot: p,
+            people,
+            grouping,
+            goal_distance: info.goal_distance,
+            prev_goal_distance: info.prev_goal_distance,
+            collided_obstacle: info.collided_wall,
+            collided_human: info.collided_human,
+            reached_goal: info.reached_goal,
+        };
+        rec.episode_return += f64::from(reward(&self.params, &input).total());
+        if let Some(d) = done {
+            rec.outcome = d.name();
+        }
+    }
+
+    /// The episode's record (distances NaN when nobody / no group was ever there).
+    pub fn finish(self) -> EpisodeRecord {
+        let mut rec = self.rec;
         if !rec.min_dist_humans_m.is_finite() {
             rec.min_dist_humans_m = f64::NAN;
         }
         if !rec.min_dist_group_centroids_m.is_finite() {
             rec.min_dist_group_centroids_m = f64::NAN;
         }
-        out.push(rec);
+        rec
     }
-    Ok(out)
+}
+
+/// Drives one episode of `env` (already reset) to its end with `control`, scoring every step and,
+/// when `log` is given, appending every step to it (its header is the caller's). `control`
+/// returning `None` stops the episode early (a person quitting teleoperation); the record's
+/// outcome then stays `timeout` and the log's last step has no `done`.
+pub fn drive_episode(
+    env: &mut Env,
+    obs: &mut [f32],
+    mut control: impl FnMut(&Env, &[f32]) -> anyhow::Result<Option<Command>>,
+    mut log: Option<&mut EpisodeLog>,
+) -> anyhow::Result<EpisodeRecord> {
+    let mut scorer = EpisodeScorer::new(env.seed(), env.config().policy, *env.robot());
+    if let Some(l) = log.as_deref_mut() {
+        l.steps.push(StepLog::capture(env, env.info(), Velocity::default(), None, None));
+    }
+    while let Some(c) = control(env, obs)? {
+        let (o, cmd, action) = match c {
+            Command::Action(a) => {
+                let cmd = *env.actions().get(a).with_context(|| format!("action {a} out of range"))?;
+                (env.step(a, obs)?, cmd, Some(a))
+            }
+            Command::Velocity(v) => (env.step_velocity(v, obs)?, env.limits().clamp(v.v, v.w), None),
+        };
+        scorer.step(&o.info, env.people().people(), env.grouping(), o.done);
+        if let Some(l) = log.as_deref_mut() {
+            l.steps.push(StepLog::capture(env, &o.info, cmd, action, o.done));
+        }
+        if o.done.is_some() {
+            break;
+        }
+    }
+    Ok(scorer.finish())
+}
+
+/// The environment of an evaluation (its crowd source seeded as [`eval_seeds`] says).
+pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
+    let mut config = EnvConfig::new(opts.policy, opts.setting.world());
+    config.t_max_steps = opts.t_max_steps;
+    let (gen_seed, _) = eval_seeds(opts.seed);
+    let source = match &opts.crowd {
+        Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
+        None => CrowdSource::Synthetic { config: opts.synthetic.clone(), generator_seed: gen_seed },
+    };
+    Ok(Env::new(config, source)?)
+}
+
+/// The reset seed of evaluation episode `k` of `opts`.
+pub fn eval_episode_seed(opts: &NavEvalOptions, k: usize) -> u64 {
+    VecEnv::episode_seed(eval_seeds(opts.seed).1, 0, k as u64)
+}
+
+/// Runs the evaluation episodes with `driver`.
+pub fn run_episodes(opts: &NavEvalOptions, driver: &mut Driver) -> anyhow::Result<Vec<EpisodeRecord>> {
+    Ok(run_episodes_logged(opts, driver, None)?.0)
+}
+
+/// Runs the evaluation episodes with `driver`, and logs episode `log_k` (when given) with every
+/// step's robot pose, command and people.
+pub fn run_episodes_logged(
+    opts: &NavEvalOptions,
+    driver: &mut Driver,
+    log_k: Option<(usize, &str)>,
+) -> anyhow::Result<(Vec<EpisodeRecord>, Option<EpisodeLog>)> {
+    if let Driver::Net(net) = driver {
+        let want = if opts.policy.sees_group_labels() { 4 } else { 3 };
+        ensure!(
+            net.arch().channels == want,
+            "the network reads {} ray channels but the {} robot's observation has {want}",
+            net.arch().channels,
+            opts.policy.name()
+        );
+    }
+    let mut env = eval_env(opts)?;
+    let mut obs = vec![0.0f32; OBS_LEN];
+    let mut rng = ChaCha8Rng::seed_from_u64(match driver {
+        Driver::Random(s) => *s,
+        Driver::Net(_) => 0,
+    });
+    let mut out = Vec::with_capacity(opts.episodes);
+    let mut logged = None;
+    for k in 0..opts.episodes {
+        let seed = eval_episode_seed(opts, k);
+        env.reset(seed, &mut obs)?;
+        let mut state = LstmState::default();
+        let mut control = |_: &Env, obs: &[f32]| -> anyhow::Result<Option<Command>> {
+            Ok(Some(Command::Action(match driver {
+                Driver::Net(net) => net.act(obs, &mut state)?.action,
+                Driver::Random(_) => rng.random_range(0..N_ACTIONS),
+            })))
+        };
+        match log_k {
+            Some((lk, label)) if lk == k => {
+                let mut log = EpisodeLog::new(EpisodeHeader::of_env(
+                    &env,
+                    label,
+                    opts.setting,
+                    opts.crowd.as_ref().map_or("synthetic", |c| c.name.as_str()),
+                    Some((opts.seed, k)),
+                ));
+                out.push(drive_episode(&mut env, &mut obs, &mut control, Some(&mut log))?);
+                logged = Some(log);
+            }
+            _ => out.push(drive_episode(&mut env, &mut obs, &mut control, None)?),
+        }
+    }
+    Ok((out, logged))
 }
 
 /// Mean of the finite values (NaN when none).
@@ -639,169 +751,17 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
     Ok(md)
 }
 
-/// One episode with every step's robot pose and people, for pictures.
-#[derive(Debug, Clone)]
-pub struct EpisodeTrace {
-    pub record: EpisodeRecord,
-    pub world: sang_drivers::sim::World,
-    pub goal: [f32; 2],
-    pub robot_radius: f32,
-    /// Robot position at the reset and after every step.
-    pub robot: Vec<[f32; 2]>,
-    /// People `(x, y)` and canonical group label, after every step.
-    pub people: Vec<Vec<([f32; 2], u8)>>,
-}
-
-/// Runs evaluation episode `k` of `opts` (the same episode [`run_episodes`] runs as its `k`-th)
-/// and records it.
-pub fn trace_episode(opts: &NavEvalOptions, driver: &mut Driver, k: usize) -> anyhow::Result<EpisodeTrace> {
-    // Re-running 0..=k keeps the random driver's draws and the episode seed identical to
-    // run_episodes'; episodes are short, so the cost is small.
+/// Runs evaluation episode `k` of `opts` (the same episode [`run_episodes`] runs as its `k`-th:
+/// episodes `0..k` run first, so a random driver's draws match) and logs it; `label` names the
+/// driver in the log's header.
+pub fn trace_episode(
+    opts: &NavEvalOptions,
+    driver: &mut Driver,
+    k: usize,
+    label: &str,
+) -> anyhow::Result<EpisodeLog> {
     let one = NavEvalOptions { episodes: k + 1, ..opts.clone() };
-    let records = run_episodes(&one, driver)?;
-    let record = *records.last().context("no episode")?;
-    let mut config = EnvConfig::new(opts.policy, opts.setting.world());
-    config.t_max_steps = opts.t_max_steps;
-    let (gen_seed, _) = eval_seeds(opts.seed);
-    let source = match &opts.crowd {
-        Some(rec) => CrowdSource::recording(rec)?,
-        None => CrowdSource::Synthetic { config: opts.synthetic.clone(), generator_seed: gen_seed },
-    };
-    let mut env = Env::new(config, source)?;
-    let mut obs = vec![0.0f32; OBS_LEN];
-    env.reset(record.seed, &mut obs)?;
-    // Replay: a network is deterministic given the episode; a random driver is re-drawn from the
-    // same generator state run_episodes had before episode k.
-    let mut rng = ChaCha8Rng::seed_from_u64(match driver {
-        Driver::Random(s) => *s,
-        Driver::Net(_) => 0,
-    });
-    if let Driver::Random(_) = driver {
-        for r in records.iter().take(k) {
-            for _ in 0..r.steps {
-                let _ = rng.random_range(0..N_ACTIONS);
-            }
-        }
-    }
-    let snapshot = |env: &Env| -> Vec<([f32; 2], u8)> {
-        let labels = env.grouping().labels();
-        env.people()
-            .people()
-            .iter()
-            .enumerate()
-            .map(|(i, p)| ([p.x, p.y], labels.get(i).copied().unwrap_or(0)))
-            .collect()
-    };
-    let mut robot = vec![[env.robot().x, env.robot().y]];
-    let mut people = vec![snapshot(&env)];
-    let mut state = LstmState::default();
-    loop {
-        let a = match driver {
-            Driver::Net(net) => net.act(&obs, &mut state)?.action,
-            Driver::Random(_) => rng.random_range(0..N_ACTIONS),
-        };
-        let o = env.step(a, &mut obs)?;
-        robot.push([o.info.robot.x, o.info.robot.y]);
-        people.push(snapshot(&env));
-        if o.done.is_some() {
-            break;
-        }
-    }
-    Ok(EpisodeTrace {
-        record,
-        world: *env.world(),
-        goal: env.goal(),
-        robot_radius: env.limits().radius,
-        robot,
-        people,
-    })
-}
-
-/// A top-down PNG of a traced episode: walls, people's paths (grey) and final positions coloured
-/// by group, group hulls (pairs: the segment between them), the robot's path (blue, start
-/// square, end disc) and the goal (red ring).
-pub fn render_episode_png(trace: &EpisodeTrace, path: &Path) -> anyhow::Result<()> {
-    use plotters::prelude::*;
-    let w = trace.world;
-    let (ww, wd) = (f64::from(w.width()), f64::from(w.depth()));
-    let width = 900u32;
-    let scale = f64::from(width - 40) / ww;
-    let height = (wd * scale) as u32 + 40;
-    let mut buf = vec![255u8; (width * height * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let to_px = |p: [f32; 2]| -> (i32, i32) {
-            let x = 20.0 + (f64::from(p[0]) - f64::from(w.x_min)) * scale;
-            let y = f64::from(height) - 20.0 - (f64::from(p[1]) - f64::from(w.y_min)) * scale;
-            (x as i32, y as i32)
-        };
-        let wall = [
-            [w.x_min, w.y_min],
-            [w.x_max, w.y_min],
-            [w.x_max, w.y_max],
-            [w.x_min, w.y_max],
-            [w.x_min, w.y_min],
-        ];
-        root.draw(&PathElement::new(
-            wall.iter().map(|&p| to_px(p)).collect::<Vec<_>>(),
-            BLACK.stroke_width(3),
-        ))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let palette = [
-            RGBColor(31, 119, 180),
-            RGBColor(255, 127, 14),
-            RGBColor(44, 160, 44),
-            RGBColor(148, 103, 189),
-            RGBColor(140, 86, 75),
-            RGBColor(227, 119, 194),
-            RGBColor(188, 189, 34),
-            RGBColor(23, 190, 207),
-        ];
-        let n_people = trace.people.first().map_or(0, Vec::len);
-        for i in 0..n_people {
-            let pts: Vec<(i32, i32)> =
-                trace.people.iter().filter_map(|f| f.get(i)).map(|(p, _)| to_px(*p)).collect();
-            root.draw(&PathElement::new(pts, RGBColor(200, 200, 200).stroke_width(1)))
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        }
-        let last = trace.people.last().cloned().unwrap_or_default();
-        let max_label = last.iter().map(|(_, l)| *l).max().unwrap_or(0);
-        for g in 0..=max_label {
-            let members: Vec<[f32; 2]> = last.iter().filter(|(_, l)| *l == g).map(|(p, _)| *p).collect();
-            if members.len() < 2 {
-                continue;
-            }
-            let mut hull = [[0.0f32; 2]; sang_perception::MAX_PEOPLE + 1];
-            let n = convex_hull(&members, &mut hull);
-            let mut pts: Vec<(i32, i32)> = hull[..n].iter().map(|&p| to_px(p)).collect();
-            pts.push(to_px(hull[0]));
-            let c = palette[usize::from(g) % palette.len()];
-            root.draw(&PathElement::new(pts, c.stroke_width(2))).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        }
-        let body = (0.25 * scale) as i32;
-        for (p, l) in &last {
-            let alone = last.iter().filter(|(_, m)| m == l).count() < 2;
-            let c = if alone { RGBColor(90, 90, 90) } else { palette[usize::from(*l) % palette.len()] };
-            root.draw(&Circle::new(to_px(*p), body, c.filled())).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        }
-        let robot_c = RGBColor(0, 60, 220);
-        let rp: Vec<(i32, i32)> = trace.robot.iter().map(|&p| to_px(p)).collect();
-        root.draw(&PathElement::new(rp.clone(), robot_c.stroke_width(3)))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        if let (Some(&s), Some(&e)) = (rp.first(), rp.last()) {
-            root.draw(&Rectangle::new([(s.0 - 6, s.1 - 6), (s.0 + 6, s.1 + 6)], robot_c.filled()))
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let rr = (f64::from(trace.robot_radius) * scale) as i32;
-            root.draw(&Circle::new(e, rr, robot_c.stroke_width(2))).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        }
-        let g = to_px(trace.goal);
-        root.draw(&Circle::new(g, (0.3 * scale) as i32, RGBColor(220, 20, 20).stroke_width(3)))
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        root.present().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    }
-    let png = crate::train::plot::encode_png(&buf, width, height)?;
-    std::fs::write(path, png).with_context(|| format!("writing {}", path.display()))
+    run_episodes_logged(&one, driver, Some((k, label)))?.1.context("episode not logged")
 }
 
 #[cfg(test)]
