@@ -1,8 +1,8 @@
 //! Allocation count of the simulator's step (counting global allocator, this thread only).
 //!
-//! `Env::step` itself allocates nothing; `dodgy_2d`'s ORCA allocates its constraint list on every
-//! call, and it is called only for humans avoiding the robot. This test proves zero allocations in
-//! every step without an ORCA call and measures the ORCA steps.
+//! `Env::step` allocates nothing, also in steps where humans avoid the robot with ORCA (the
+//! simulator's own fixed-capacity port, `sim::orca`; `dodgy_2d` allocated its constraint list on
+//! every call). The test counts both kinds of steps and requires zero allocations in each.
 
 use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
@@ -11,11 +11,11 @@ use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 static ALLOC: CountingAllocator = CountingAllocator;
 
 #[test]
-fn steps_allocate_nothing_outside_orca() {
+fn steps_allocate_nothing_with_or_without_orca() {
     let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
     let mut env = Env::new(cfg, CrowdSource::synthetic(5)).unwrap();
     let mut obs = vec![0.0f32; OBS_LEN];
-    let (mut plain_steps, mut orca_steps, mut orca_calls, mut orca_allocs) = (0u64, 0u64, 0u64, 0u64);
+    let (mut plain_steps, mut orca_steps, mut orca_calls) = (0u64, 0u64, 0u64);
     let mut reset_allocs = 0u64;
     let mut episodes = 0u64;
     let mut k = 0u32;
@@ -35,18 +35,18 @@ fn steps_allocate_nothing_outside_orca() {
                 assert_eq!(a, 0, "step without ORCA allocated {a} times");
                 plain_steps += 1;
             } else {
+                assert_eq!(a, 0, "step with {calls} ORCA calls allocated {a} times");
                 orca_steps += 1;
                 orca_calls += calls;
-                orca_allocs += a;
             }
         }
     }
     println!(
-        "{plain_steps} steps without ORCA: 0 allocations; {orca_steps} steps with {orca_calls} ORCA calls: \
-         {orca_allocs} allocations ({:.2} per call); {episodes} resets: {reset_allocs} allocations",
-        orca_allocs as f64 / orca_calls.max(1) as f64
+        "{plain_steps} steps without ORCA and {orca_steps} steps with {orca_calls} ORCA calls: 0 allocations; \
+         {episodes} resets: {reset_allocs} allocations"
     );
     assert!(plain_steps > 10_000);
+    assert!(orca_steps > 100, "only {orca_steps} steps exercised ORCA");
 }
 
 #[test]

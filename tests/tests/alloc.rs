@@ -1,8 +1,7 @@
 //! The counting allocator over the whole in-process stack: no stage of the onboard cycle and nothing
-//! in the executor allocates per cycle, over thousands of cycles after warm-up. Live, the simulator's
-//! ORCA solver (`dodgy_2d`, outside the onboard code) may allocate while a human avoids the robot, so
-//! the live run checks every other stage and the executor; the replay run, whose source is the
-//! recording, checks the whole pipeline end to end.
+//! in the executor allocates per cycle, over thousands of cycles after warm-up, live (the
+//! simulator included: its ORCA is the fixed-capacity `sang_drivers::sim::orca`, where `dodgy_2d`
+//! allocated about 0.09 times per cycle) and replayed, end to end.
 
 mod common;
 
@@ -20,9 +19,11 @@ static ALLOC: CountingAllocator = CountingAllocator;
 const CYCLES: u64 = 3_000;
 
 #[test]
-fn the_live_stack_allocates_nothing_per_cycle_outside_the_simulators_orca() {
-    let dir = temp_dir("alloc-live");
-    let policy = pipeline::load_policy(&policy_file(&dir, 11)).unwrap();
+fn the_live_stack_allocates_nothing_per_cycle() {
+    // The shipped policy, which drives into the crowd so that people avoid it (ORCA runs); the
+    // untrained test fixture mostly turns on the spot far from everyone.
+    let shipped = sang_tools::eval::nav::shipped_policy(sang_drivers::sim::PolicyKind::Sang, true);
+    let policy = pipeline::load_policy(&shipped).unwrap();
     let scenario = pipeline::scenario("synthetic").unwrap();
     let specs = stage_specs("sim");
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
@@ -37,12 +38,16 @@ fn the_live_stack_allocates_nothing_per_cycle_outside_the_simulators_orca() {
     let before: Vec<u64> = exec.stages().iter().map(|s| s.allocations).collect();
     let start = exec.counters().cycles;
     let mut in_steps = 0;
+    let mut orca_calls = 0;
     let mut episode = 1;
-    while exec.counters().cycles - start < CYCLES {
+    // At least CYCLES cycles, and on until some human has avoided the robot (in most episodes the
+    // robot stops short of the crowd; about one in ten brings it close), at most 10 x CYCLES.
+    let enough = |cycles: u64, orca_calls: u64| cycles >= 10 * CYCLES || (cycles >= CYCLES && orca_calls > 0);
+    while !enough(exec.counters().cycles - start, orca_calls) {
         let (mut stack, _) = Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl).unwrap();
         episode += 1;
         let (_, n) = count_allocations(|| {
-            while exec.counters().cycles - start < CYCLES {
+            while exec.counters().cycles - start < 10 * CYCLES {
                 exec.step(&mut *stack, None);
                 if stack.sim.truth.done.is_some() {
                     break;
@@ -50,18 +55,19 @@ fn the_live_stack_allocates_nothing_per_cycle_outside_the_simulators_orca() {
             }
         });
         in_steps += n;
+        if let pipeline::Source::Sim(sim) = &stack.source {
+            orca_calls += sim.env().crowd().orca_calls();
+        }
     }
     let delta: Vec<(&str, u64)> =
         exec.stages().iter().zip(&before).map(|(s, b)| (s.name, s.allocations - b)).collect();
-    let sim = delta[0].1;
-    for &(name, n) in &delta[1..] {
-        assert_eq!(n, 0, "stage {name} allocated {n} times in {CYCLES} cycles");
+    let cycles = exec.counters().cycles - start;
+    for &(name, n) in &delta {
+        assert_eq!(n, 0, "stage {name} allocated {n} times in {cycles} cycles");
     }
-    assert_eq!(in_steps, sim, "the executor and publishing allocated {} times", in_steps - sim);
-    eprintln!(
-        "{CYCLES} live cycles over {} episodes: the simulator's ORCA allocated {sim} times",
-        episode - 1
-    );
+    assert_eq!(in_steps, 0, "the executor and publishing allocated {in_steps} times");
+    assert!(orca_calls > 0, "no human avoided the robot: ORCA was not exercised");
+    eprintln!("{cycles} live cycles over {} episodes, {orca_calls} ORCA calls: no allocation", episode - 1);
 }
 
 #[test]

@@ -16,25 +16,25 @@
 //! `avoid_radius_m` = 0.65 m of its own (thesis section 6.2). It then avoids (`Avoiding`): its
 //! preferred velocity points at the track's current position (capped at `max_speed_mps`), biased a
 //! little to pass the robot on its right so that head-on meetings do not deadlock, and ORCA
-//! (`dodgy_2d`, time horizon `time_horizon_s`) turns that into a collision-free velocity with
-//! respect to the robot (which takes no responsibility: people cannot count on a robot yielding) and
+//! ([`super::orca`]: `dodgy_2d`'s, without allocation; time horizon `time_horizon_s`) turns that
+//! into a collision-free velocity with respect to the robot (which takes no responsibility: people cannot count on a robot yielding) and
 //! to other humans within `neighbour_radius_m` (on-track humans take none either; two avoiding
 //! humans share it); the robot's radius is grown by `orca_margin_m` = 0.05 m so bodies do not
 //! graze. It keeps avoiding while the robot is within `release_radius_m`; afterwards it
 //! walks back (`Returning`) at up to `return_speed_mps` faster than the track itself moves and
 //! snaps onto the track when within one step of it. Humans never leave the hall.
 //!
-//! Agents closer than 1e-4 m are not handed to ORCA (dodgy_2d would pick a thread-random
-//! direction for two coincident agents, breaking determinism); the robot and a human that close
-//! have collided and the episode is over anyway.
+//! Agents closer than 1e-4 m are not handed to ORCA (dodgy_2d picks a thread-random direction for
+//! two coincident agents; the port takes +x); the robot and a human that close have collided and
+//! the episode is over anyway.
 
-use std::borrow::Cow;
 use std::sync::Arc;
 
-use dodgy_2d::{Agent, AvoidanceOptions, Vec2};
+use dodgy_2d::Vec2;
 use sang_perception::scene::wrap_angle;
 use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 
+use super::orca::{Orca, OrcaAgent, MAX_LINES};
 use super::world::{Bbox, World};
 use super::{SimError, DT_S, HUMAN_RADIUS_M};
 use crate::synthetic::SyntheticScene;
@@ -392,7 +392,8 @@ pub struct Crowd {
     people: Frame,
     grouping: Grouping,
     slot_of: [u8; MAX_PEOPLE],
-    neighbours: Vec<Cow<'static, Agent>>,
+    neighbours: [OrcaAgent; MAX_LINES],
+    orca: Orca,
     orca_calls: u64,
 }
 
@@ -409,7 +410,8 @@ impl Crowd {
             people: Frame::new(0.0),
             grouping: Grouping::default(),
             slot_of: [0; MAX_PEOPLE],
-            neighbours: Vec::with_capacity(MAX_PEOPLE + 1),
+            neighbours: [OrcaAgent::default(); MAX_LINES],
+            orca: Orca::default(),
             orca_calls: 0,
         };
         let t0 = c.tracks.start_time();
@@ -463,11 +465,6 @@ impl Crowd {
         let was_active = self.active;
         self.active = self.target.present;
         let p = self.params;
-        let opts = AvoidanceOptions {
-            obstacle_margin: 0.0,
-            time_horizon: p.time_horizon_s,
-            obstacle_time_horizon: p.time_horizon_s,
-        };
         for s in 0..self.tracks.track_count() {
             let bit = 1u64 << s;
             if self.active & bit == 0 {
@@ -491,7 +488,7 @@ impl Crowd {
             let avoiding =
                 d_robot < p.avoid_radius_m || (h.mode != HumanMode::OnTrack && d_robot < p.release_radius_m);
             if avoiding {
-                let (vx, vy) = self.avoid(s, &h, &snapshot, robot, (tx, ty), d_robot, &opts);
+                let (vx, vy) = self.avoid(s, &h, &snapshot, robot, (tx, ty), d_robot);
                 let (nx, ny) = world.clamp_inside(h.x + vx * DT_S, h.y + vy * DT_S, HUMAN_RADIUS_M);
                 h.vx = (nx - h.x) / DT_S;
                 h.vy = (ny - h.y) / DT_S;
@@ -525,7 +522,6 @@ impl Crowd {
     }
 
     /// ORCA velocity for human `s`.
-    #[allow(clippy::too_many_arguments)]
     fn avoid(
         &mut self,
         s: usize,
@@ -534,7 +530,6 @@ impl Crowd {
         robot: &RobotAgent,
         target: (f32, f32),
         d_robot: f32,
-        opts: &AvoidanceOptions,
     ) -> (f32, f32) {
         let p = self.params;
         let mut pref = Vec2::new((target.0 - h.x) / DT_S, (target.1 - h.y) / DT_S);
@@ -547,23 +542,19 @@ impl Crowd {
         if speed > p.max_speed_mps {
             pref *= p.max_speed_mps / speed;
         }
-        self.neighbours.clear();
-        // A cloned crowd's buffer has no spare capacity (`Vec::clone` does not keep it): reserve
-        // once, so the pushes below never reallocate.
-        if self.neighbours.capacity() < MAX_PEOPLE + 1 {
-            self.neighbours.reserve_exact(MAX_PEOPLE + 1);
-        }
+        let mut n = 0;
         if d_robot > 1e-4 {
-            self.neighbours.push(Cow::Owned(Agent {
+            self.neighbours[n] = OrcaAgent {
                 position: Vec2::new(robot.x, robot.y),
                 velocity: Vec2::new(robot.vx, robot.vy),
                 radius: robot.radius + p.orca_margin_m,
                 avoidance_responsibility: 0.0,
-            }));
+            };
+            n += 1;
         }
         let r2 = p.neighbour_radius_m * p.neighbour_radius_m;
         for (j, o) in snapshot.iter().enumerate().take(self.tracks.track_count()) {
-            if j == s || self.active & (1u64 << j) == 0 {
+            if j == s || self.active & (1u64 << j) == 0 || n == MAX_LINES {
                 continue;
             }
             let d2 = (o.x - h.x) * (o.x - h.x) + (o.y - h.y) * (o.y - h.y);
@@ -571,21 +562,29 @@ impl Crowd {
                 continue;
             }
             let responsibility = if o.mode == HumanMode::Avoiding { 1.0 } else { 0.0 };
-            self.neighbours.push(Cow::Owned(Agent {
+            self.neighbours[n] = OrcaAgent {
                 position: Vec2::new(o.x, o.y),
                 velocity: Vec2::new(o.vx, o.vy),
                 radius: HUMAN_RADIUS_M,
                 avoidance_responsibility: responsibility,
-            }));
+            };
+            n += 1;
         }
-        let me = Agent {
+        let me = OrcaAgent {
             position: Vec2::new(h.x, h.y),
             velocity: Vec2::new(h.vx, h.vy),
             radius: HUMAN_RADIUS_M,
             avoidance_responsibility: 1.0,
         };
         self.orca_calls += 1;
-        let v = me.compute_avoiding_velocity(&self.neighbours, &[], pref, p.max_speed_mps, DT_S, opts);
+        let v = self.orca.avoiding_velocity(
+            &me,
+            &self.neighbours[..n],
+            pref,
+            p.max_speed_mps,
+            DT_S,
+            p.time_horizon_s,
+        );
         if v.x.is_finite() && v.y.is_finite() {
             (v.x, v.y)
         } else {
@@ -647,7 +646,7 @@ impl Crowd {
         self.t
     }
 
-    /// ORCA evaluations since the last reset (each allocates inside dodgy_2d).
+    /// ORCA evaluations since the last reset.
     pub fn orca_calls(&self) -> u64 {
         self.orca_calls
     }

@@ -9,6 +9,7 @@
 //! | --- | --- |
 //! | [`world`] | the hall's walls, built around the crowd with a configurable navigation width |
 //! | [`crowd`] | recordings ([`CrowdRecording`]), their 10 Hz interpolation ([`CrowdTracks`]), ORCA humans ([`Crowd`]) |
+//! | [`orca`] | ORCA velocities without allocation (`dodgy_2d`'s, bit for bit) |
 //! | [`robot`] | unicycle kinematics, per-policy limits and the two 14-action tables |
 //! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
@@ -26,21 +27,23 @@
 //! # Time, units, determinism
 //!
 //! Metres, radians counter-clockwise from +x, one step = [`DT_S`] = 0.1 s. Every random draw comes
-//! from a ChaCha8 generator seeded by `reset(seed)`; nothing reads a clock. ORCA (`dodgy_2d`)
-//! draws a thread-local random direction only when two agents sit exactly on top of each other with
-//! equal velocities; the crowd never hands it such a pair (see [`crowd`]), so the same seed gives
-//! the same trajectory bit for bit on the same binary.
+//! from a ChaCha8 generator seeded by `reset(seed)`; nothing reads a clock. `dodgy_2d`'s ORCA
+//! drew a thread-local random direction when two agents sit exactly on top of each other with
+//! equal velocities ([`orca`] takes +x there); the crowd never hands it such a pair (see
+//! [`crowd`]), so the same seed gives the same trajectory bit for bit on the same binary.
 //!
 //! # Allocation
 //!
-//! `step` allocates nothing, except inside `dodgy_2d`: its `compute_avoiding_velocity` collects
-//! its constraint lines into a fresh `Vec` on every call (and a second one when the linear program
-//! is infeasible). It is called only for a human who is currently avoiding the robot (robot within
-//! 0.65 m, or within the 1.0 m release distance while off track), so steps with no human avoiding
-//! are allocation-free; steps with `k` avoiding humans make about `k` (at most `2k`) allocations.
+//! `step` and `reset` allocate nothing (after an environment's first reset). The humans' ORCA is
+//! [`orca`], a fixed-capacity port of `dodgy_2d` 0.5.5's agent avoidance that gives the same bits:
+//! `dodgy_2d::Agent::compute_avoiding_velocity` collected its constraint lines into a fresh `Vec`
+//! on every call and built another per constraint in its infeasible-case fallback, which the
+//! onboard loop measured as 0.09 allocations per cycle (`sang bench latency --cycles 20000`,
+//! synthetic scenario, shipped SANG policy; 0 since).
 
 pub mod crowd;
 pub mod episode;
+pub mod orca;
 pub mod rays;
 pub mod robot;
 pub mod vec_env;

@@ -6,8 +6,7 @@
 //! The people are the simulator's **ground truth** (flagged [`status::GROUND_TRUTH`]) until the
 //! perception stage that detects them from LiDAR and depth lands.
 //!
-//! Allocation: the crowd's ORCA solver (`dodgy_2d`) allocates while a human is actively avoiding the
-//! robot (see [`crate::sim`]); everything else in a cycle is allocation-free.
+//! Allocation: none per cycle, the crowd's ORCA included (see [`crate::sim`]).
 
 use sang_runtime::message::{status, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped};
 use sang_runtime::stage::{Cycle, Stage, StageError};
