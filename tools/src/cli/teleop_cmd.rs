@@ -68,6 +68,16 @@ fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
     }
 }
 
+/// A line on stderr that also starts at the left margin while the terminal is in raw mode.
+fn say(line: &str) {
+    use std::io::IsTerminal;
+    if std::io::stderr().is_terminal() {
+        eprint!("\r\x1b[2K{line}\r\n");
+    } else {
+        eprintln!("{line}");
+    }
+}
+
 pub fn run(a: &TeleopArgs) -> anyhow::Result<()> {
     let kind = match a.robot.as_str() {
         "sang" => PolicyKind::Sang,
@@ -108,7 +118,7 @@ pub fn run(a: &TeleopArgs) -> anyhow::Result<()> {
         episode_log::save(&a.out, &logs)?;
         match rec {
             Some(r) => {
-                eprintln!(
+                say(&format!(
                     "episode {k}: {} after {} steps ({:.1} s), path {:.2} m, min distance {:.2} m, o-space breaches {}",
                     r.outcome,
                     r.steps,
@@ -116,10 +126,10 @@ pub fn run(a: &TeleopArgs) -> anyhow::Result<()> {
                     r.path_length_m,
                     r.min_dist_humans_m,
                     r.ospace_breaches
-                );
+                ));
                 records.push(r);
             }
-            None => eprintln!("episode {k}: stopped before its end (kept in the file, not scored)"),
+            None => say(&format!("episode {k}: stopped before its end (kept in the file, not scored)")),
         }
         if quit {
             break;

@@ -11,7 +11,9 @@ use sang_drivers::synthetic::CrowdConfig;
 use serde_json::json;
 
 use crate::eval::nav::{load_crowd, run_episodes, summarise, CrowdPart, Driver, NavEvalOptions};
-use crate::train::policy::{train_policy, ArchChoice, PolicyTrainOptions, RewardChoice, Setting};
+use crate::train::policy::{
+    train_policy, ArchChoice, PolicyTrainOptions, RewardChoice, RewardOverrides, Setting,
+};
 
 #[derive(Debug, Clone, Args)]
 pub struct TrainPolicyArgs {
@@ -73,6 +75,16 @@ pub struct TrainPolicyArgs {
     /// Episode limit, steps (Table 6.1: 500).
     #[arg(long, default_value_t = 500)]
     pub t_max: u32,
+    /// Reward for touching a person (Table 6.1: -10), replacing the reward's own.
+    #[arg(long, allow_hyphen_values = true)]
+    pub collision_human: Option<f32>,
+    /// Reward per step with someone within --personal-space-m (Table 6.1: -0.2), replacing the
+    /// reward's own.
+    #[arg(long, allow_hyphen_values = true)]
+    pub personal_space: Option<f32>,
+    /// Radius of that personal space, centre to centre, metres (Table 6.1: 0.9).
+    #[arg(long)]
+    pub personal_space_m: Option<f32>,
     /// Held-out evaluation episodes stamped into the metadata after training.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
@@ -110,6 +122,11 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
             ..CrowdConfig::default()
         },
         t_max_steps: a.t_max,
+        reward_overrides: RewardOverrides {
+            collision_human: a.collision_human,
+            personal_space: a.personal_space,
+            personal_space_m: a.personal_space_m,
+        },
         updates: a.updates,
         seed: a.seed,
         envs: a.envs,

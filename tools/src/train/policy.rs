@@ -169,6 +169,8 @@ pub fn channels_of(kind: PolicyKind) -> usize {
 #[derive(Debug, Clone)]
 pub struct PolicyTrainOptions {
     pub reward: RewardChoice,
+    /// Values of Eq. 6.1's terms replacing the reward's Table 6.1 values (clearance shaping).
+    pub reward_overrides: RewardOverrides,
     pub setting: Setting,
     /// `None`: synthetic crowds ([`PolicyTrainOptions::synthetic`]); else this recording.
     pub crowd: Option<CrowdRecording>,
@@ -218,6 +220,7 @@ impl Default for PolicyTrainOptions {
     fn default() -> Self {
         Self {
             reward: RewardChoice::Sang,
+            reward_overrides: RewardOverrides::default(),
             setting: Setting::Cpp,
             crowd: None,
             crowd_name: "synthetic".into(),
@@ -247,7 +250,39 @@ impl Default for PolicyTrainOptions {
     }
 }
 
+/// Eq. 6.1 terms set to other values than Table 6.1's (`None`: the reward's own).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RewardOverrides {
+    pub collision_human: Option<f32>,
+    pub personal_space: Option<f32>,
+    pub personal_space_m: Option<f32>,
+}
+
+impl RewardOverrides {
+    pub fn apply(&self, mut p: RewardParams) -> RewardParams {
+        if let Some(v) = self.collision_human {
+            p.collision_human = v;
+        }
+        if let Some(v) = self.personal_space {
+            p.personal_space = v;
+        }
+        if let Some(v) = self.personal_space_m {
+            p.personal_space_m = v;
+        }
+        p
+    }
+
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl PolicyTrainOptions {
+    /// The training reward: the choice's parameters with the overrides applied.
+    pub fn reward_params(&self) -> RewardParams {
+        self.reward_overrides.apply(self.reward.params())
+    }
+
     /// The simulator configuration trained (and evaluated) on.
     pub fn env_config(&self) -> EnvConfig {
         let mut c = EnvConfig::new(self.reward.policy(), self.setting.world());
@@ -648,6 +683,16 @@ fn metadata(
     };
     put("policy", o.reward.policy().name().to_owned());
     put("reward", o.reward.name().to_owned());
+    if !o.reward_overrides.is_empty() {
+        let p = o.reward_params();
+        put(
+            "reward_overrides",
+            format!(
+                "collision_human {}, personal_space {} within {} m (Table 6.1: -10, -0.2 within 0.9 m)",
+                p.collision_human, p.personal_space, p.personal_space_m
+            ),
+        );
+    }
     put("setting", o.setting.name().to_owned());
     put("crowd", o.crowd_name.clone());
     put("seed", o.seed.to_string());
@@ -700,7 +745,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let commit = super::growl::git_commit();
     let dev = Device::Cpu;
     let config = opts.env_config();
-    let params = opts.reward.params();
+    let params = opts.reward_params();
     let (n, t_len) = (opts.envs, opts.t_update);
 
     // Start or resume.
@@ -928,4 +973,44 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
         update_seconds,
         final_success_rate,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sang_perception::{Grouping, Person};
+
+    #[test]
+    fn reward_overrides_replace_only_the_terms_they_name() {
+        let o = PolicyTrainOptions {
+            reward_overrides: RewardOverrides { collision_human: Some(-50.0), ..RewardOverrides::default() },
+            ..PolicyTrainOptions::default()
+        };
+        let p = o.reward_params();
+        assert_eq!(p.collision_human, -50.0);
+        assert_eq!(
+            RewardParams { collision_human: RewardParams::sang().collision_human, ..p },
+            RewardParams::sang()
+        );
+        let people = [Person::new(1, 0.4, 0.0, 0.0)];
+        let grouping = Grouping::from_labels(&[0]).unwrap();
+        let hit = RewardInput {
+            robot: [0.0, 0.0],
+            people: &people,
+            grouping: &grouping,
+            goal_distance: 3.0,
+            prev_goal_distance: 3.0,
+            collided_obstacle: false,
+            collided_human: true,
+            reached_goal: false,
+        };
+        let (ours, table) = (reward(&p, &hit), reward(&RewardParams::sang(), &hit));
+        assert_eq!((ours.human, table.human), (-50.0, -10.0));
+        assert_eq!((ours.social, ours.goal), (table.social, table.goal));
+        let meta = metadata(&o, "abc", 1, 320, 0.5);
+        assert!(meta["reward_overrides"].starts_with("collision_human -50"), "{meta:?}");
+        assert!(
+            !metadata(&PolicyTrainOptions::default(), "abc", 1, 320, 0.5).contains_key("reward_overrides")
+        );
+    }
 }
