@@ -174,3 +174,39 @@ fn a_saved_evaluation_episode_scores_exactly_as_the_evaluation_did() {
     assert_eq!(rec, live[3]);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_teleoperated_evaluation_episode_renders_beside_the_policy_on_the_same_episode() {
+    let dir = temp_dir("ntt");
+    let keys = dir.join("k.keys");
+    std::fs::write(&keys, "w*2\n.*40\n").unwrap();
+    let human = dir.join("human.jsonl");
+    ok(&sang(&["teleop", "--keys", s(&keys), "--episode", "2", "--seed", "5", "--out", s(&human)]));
+    let h = &episode_log::load(&human).unwrap()[0];
+    assert_eq!(h.header.eval, Some((5, 2)), "teleop drove evaluation episode 2 of seed 5");
+    let (gif, pair) = (dir.join("ntt.gif"), dir.join("pair.jsonl"));
+    let out = ok(&sang(&[
+        "render",
+        "episode",
+        "--from",
+        s(&human),
+        "--side-by-side",
+        "sang",
+        "--every",
+        "10",
+        "--width",
+        "160",
+        "--animation",
+        s(&gif),
+        "--save",
+        s(&pair),
+    ]));
+    let logs = episode_log::load(&pair).unwrap();
+    assert_eq!(logs[0], *h);
+    assert_eq!(logs[1].header.eval, Some((5, 2)), "{out}");
+    assert_eq!(logs[1].header.seed, h.header.seed);
+    assert_eq!(logs[1].steps[0].robot, h.steps[0].robot, "same start");
+    assert!(logs[1].header.driver.contains("sang-synthetic"));
+    assert!(gif_frames(&gif).0 > 1);
+    std::fs::remove_dir_all(&dir).ok();
+}

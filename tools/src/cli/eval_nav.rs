@@ -226,6 +226,7 @@ fn render_source(
     policy: &str,
     from: Option<&std::path::Path>,
     index: usize,
+    episode: (u64, usize, Setting),
 ) -> anyhow::Result<EpisodeLog> {
     if let Some(path) = from {
         let mut logs = episode_log::load(path)?;
@@ -237,15 +238,11 @@ fn render_source(
         );
         return Ok(logs.swap_remove(index));
     }
+    let (seed, k, setting) = episode;
     let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
-    let (kind, mut driver, label) = resolve_driver(policy, crowd.is_none(), a.seed)?;
-    let opts = NavEvalOptions {
-        crowd,
-        episodes: a.episode + 1,
-        seed: a.seed,
-        ..NavEvalOptions::new(kind, a.setting)
-    };
-    crate::eval::nav::trace_episode(&opts, &mut driver, a.episode, &label)
+    let (kind, mut driver, label) = resolve_driver(policy, crowd.is_none(), seed)?;
+    let opts = NavEvalOptions { crowd, episodes: k + 1, seed, ..NavEvalOptions::new(kind, setting) };
+    crate::eval::nav::trace_episode(&opts, &mut driver, k, &label)
 }
 
 pub fn run_render(a: &RenderEpisodeArgs) -> anyhow::Result<()> {
@@ -253,12 +250,35 @@ pub fn run_render(a: &RenderEpisodeArgs) -> anyhow::Result<()> {
         a.out.is_some() || a.animation.is_some() || a.save.is_some(),
         "nothing to write: give --out F.png, --animation F.gif or --save F.jsonl"
     );
-    let log = render_source(a, &a.policy, a.from.as_deref(), a.index)?;
+    let log = render_source(a, &a.policy, a.from.as_deref(), a.index, (a.seed, a.episode, a.setting))?;
     let second = match &a.side_by_side {
         Some(spec) if spec.ends_with(".jsonl") => {
-            Some(render_source(a, spec, Some(std::path::Path::new(spec)), 0)?)
+            Some(render_source(a, spec, Some(std::path::Path::new(spec)), 0, (a.seed, a.episode, a.setting))?)
         }
-        Some(spec) => Some(render_source(a, spec, None, 0)?),
+        Some(spec) => {
+            // A policy beside an episode file drives the file's evaluation episode.
+            let episode = match (&a.from, log.header.eval) {
+                (None, _) => (a.seed, a.episode, a.setting),
+                (Some(_), Some((seed, k))) => {
+                    let setting = if log.header.setting == "ps" { Setting::Ps } else { Setting::Cpp };
+                    (seed, k, setting)
+                }
+                (Some(p), None) => anyhow::bail!(
+                    "{}'s episode is not an evaluation episode (custom start or goal); \
+                     give --side-by-side an episode file instead of a policy",
+                    p.display()
+                ),
+            };
+            let other = render_source(a, spec, None, 0, episode)?;
+            anyhow::ensure!(
+                other.header.seed == log.header.seed && other.header.goal == log.header.goal,
+                "--side-by-side {spec} drove a different episode (seed {}) than the left one (seed {}): \
+                 give the same --crowd as the file was recorded on",
+                other.header.seed,
+                log.header.seed
+            );
+            Some(other)
+        }
         None => None,
     };
     let describe = |l: &EpisodeLog| {
