@@ -1,7 +1,8 @@
 //! The shipped SANG policy for synthetic crowds (models/sang-synthetic.safetensors, the file `sang
 //! run` loads) loads with its provenance and keeps its measured navigation on held-out synthetic
 //! crowds. Floor = measured minus a margin: `sang eval nav --policy sang --setting cpp --episodes 50`
-//! gave success 0.68 (collisions 0.32) when it was shipped (models/README.md).
+//! gave success 0.92 (collisions 0.08) for the file shipped now (collision reward -50, gamma 0.995;
+//! the first one: 0.68 / 0.32 with floors 0.55 / 0.45, raised with it). 1000 episodes: 0.887.
 
 use sang_drivers::sim::PolicyKind;
 use sang_tools::eval::nav::{
@@ -40,10 +41,10 @@ fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
         "shipped SANG: success {:.2}, collisions {:.2}; random {:.2}",
         s.success_rate, s.collision_rate, random.success_rate
     );
-    assert!(s.success_rate >= 0.55, "success {:.2} below the floor 0.55 (measured 0.68)", s.success_rate);
+    assert!(s.success_rate >= 0.75, "success {:.2} below the floor 0.75 (measured 0.92)", s.success_rate);
     assert!(
-        s.collision_rate <= 0.45,
-        "collisions {:.2} above the ceiling 0.45 (measured 0.32)",
+        s.collision_rate <= 0.25,
+        "collisions {:.2} above the ceiling 0.25 (measured 0.08)",
         s.collision_rate
     );
     assert!(s.success_rate > random.success_rate + 0.3);
