@@ -7,8 +7,7 @@
 //! camera attached ([`SimSource::with_depth_camera`]) the source also renders what the robot's head
 //! camera sees ([`crate::sensors::DepthCamera`]), for the people stage that finds them itself.
 //!
-//! Allocation: the crowd's ORCA solver (`dodgy_2d`) allocates while a human is actively avoiding the
-//! robot (see [`crate::sim`]); everything else in a cycle is allocation-free.
+//! Allocation: none per cycle, the crowd's ORCA included (see [`crate::sim`]).
 
 use sang_runtime::message::{
     status, DepthImage, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped, DEPTH_HEIGHT,
