@@ -45,7 +45,8 @@ fn the_live_stack_allocates_nothing_per_cycle() {
     // robot stops short of the crowd; about one in ten brings it close), at most 10 x CYCLES.
     let enough = |cycles: u64, orca_calls: u64| cycles >= 10 * CYCLES || (cycles >= CYCLES && orca_calls > 0);
     while !enough(exec.counters().cycles - start, orca_calls) {
-        let (mut stack, _) = Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth)
+        let (mut stack, _) =
+            Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth)
                 .unwrap();
         episode += 1;
         let (_, n) = count_allocations(|| {

@@ -4,8 +4,7 @@ use clap::{Parser, Subcommand};
 use sang_runtime::alloc_counter::CountingAllocator;
 use sang_tools::cli::{
     bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, groups_cmd, node_cmd, replay_cmd, run_cmd,
-    teleop_cmd,
-    train_cmd,
+    teleop_cmd, train_cmd,
 };
 
 // Counts this thread's allocations so `sang run` and `sang bench` can report allocations per cycle
