@@ -25,7 +25,7 @@ fn the_live_stack_allocates_nothing_per_cycle() {
     let shipped = sang_tools::eval::nav::shipped_policy(sang_drivers::sim::PolicyKind::Sang, true);
     let policy = pipeline::load_policy(&shipped).unwrap();
     let scenario = pipeline::scenario("synthetic").unwrap();
-    let specs = stage_specs("sim");
+    let specs = stage_specs("sim", PeopleSource::GroundTruth);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
     // Warm-up: one whole episode (first touches of histograms, lazy statics).
     let (mut stack, _) =
@@ -91,7 +91,7 @@ fn the_replayed_stack_allocates_nothing_per_cycle_end_to_end() {
             let source = ReplaySource::new(run).unwrap();
             let n = source.len() as u64;
             let mut stack = Stack::replayed(source, &run.info, policy.net.clone()).unwrap();
-            let specs = stage_specs("replay");
+            let specs = stage_specs("replay", PeopleSource::GroundTruth);
             let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
             exec.step(&mut *stack, None); // warm-up cycle
             let (_, allocs) = count_allocations(|| {

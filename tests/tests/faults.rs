@@ -181,7 +181,7 @@ fn the_candump_parser_reads_every_line_the_base_logs() {
         sang_drivers::stage::CandumpSink(Box::new(log.clone())),
         "vcan0",
     )));
-    let specs = sang_tools::pipeline::stage_specs("sim");
+    let specs = sang_tools::pipeline::stage_specs("sim", sang_tools::pipeline::PeopleSource::GroundTruth);
     let mut exec = sang_runtime::executor::LockstepExecutor::new(
         sang_tools::pipeline::executor_config(&specs),
         sang_tools::pipeline::faults::FakeClock::default(),

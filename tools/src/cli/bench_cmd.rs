@@ -243,7 +243,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
 fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
     let scenario = pipeline::scenario(&a.scenario)?;
     let (policy, policy_name) = policy_for_bench(a.policy.as_ref())?;
-    let specs = stage_specs("sim");
+    let specs = stage_specs("sim", a.people);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
     let mut episodes = 0u64;

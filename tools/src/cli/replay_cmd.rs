@@ -19,7 +19,7 @@ use serde_json::json;
 use super::node_cmd::{run_multiprocess_with, MultiprocessConfig};
 use crate::pipeline::replay::{self, Mismatch, ReplaySource, VerifySink};
 use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{executor_config, load_policy, stage_specs, Stack};
+use crate::pipeline::{executor_config, load_policy, Stack};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -79,7 +79,7 @@ pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Resu
     let source = ReplaySource::new(&run)?;
     let n = source.len() as u64;
     let mut stack = Stack::replayed(source, &run.info, loaded.net)?;
-    let specs = stage_specs(stack.source_name());
+    let specs = stack.stage_specs();
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
     let mut sink = VerifySink::new(&run);

@@ -14,9 +14,7 @@ use serde_json::json;
 
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{
-    self, executor_config, stage_specs, GroupsMethod, PeopleSource, RunInfo, Stack, DEFAULT_POLICY,
-};
+use crate::pipeline::{self, executor_config, GroupsMethod, PeopleSource, RunInfo, Stack, DEFAULT_POLICY};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -154,7 +152,7 @@ impl WatchdogTrip {
     /// The stack's latched trip, if any.
     pub fn of(stack: &Stack) -> Option<Self> {
         let (cause, stage, cycle) = stack.watchdog().tripped()?;
-        let specs = stage_specs(stack.source_name());
+        let specs = stack.stage_specs();
         Some(Self { cause, stage: specs.get(stage as usize).map(|s| s.name), cycle })
     }
     /// `cause` or `cause (stage)`.
@@ -213,7 +211,7 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let policy = pipeline::load_policy(&path)?;
     let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups, args.people)?;
-    let specs = stage_specs(stack.source_name());
+    let specs = stack.stage_specs();
     let lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
     let mut exec = if args.realtime {

@@ -26,7 +26,7 @@ use sang_runtime::message::CYCLE_NS;
 use sang_runtime::watchdog::TripCause;
 
 use super::foxglove::RunRecorder;
-use super::{executor_config, stage_idx, stage_specs, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
+use super::{executor_config, stage_idx, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
 
 /// The faults the suite injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -223,7 +223,7 @@ pub fn run_fault(
     let log = SharedLog::default();
     stack.base_mut().set_candump(Some(CandumpWriter::new(CandumpSink(Box::new(log.clone())), "vcan0")));
     let clock = FakeClock::default();
-    let specs = stage_specs(stack.source_name());
+    let specs = stack.stage_specs();
     let mut exec = LockstepExecutor::new(executor_config(&specs), clock.clone())?;
     let mut recorder = match record {
         Some(p) => Some(RunRecorder::create(p, &info)?),

@@ -91,10 +91,23 @@ const WATCHED: usize = 6;
 
 const MS: u64 = 1_000_000;
 
-/// Per-stage deadlines of the 100 ms cycle (`source` is `sim` or `replay`).
-pub fn stage_specs(source: &'static str) -> [StageSpec; N_STAGES] {
+/// Deadline of the source stage without a simulated camera.
+const SOURCE_BUDGET_NS: u64 = 20 * MS;
+/// Deadline of a cycle without a simulated camera: half the period, leaving the rest for transport
+/// and recording.
+const CYCLE_BUDGET_NS: u64 = 50 * MS;
+/// What rendering the simulated 640x480 depth image adds to the source stage's deadline, and so to
+/// the cycle's: about 40 ms a frame on this machine when idle. A real camera hands its frame over;
+/// this is the simulator's cost, not onboard work, so it widens the deadlines rather than counting
+/// as misses of the onboard stages.
+const SIM_CAMERA_NS: u64 = 45 * MS;
+
+/// Per-stage deadlines of the 100 ms cycle (`source` is `sim` or `replay`; a live run with camera
+/// people renders the depth image in the source).
+pub fn stage_specs(source: &'static str, people: PeopleSource) -> [StageSpec; N_STAGES] {
+    let render = if source == "sim" && people == PeopleSource::Camera { SIM_CAMERA_NS } else { 0 };
     [
-        StageSpec { name: source, budget_ns: 20 * MS },
+        StageSpec { name: source, budget_ns: SOURCE_BUDGET_NS + render },
         StageSpec { name: "groups", budget_ns: 10 * MS },
         StageSpec { name: "observe", budget_ns: 5 * MS },
         StageSpec { name: "policy", budget_ns: 10 * MS },
@@ -105,10 +118,16 @@ pub fn stage_specs(source: &'static str) -> [StageSpec; N_STAGES] {
     ]
 }
 
-/// The executor configuration for `specs`: every topic, a 50 ms cycle deadline (half the period,
-/// leaving the rest for transport and recording), 10 Hz.
+/// The executor configuration for `specs`: every topic, the cycle deadline (widened by whatever the
+/// source's deadline has for rendering, see [`stage_specs`]), 10 Hz.
 pub fn executor_config(specs: &[StageSpec]) -> ExecutorConfig<'_> {
-    ExecutorConfig { stages: specs, topics: &topics::ALL, cycle_budget_ns: 50 * MS, period_ns: CYCLE_NS }
+    let render = specs.first().map_or(0, |s| s.budget_ns.saturating_sub(SOURCE_BUDGET_NS));
+    ExecutorConfig {
+        stages: specs,
+        topics: &topics::ALL,
+        cycle_budget_ns: CYCLE_BUDGET_NS + render,
+        period_ns: CYCLE_NS,
+    }
 }
 
 /// Where a run's people come from.
@@ -619,6 +638,10 @@ impl Stack {
     /// The people stage (camera people only).
     pub fn people_stage(&self) -> Option<&PeopleStage> {
         self.people_stage.as_deref()
+    }
+    /// The deadlines of this stack's stages ([`stage_specs`]).
+    pub fn stage_specs(&self) -> [StageSpec; N_STAGES] {
+        stage_specs(self.source_name(), self.people_source())
     }
     /// Where the people come from.
     pub fn people_source(&self) -> PeopleSource {
