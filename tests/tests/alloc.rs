@@ -11,7 +11,7 @@ use sang_runtime::clock::MonotonicClock;
 use sang_runtime::executor::LockstepExecutor;
 use sang_tools::cli::run_cmd;
 use sang_tools::pipeline::replay::{self, ReplaySource};
-use sang_tools::pipeline::{self, executor_config, stage_specs, GroupsMethod, Stack};
+use sang_tools::pipeline::{self, executor_config, stage_specs, GroupsMethod, PeopleSource, Stack};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -25,10 +25,11 @@ fn the_live_stack_allocates_nothing_per_cycle() {
     let shipped = sang_tools::eval::nav::shipped_policy(sang_drivers::sim::PolicyKind::Sang, true);
     let policy = pipeline::load_policy(&shipped).unwrap();
     let scenario = pipeline::scenario("synthetic").unwrap();
-    let specs = stage_specs("sim");
+    let specs = stage_specs("sim", PeopleSource::GroundTruth);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
     // Warm-up: one whole episode (first touches of histograms, lazy statics).
-    let (mut stack, _) = Stack::simulated(&scenario, 0, &policy, GroupsMethod::Igrowl).unwrap();
+    let (mut stack, _) =
+        Stack::simulated(&scenario, 0, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth).unwrap();
     for _ in 0..600 {
         exec.step(&mut *stack, None);
         if stack.sim.truth.done.is_some() {
@@ -44,7 +45,9 @@ fn the_live_stack_allocates_nothing_per_cycle() {
     // robot stops short of the crowd; about one in ten brings it close), at most 10 x CYCLES.
     let enough = |cycles: u64, orca_calls: u64| cycles >= 10 * CYCLES || (cycles >= CYCLES && orca_calls > 0);
     while !enough(exec.counters().cycles - start, orca_calls) {
-        let (mut stack, _) = Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl).unwrap();
+        let (mut stack, _) =
+            Stack::simulated(&scenario, episode, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth)
+                .unwrap();
         episode += 1;
         let (_, n) = count_allocations(|| {
             while exec.counters().cycles - start < 10 * CYCLES {
@@ -88,7 +91,7 @@ fn the_replayed_stack_allocates_nothing_per_cycle_end_to_end() {
             let source = ReplaySource::new(run).unwrap();
             let n = source.len() as u64;
             let mut stack = Stack::replayed(source, &run.info, policy.net.clone()).unwrap();
-            let specs = stage_specs("replay");
+            let specs = stage_specs("replay", PeopleSource::GroundTruth);
             let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
             exec.step(&mut *stack, None); // warm-up cycle
             let (_, allocs) = count_allocations(|| {

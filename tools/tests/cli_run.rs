@@ -45,7 +45,20 @@ fn run_record_replay_verify_and_a_tampered_recording() {
     let p = p.to_str().unwrap();
     let rec = d.join("run.mcap");
     let rec_s = rec.to_str().unwrap();
-    let o = sang(&["run", "--policy", p, "--duration", "4", "--groups", "ahc", "--record", rec_s, "--json"]);
+    let o = sang(&[
+        "run",
+        "--policy",
+        p,
+        "--duration",
+        "4",
+        "--groups",
+        "ahc",
+        "--people",
+        "ground-truth",
+        "--record",
+        rec_s,
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v = last_json(&o);
     let cycles = v["cycles"].as_u64().unwrap();
@@ -54,7 +67,7 @@ fn run_record_replay_verify_and_a_tampered_recording() {
         assert!(v["stages"][stage]["p99_us"].as_f64().is_some(), "{stage}");
         assert_eq!(v["stages"][stage]["allocs_per_cycle"].as_f64(), Some(0.0), "{stage}");
     }
-    assert_eq!(v["people_source"], "ground_truth");
+    assert_eq!(v["people_source"], "ground-truth");
 
     let o = sang(&["replay", rec_s, "--verify", "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -98,6 +111,8 @@ fn bench_latency_reports_the_design_fields() {
         "200",
         "--multiprocess",
         "--pin",
+        "--people",
+        "ground-truth",
         "--policy",
         p.to_str().unwrap(),
         "--json",
@@ -138,7 +153,7 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
     let d = dir("mp");
     let p = policy(&d);
     let p = p.to_str().unwrap();
-    let args = ["--policy", p, "--seed", "2", "--duration", "3", "--json"];
+    let args = ["--policy", p, "--seed", "2", "--duration", "3", "--people", "ground-truth", "--json"];
     let inproc = sang(&[&["run", "--quiet"][..], &args[..]].concat());
     assert!(inproc.status.success(), "{}", String::from_utf8_lossy(&inproc.stderr));
     let rec = d.join("mp.mcap");
@@ -184,6 +199,7 @@ fn an_interrupted_multiprocess_run_stops_its_nodes() {
     // interrupted (lockstep, it is over in about a second).
     let launcher = Command::new(env!("CARGO_BIN_EXE_sang"))
         .args(["run", "--multiprocess", "--realtime", "--seed", "1", "--duration", "1000", "--json"])
+        .args(["--people", "ground-truth"])
         .arg("--policy")
         .arg(&p)
         .stdout(std::process::Stdio::piped())
@@ -220,7 +236,18 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     let d = dir("rt-replay");
     let p = policy(&d);
     let rec = d.join("short.mcap");
-    let args = ["--policy", p.to_str().unwrap(), "--seed", "2", "--duration", "3", "--groups", "ahc"];
+    let args = [
+        "--policy",
+        p.to_str().unwrap(),
+        "--seed",
+        "2",
+        "--duration",
+        "3",
+        "--groups",
+        "ahc",
+        "--people",
+        "ground-truth",
+    ];
     let live =
         sang(&[&["run", "--quiet", "--json", "--record", rec.to_str().unwrap()][..], &args[..]].concat());
     assert!(live.status.success(), "{}", String::from_utf8_lossy(&live.stderr));

@@ -17,7 +17,7 @@ use serde_json::json;
 
 use crate::pipeline::report::LatencyReport;
 use crate::pipeline::{
-    self, executor_config, stage_specs, GroupsMethod, LoadedPolicy, Stack, DEFAULT_POLICY,
+    self, executor_config, stage_specs, GroupsMethod, LoadedPolicy, PeopleSource, Stack, DEFAULT_POLICY,
 };
 
 #[derive(Debug, Subcommand)]
@@ -39,6 +39,9 @@ pub struct LatencyArgs {
     /// Group detector.
     #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
     pub groups: GroupsMethod,
+    /// Where the people come from (`camera`: the people stage on the simulated depth camera).
+    #[arg(long, value_enum, default_value_t = PeopleSource::Camera)]
+    pub people: PeopleSource,
     /// Built-in scenario.
     #[arg(long, default_value = "synthetic")]
     pub scenario: String,
@@ -47,7 +50,8 @@ pub struct LatencyArgs {
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Also run the stack as seven processes (`sang node`) over iceoryx2 for the same number of
-    /// cycles and report its wall time per cycle.
+    /// cycles and report its wall time per cycle (with ground-truth people: there is no people node
+    /// yet, whatever `--people` says for the in-process part).
     #[arg(long)]
     pub multiprocess: bool,
     /// Pin the in-process stack's thread to the last CPU this process may use, and each multi-process
@@ -239,7 +243,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
 fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
     let scenario = pipeline::scenario(&a.scenario)?;
     let (policy, policy_name) = policy_for_bench(a.policy.as_ref())?;
-    let specs = stage_specs("sim");
+    let specs = stage_specs("sim", a.people);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
     let mut episodes = 0u64;
@@ -253,7 +257,7 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
         _ => None,
     };
     while exec.counters().cycles < a.cycles {
-        let (mut stack, _) = Stack::simulated(&scenario, episodes, &policy, a.groups)?;
+        let (mut stack, _) = Stack::simulated(&scenario, episodes, &policy, a.groups, a.people)?;
         episodes += 1;
         while exec.counters().cycles < a.cycles {
             exec.step(&mut *stack, None);
@@ -278,9 +282,10 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
     let hop_threads = ipc_hop_threads(&format!("sang/bench/{pid}/threads"), a.ipc_samples)?;
 
     println!(
-        "{} cycles over {episodes} episodes ({goals} reached the goal), groups {} on ground-truth people, policy: {policy_name}",
+        "{} cycles over {episodes} episodes ({goals} reached the goal), groups {} on {} people, policy: {policy_name}",
         l.cycles,
         a.groups.name(),
+        a.people.name(),
     );
     print!("{}", l.table());
     println!("deadline misses {}  allocations per cycle {:.3}", l.deadline_misses, l.allocs_per_cycle);

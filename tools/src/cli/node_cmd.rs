@@ -53,7 +53,9 @@ use sang_runtime::topics::{self, idx};
 
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::replay::ReplaySource;
-use crate::pipeline::{self, stage_idx, GroupsMethod, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS};
+use crate::pipeline::{
+    self, stage_idx, GroupsMethod, PeopleSource, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS,
+};
 
 /// Stage names `sang node` accepts, by [`crate::pipeline::stage_idx`].
 pub const NODE_STAGES: [&str; 7] = ["sim", "groups", "observe", "policy", "safety", "base", "watchdog"];
@@ -325,7 +327,7 @@ fn build_stack(a: &NodeArgs) -> anyhow::Result<Box<Stack>> {
         }
         None => {
             let scenario = pipeline::scenario(&a.scenario)?;
-            Ok(Stack::simulated(&scenario, a.seed, &policy, a.groups)?.0)
+            Ok(Stack::simulated(&scenario, a.seed, &policy, a.groups, PeopleSource::GroundTruth)?.0)
         }
     }
 }
@@ -712,8 +714,18 @@ pub fn run_multiprocess_with(
     // built the same way the nodes build it).
     let info = match cfg.recording {
         Some(path) => pipeline::replay::load(path)?.info,
-        None => Stack::simulated(&pipeline::scenario(cfg.scenario)?, cfg.seed, &loaded, cfg.groups)?.1,
+        None => {
+            let scenario = pipeline::scenario(cfg.scenario)?;
+            Stack::simulated(&scenario, cfg.seed, &loaded, cfg.groups, PeopleSource::GroundTruth)?.1
+        }
     };
+    if info.people != PeopleSource::GroundTruth {
+        bail!(
+            "the multi-process stack has no people-stage node yet: it runs and replays ground-truth people \
+             only (this recording has {} people; record with --people ground-truth)",
+            info.people.name()
+        );
+    }
     let mut recorder = match cfg.record {
         Some(path) => Some(RunRecorder::create(path, &info)?),
         None => None,

@@ -5,5 +5,6 @@ pub mod episode_log;
 pub mod groups;
 pub mod growl_search;
 pub mod nav;
+pub mod perception;
 pub mod render;
 pub mod split;
