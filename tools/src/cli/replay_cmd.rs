@@ -17,9 +17,9 @@ use sang_runtime::executor::LockstepExecutor;
 use serde_json::json;
 
 use super::node_cmd::{run_multiprocess_with, MultiprocessConfig};
-use crate::pipeline::replay::{self, Mismatch, ReplaySource, VerifySink};
+use crate::pipeline::replay::{self, Mismatch, RecordedRun, ReplaySource, VerifySink};
 use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{executor_config, load_policy, Stack};
+use crate::pipeline::{executor_config, load_policy, LoadedPolicy, Stack};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -60,8 +60,9 @@ pub struct ReplayReport {
     pub latency: LatencyReport,
 }
 
-/// Replays `file`; `policy` overrides the recorded policy path.
-pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Result<ReplayReport> {
+/// Reads the recording `file` (at least one complete cycle) and its policy: the recorded path, or
+/// `policy` instead, which must hold the same bytes.
+fn load_with_policy(file: &Path, policy: Option<&Path>) -> anyhow::Result<(RecordedRun, LoadedPolicy)> {
     let run = replay::load(file)?;
     if run.cycles.is_empty() {
         bail!("{} holds no complete cycle", file.display());
@@ -76,6 +77,12 @@ pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Resu
             run.info.policy_fnv
         );
     }
+    Ok((run, loaded))
+}
+
+/// Replays `file`; `policy` overrides the recorded policy path.
+pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Result<ReplayReport> {
+    let (run, loaded) = load_with_policy(file, policy)?;
     let source = ReplaySource::new(&run)?;
     let n = source.len() as u64;
     let mut stack = Stack::replayed(source, &run.info, loaded.net)?;
@@ -143,22 +150,10 @@ impl RealtimeReplayReport {
 
 /// Replays `file` in real time through the multi-process stack (see the module documentation).
 pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<RealtimeReplayReport> {
-    let run = replay::load(file)?;
-    if run.cycles.is_empty() {
-        bail!("{} holds no complete cycle", file.display());
-    }
-    let path = policy.map(Path::to_path_buf).unwrap_or_else(|| run.info.policy_path.clone());
-    let loaded = load_policy(&path)?;
-    if loaded.fnv != run.info.policy_fnv {
-        bail!(
-            "policy {} (fnv {:016x}) is not the one recorded (fnv {:016x}); pass the recorded file with --policy",
-            path.display(),
-            loaded.fnv,
-            run.info.policy_fnv
-        );
-    }
+    let (run, loaded) = load_with_policy(file, policy)?;
     let n = run.cycles.len() as u64;
-    let mut cfg = MultiprocessConfig::new(&run.info.scenario, run.info.seed, run.info.groups, &path, n);
+    let mut cfg =
+        MultiprocessConfig::new(&run.info.scenario, run.info.seed, run.info.groups, &loaded.path, n);
     cfg.recording = Some(file);
     cfg.realtime = true;
     cfg.ipc_can = true;
