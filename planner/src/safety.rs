@@ -4,7 +4,9 @@
 //! 1. non-finite `v` or `w` (NaN, ±inf) is rejected: the target becomes zero, counted, flagged;
 //! 2. `v` is clamped to `[v_min, v_max]`, `w` to `[-w_max, w_max]`;
 //! 3. a protective field: if a LiDAR beam inside the braking corridor ahead returns an obstacle, the
-//!    target becomes zero. The corridor is a rectangle ahead of the robot, `robot_width + width_margin`
+//!    target speed becomes zero; the yaw rate too, unless `turn_when_blocked` lets the robot turn on
+//!    the spot (a round differential-drive robot sweeps no new floor turning in place, and a policy
+//!    that keeps asking to drive on would otherwise stand still for ever). The corridor is a rectangle ahead of the robot, `robot_width + width_margin`
 //!    wide and `front_m + v^2/(2 a_max) + v * reaction_time + length_margin` long (from the LiDAR
 //!    origin, which is taken as the robot centre plus `lidar_offset_x` ahead), with `v` the larger of the
 //!    current and the target forward speed, so it grows with speed. With `reaction_time = 0` and
@@ -146,6 +148,9 @@ pub struct SafetyConfig {
     pub lidar_offset_x: f32,
     /// Stop when no scan is given.
     pub require_scan: bool,
+    /// With an obstacle in the corridor, keep the commanded yaw rate (turn on the spot) instead of
+    /// stopping the turn too. Only for a round robot whose footprint the turn does not change.
+    pub turn_when_blocked: bool,
 }
 
 impl Default for SafetyConfig {
@@ -166,6 +171,7 @@ impl Default for SafetyConfig {
             reaction_time: 0.1,
             lidar_offset_x: 0.0,
             require_scan: true,
+            turn_when_blocked: false,
         }
     }
 }
@@ -348,7 +354,10 @@ impl SafetyGovernor {
             Some(s) if self.obstacle_in_corridor(s, v.max(self.last.v)) => {
                 flags |= FLAG_OBSTACLE;
                 self.counters.obstacle_stops += 1;
-                (v, w) = (0.0, 0.0);
+                v = 0.0;
+                if !self.cfg.turn_when_blocked {
+                    w = 0.0;
+                }
             }
             Some(_) => {}
             None if self.cfg.require_scan => {

@@ -144,6 +144,22 @@ fn obstacle_in_the_braking_corridor_stops_the_robot() {
 }
 
 #[test]
+fn a_round_robot_blocked_ahead_may_turn_on_the_spot() {
+    let cfg = SafetyConfig { turn_when_blocked: true, ..SafetyConfig::default() };
+    let mut g = SafetyGovernor::new(cfg).unwrap();
+    let blocked = scan_with(30.0, Some((0.0, 0.5)));
+    let out = run_to(&mut g, cmd(1.0, 1.0), &blocked, 20);
+    assert_ne!(out.flags & FLAG_OBSTACLE, 0);
+    assert_eq!(out.v, 0.0, "no forward motion into the obstacle");
+    assert!((out.w - 1.0).abs() < EPS, "the turn is kept: {}", out.w);
+    // The turn still ramps at alpha_max and is clamped to w_max.
+    let mut g = SafetyGovernor::new(cfg).unwrap();
+    let first = g.process(cmd(1.0, 9.0), Some(&blocked));
+    assert!((first.w - cfg.alpha_max * cfg.dt).abs() < EPS);
+    assert!(run_to(&mut g, cmd(1.0, 9.0), &blocked, 20).w <= cfg.w_max);
+}
+
+#[test]
 fn no_return_beams_are_ignored_and_counted() {
     let mut g = SafetyGovernor::new(SafetyConfig::default()).unwrap();
     let mut ranges = [f32::NAN; 100];

@@ -304,7 +304,9 @@ pub fn policy_kind(net: &PolicyNet) -> PolicyKind {
 /// no reverse. The simulated LiDAR covers the 240 degrees in front and the governor's braking
 /// corridor only the path ahead, so nothing watches behind the robot: a reverse command (SANG's
 /// action 13) becomes a stop rather than a blind drive into whatever is there (with reverse allowed,
-/// an untrained policy backed into the hall's wall within seconds).
+/// an untrained policy backed into the hall's wall within seconds). The simulated robot is round, so
+/// an obstacle ahead stops it but lets it turn on the spot: with both stopped, a policy that kept
+/// asking to drive on stood still until the episode's time limit.
 pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
     let l = RobotLimits::of(kind);
     SafetyConfig {
@@ -312,6 +314,7 @@ pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
         v_min: 0.0,
         w_max: l.w_max,
         robot_width: 2.0 * l.radius,
+        turn_when_blocked: true,
         ..SafetyConfig::default()
     }
 }
