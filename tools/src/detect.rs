@@ -48,6 +48,10 @@ pub fn run_ahc(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result
 /// README). Built into the binary so `--model` is optional wherever the binary runs.
 const SHIPPED_GROWL: &[u8] = include_bytes!("../../models/growl-salsa-ps.safetensors");
 const SHIPPED_IGROWL: &[u8] = include_bytes!("../../models/igrowl-salsa-ps.safetensors");
+/// The shipped person detector and orientation network, trained by `sang train detector|orientation`
+/// (see `models/README.md`).
+pub const SHIPPED_DETECTOR: &[u8] = include_bytes!("../../models/detector-synthetic.onnx");
+pub const SHIPPED_ORIENTATION: &[u8] = include_bytes!("../../models/orientation-synthetic.onnx");
 
 /// The shipped model for `ensemble` (false: GROWL, true: iGROWL).
 pub fn shipped_growl(ensemble: bool) -> anyhow::Result<GrowlModel> {

@@ -3,7 +3,7 @@
 //! regenerate it whenever a shipped model is retrained).
 
 use sang_perception::people::onnx::{OnnxNet, DETECTOR_FORMAT, ORIENTATION_FORMAT};
-use sang_tools::cli::eval_perception::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
+use sang_tools::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
 
 /// The fixture's input rule, exactly: element i of case k.
 fn fixed_input(n: usize, k: u64, low: f64, high: f64) -> Vec<f32> {

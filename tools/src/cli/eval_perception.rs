@@ -8,11 +8,8 @@ use clap::Args;
 use sang_perception::ahc::AhcConfig;
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 
+use crate::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
 use crate::eval::perception::evaluate_perception;
-
-/// The shipped networks, trained by `sang train detector|orientation` (see `models/README.md`).
-pub const SHIPPED_DETECTOR: &[u8] = include_bytes!("../../../models/detector-synthetic.onnx");
-pub const SHIPPED_ORIENTATION: &[u8] = include_bytes!("../../../models/orientation-synthetic.onnx");
 
 /// First generator seed of the evaluation scenes: far from the training seeds (0 by default).
 pub const EVAL_SEED: u64 = 1_000_000;

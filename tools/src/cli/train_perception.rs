@@ -70,7 +70,7 @@ pub fn run(net: PerceptionNet, a: &TrainPerceptionArgs) -> anyhow::Result<()> {
         PerceptionNet::Orientation => {
             let bytes = match &a.detector {
                 Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?,
-                None => crate::cli::eval_perception::SHIPPED_DETECTOR.to_vec(),
+                None => crate::detect::SHIPPED_DETECTOR.to_vec(),
             };
             Some(PersonDetector::from_bytes(&bytes).context("loading the detector")?)
         }

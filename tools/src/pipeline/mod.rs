@@ -175,7 +175,7 @@ impl PeopleSource {
 
 /// The people stage with the shipped networks and the default camera and LiDAR leg detector.
 pub fn people_stage() -> anyhow::Result<PeopleStage> {
-    use crate::cli::eval_perception::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
+    use crate::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
     let detector = PersonDetector::from_bytes(SHIPPED_DETECTOR).context("loading the shipped detector")?;
     let orientation = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION)
         .context("loading the shipped orientation network")?;
