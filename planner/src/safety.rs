@@ -3,14 +3,21 @@
 //!
 //! 1. non-finite `v` or `w` (NaN, ±inf) is rejected: the target becomes zero, counted, flagged;
 //! 2. `v` is clamped to `[v_min, v_max]`, `w` to `[-w_max, w_max]`;
-//! 3. a protective field: if a LiDAR beam inside the braking corridor ahead returns an obstacle, the
-//!    target speed becomes zero; the yaw rate too, unless `turn_when_blocked` lets the robot turn on
-//!    the spot (a round differential-drive robot sweeps no new floor turning in place, and a policy
-//!    that keeps asking to drive on would otherwise stand still for ever). The corridor is a rectangle ahead of the robot, `robot_width + width_margin`
-//!    wide and `front_m + v^2/(2 a_max) + v * reaction_time + length_margin` long (from the LiDAR
-//!    origin, which is taken as the robot centre plus `lidar_offset_x` ahead), with `v` the larger of the
-//!    current and the target forward speed, so it grows with speed. With `reaction_time = 0` and
-//!    `front_m = 0` it is the plain `v^2/(2 a_max) + margin`; the default keeps one cycle of reaction;
+//! 3. a protective field: the braking corridor is a rectangle ahead of the robot,
+//!    `robot_width + width_margin` wide and `front_m + v^2/(2 a_max) + v * reaction_time +
+//!    length_margin` long (from the robot centre; the LiDAR sits `lidar_offset_x` ahead of it), so it
+//!    grows with speed. With `reaction_time = 0` and `front_m = 0` it is the plain
+//!    `v^2/(2 a_max) + margin`; the default keeps one cycle of reaction. If a LiDAR beam inside the
+//!    corridor for the larger of the current and the target forward speed returns an obstacle:
+//!    - with `slow_to_free_distance` (the default), the target speed is lowered to the fastest speed
+//!      whose corridor ends before the nearest return ahead (speed and separation monitoring, as
+//!      speed-switched protective fields do on industrial mobile robots), so the robot slows as it
+//!      nears a person instead of halting 1.2 m short at walking speed;
+//!    - when even the corridor at rest (`front_m + length_margin`) holds a return, or without
+//!      `slow_to_free_distance`, the target speed becomes zero; the yaw rate too, unless
+//!      `turn_when_blocked` lets the robot turn on the spot (a round differential-drive robot sweeps
+//!      no new floor turning in place, and a policy that keeps asking to drive on would otherwise
+//!      stand still for ever);
 //! 4. the change from the previous output is limited to `a_max * dt` and `alpha_max * dt`, so even the
 //!    stop ramps down at `a_max`, the deceleration the corridor length assumes.
 //!
@@ -36,6 +43,8 @@ pub const FLAG_OBSTACLE: u32 = 1 << 3;
 pub const FLAG_NO_SCAN: u32 = 1 << 4;
 /// Output flag: no command this cycle; stopping.
 pub const FLAG_NO_COMMAND: u32 = 1 << 5;
+/// Output flag: an obstacle ahead; the target speed was lowered to what the free distance allows.
+pub const FLAG_SLOWED: u32 = 1 << 6;
 
 /// A velocity command from a policy or teleop: forward speed and yaw rate.
 #[repr(C)]
@@ -151,11 +160,15 @@ pub struct SafetyConfig {
     /// With an obstacle in the corridor, keep the commanded yaw rate (turn on the spot) instead of
     /// stopping the turn too. Only for a round robot whose footprint the turn does not change.
     pub turn_when_blocked: bool,
+    /// With an obstacle in the corridor, slow to the speed whose corridor is clear rather than stop,
+    /// as long as the corridor at rest is clear.
+    pub slow_to_free_distance: bool,
 }
 
 impl Default for SafetyConfig {
     /// 10 Hz; v in [-0.2, 1.0] m/s, |w| <= 1.5 rad/s, a 1.0 m/s^2, alpha 3.0 rad/s^2; 0.5 m wide robot,
-    /// 0.2 m width margin, 0.3 m length margin, front 0.3 m, 0.1 s reaction, LiDAR at the centre.
+    /// 0.2 m width margin, 0.3 m length margin, front 0.3 m, 0.1 s reaction, LiDAR at the centre;
+    /// slows to the free distance, stops turning too when blocked.
     fn default() -> Self {
         Self {
             dt: 0.1,
@@ -172,6 +185,7 @@ impl Default for SafetyConfig {
             lidar_offset_x: 0.0,
             require_scan: true,
             turn_when_blocked: false,
+            slow_to_free_distance: true,
         }
     }
 }
@@ -244,6 +258,44 @@ impl SafetyConfig {
     pub fn corridor_width(&self) -> f32 {
         self.robot_width + self.width_margin
     }
+
+    /// The distance from the robot centre to the nearest valid return ahead within the corridor's
+    /// width (`None`: nothing ahead), and how many beams were no-returns (non-finite, below
+    /// `range_min`, or at a non-finite angle).
+    pub fn nearest_ahead(&self, scan: &ScanInput) -> (Option<f32>, u64) {
+        let half = 0.5 * self.corridor_width();
+        let mut nearest: Option<f32> = None;
+        let mut invalid = 0u64;
+        for (i, &r) in scan.ranges().iter().enumerate() {
+            if !r.is_finite() || r < scan.range_min || r <= 0.0 {
+                invalid += 1;
+                continue;
+            }
+            let a = scan.angle_min + i as f32 * scan.angle_increment;
+            if !a.is_finite() {
+                invalid += 1;
+                continue;
+            }
+            let x = self.lidar_offset_x + r * a.cos();
+            let y = r * a.sin();
+            if x >= 0.0 && y.abs() <= half && nearest.is_none_or(|n| x < n) {
+                nearest = Some(x);
+            }
+        }
+        (nearest, invalid)
+    }
+
+    /// The fastest forward speed whose corridor ends at or before `free` metres from the robot
+    /// centre (the positive root of `corridor_length(v) = free`); 0 when even the corridor at rest
+    /// reaches past `free`.
+    pub fn speed_for_free_distance(&self, free: f32) -> f32 {
+        let slack = free - self.front_m - self.length_margin;
+        if slack.is_nan() || slack <= 0.0 {
+            return 0.0;
+        }
+        let t = self.reaction_time;
+        (self.a_max * (-t + (t * t + 2.0 * slack / self.a_max).sqrt())).max(0.0)
+    }
 }
 
 /// Counters of the governor.
@@ -257,8 +309,11 @@ pub struct SafetyCounters {
     pub clamped: u64,
     /// Cycles limited by the acceleration bound.
     pub accel_limited: u64,
-    /// Cycles with an obstacle in the corridor.
+    /// Cycles with an obstacle in the corridor at rest (or any corridor, without
+    /// `slow_to_free_distance`): stopping.
     pub obstacle_stops: u64,
+    /// Cycles slowed to the free distance ahead.
+    pub obstacle_slowdowns: u64,
     /// Cycles without a scan (with `require_scan`).
     pub no_scan: u64,
     /// Cycles without a command.
@@ -301,28 +356,15 @@ impl SafetyGovernor {
 
     /// Is there a valid return inside the braking corridor for forward speed `v`?
     pub fn obstacle_in_corridor(&mut self, scan: &ScanInput, v: f32) -> bool {
-        let length = self.cfg.corridor_length(v);
-        let half = 0.5 * self.cfg.corridor_width();
-        let mut hit = false;
-        let mut invalid = 0u64;
-        for (i, &r) in scan.ranges().iter().enumerate() {
-            if !r.is_finite() || r < scan.range_min || r <= 0.0 {
-                invalid += 1;
-                continue;
-            }
-            let a = scan.angle_min + i as f32 * scan.angle_increment;
-            if !a.is_finite() {
-                invalid += 1;
-                continue;
-            }
-            let x = self.cfg.lidar_offset_x + r * a.cos();
-            let y = r * a.sin();
-            if x >= 0.0 && x <= length && y.abs() <= half {
-                hit = true;
-            }
-        }
+        self.nearest_ahead(scan).is_some_and(|x| x <= self.cfg.corridor_length(v))
+    }
+
+    /// The nearest valid return ahead within the corridor's width ([`SafetyConfig::nearest_ahead`]),
+    /// counting the no-return beams.
+    pub fn nearest_ahead(&mut self, scan: &ScanInput) -> Option<f32> {
+        let (nearest, invalid) = self.cfg.nearest_ahead(scan);
         self.counters.invalid_beams += invalid;
-        hit
+        nearest
     }
 
     /// One cycle: the command of this cycle (`None`: none arrived, which stops) and the latest scan.
@@ -350,13 +392,22 @@ impl SafetyGovernor {
         }
         (v, w) = (cv, cw);
 
-        match scan {
-            Some(s) if self.obstacle_in_corridor(s, v.max(self.last.v)) => {
-                flags |= FLAG_OBSTACLE;
-                self.counters.obstacle_stops += 1;
-                v = 0.0;
-                if !self.cfg.turn_when_blocked {
-                    w = 0.0;
+        let reach = self.cfg.corridor_length(v.max(self.last.v));
+        match scan.map(|s| self.nearest_ahead(s)) {
+            Some(Some(free)) if free <= reach => {
+                let slowed =
+                    if self.cfg.slow_to_free_distance { self.cfg.speed_for_free_distance(free) } else { 0.0 };
+                if slowed > 0.0 {
+                    flags |= FLAG_SLOWED;
+                    self.counters.obstacle_slowdowns += 1;
+                    v = v.min(slowed);
+                } else {
+                    flags |= FLAG_OBSTACLE;
+                    self.counters.obstacle_stops += 1;
+                    v = 0.0;
+                    if !self.cfg.turn_when_blocked {
+                        w = 0.0;
+                    }
                 }
             }
             Some(_) => {}

@@ -1,6 +1,14 @@
 //! The planner's two stages: [`PolicyStage`] ([`Observation`] -> [`VelocityCommand`] through
-//! [`PolicyNet`]) and [`SafetyStage`] (command + LiDAR scan -> [`SafeCommand`] through the
-//! [`SafetyGovernor`]). Both are built once and allocate nothing per cycle.
+//! [`PolicyNet`], optionally shielded by the LiDAR scan) and [`SafetyStage`] (command + LiDAR scan
+//! -> [`SafeCommand`] through the [`SafetyGovernor`]). Both are built once and allocate nothing per
+//! cycle.
+//!
+//! The shield exists because a policy trained without the governor can deadlock under it: facing a
+//! person inside the governor's corridor at rest, a greedy policy that asks to drive straight on gets
+//! (0, 0) every cycle, sees the same observation, and asks again until the episode times out. With
+//! the governor's configuration as its shield, the policy stage picks the most probable action that
+//! does not drive forward whenever forward motion is blocked (shielded reinforcement learning's
+//! action masking, Alshiekh et al. 2018); the governor still checks whatever comes out.
 //!
 //! The policy's 14 discrete actions are configuration: the table lives with the simulator's robot
 //! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
@@ -10,22 +18,76 @@ use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, Veloci
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
-use crate::safety::{self, SafetyGovernor, ScanInput};
+use crate::safety::{self, SafetyConfig, SafetyGovernor, ScanInput};
 
-/// Observation -> greedy action of the network -> that action's `(v, w)`.
+/// Bit of [`VelocityCommand::flags`] set when the shield overrode the greedy action (the low 8 bits
+/// hold the action index).
+pub const CMD_FLAG_SHIELDED: u32 = 1 << 8;
+
+/// Copies this cycle's scan into `dst`; false when it is missing, stale or flagged unusable.
+fn load_scan(dst: &mut ScanInput, s: &Stamped<LidarScan>, k: u64) -> bool {
+    if !(s.header.usable() && s.header.cycle == k) {
+        return false;
+    }
+    let r = s.payload.ranges();
+    // Both scan capacities are 1081 beams; `ranges()` never exceeds it.
+    let n = r.len().min(safety::MAX_BEAMS);
+    dst.ranges[..n].copy_from_slice(&r[..n]);
+    dst.ranges[n..].fill(f32::INFINITY);
+    dst.len = n as u16;
+    dst.angle_min = s.payload.angle_min;
+    dst.angle_increment = s.payload.angle_increment;
+    dst.range_min = s.payload.range_min;
+    true
+}
+
+/// What the policy stage reads.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PolicyInput {
+    /// This cycle's observation.
+    pub obs: Stamped<Observation>,
+    /// This cycle's LiDAR scan (read only by the shield).
+    pub scan: Stamped<LidarScan>,
+}
+
+/// Observation -> greedy action of the network (the greedy unblocked one, when shielded) -> that
+/// action's `(v, w)`.
 #[derive(Debug)]
 pub struct PolicyStage {
     net: PolicyNet,
     state: LstmState,
     actions: [(f32, f32); N_ACTIONS],
+    shield: Option<SafetyConfig>,
+    scan: Box<ScanInput>,
     last_action: Option<usize>,
+    shielded: u64,
     errors: u64,
 }
 
 impl PolicyStage {
-    /// The stage with `net` and the `(v, w)` of each action index. The LSTM state starts at zero.
+    /// The stage with `net` and the `(v, w)` of each action index, unshielded. The LSTM state starts
+    /// at zero.
     pub fn new(net: PolicyNet, actions: [(f32, f32); N_ACTIONS]) -> Self {
-        Self { net, state: LstmState::default(), actions, last_action: None, errors: 0 }
+        Self {
+            net,
+            state: LstmState::default(),
+            actions,
+            shield: None,
+            scan: Box::new(ScanInput::empty()),
+            last_action: None,
+            shielded: 0,
+            errors: 0,
+        }
+    }
+    /// Shields the policy with the governor's geometry: when the scan shows the corridor at rest
+    /// blocked, only actions with `v <= 0` are chosen from.
+    pub fn with_shield(mut self, governor: SafetyConfig) -> Self {
+        self.shield = Some(governor);
+        self
+    }
+    /// Cycles on which the shield overrode the greedy action.
+    pub fn shielded(&self) -> u64 {
+        self.shielded
     }
     /// Back to the start of an episode.
     pub fn reset(&mut self) {
@@ -47,7 +109,7 @@ impl PolicyStage {
 }
 
 impl Stage for PolicyStage {
-    type Input = Stamped<Observation>;
+    type Input = PolicyInput;
     type Output = Stamped<VelocityCommand>;
 
     fn name(&self) -> &'static str {
@@ -57,7 +119,13 @@ impl Stage for PolicyStage {
     /// Writes the command with the chosen action index in `flags`. On a missing or bad observation the
     /// output is a FAULT-flagged zero command (the safety stage then stops) and the LSTM state is left
     /// as it was.
-    fn process(&mut self, cycle: Cycle, obs: &Self::Input, out: &mut Self::Output) -> Result<(), StageError> {
+    fn process(
+        &mut self,
+        cycle: Cycle,
+        input: &Self::Input,
+        out: &mut Self::Output,
+    ) -> Result<(), StageError> {
+        let obs = &input.obs;
         out.payload = VelocityCommand::default();
         if !obs.header.usable() || obs.header.cycle != cycle.k {
             self.errors += 1;
@@ -71,7 +139,7 @@ impl Stage for PolicyStage {
         }
         let r = self.net.act(obs.payload.as_slice(), &mut self.state);
         let act = match r {
-            Ok(o) => o.action,
+            Ok(o) => o,
             Err(e) => {
                 self.errors += 1;
                 out.header = cycle.fault_header();
@@ -83,6 +151,24 @@ impl Stage for PolicyStage {
                 });
             }
         };
+        let mut flags = 0;
+        let greedy = act.action;
+        let act = match self.shield {
+            Some(cfg) if load_scan(&mut self.scan, &input.scan, cycle.k) => {
+                let blocked =
+                    cfg.nearest_ahead(&self.scan).0.is_some_and(|x| cfg.speed_for_free_distance(x) <= 0.0);
+                let chosen = if blocked { best_not_forward(&act.logits, &self.actions) } else { None };
+                match chosen {
+                    Some(a) if a != greedy => {
+                        self.shielded += 1;
+                        flags |= CMD_FLAG_SHIELDED;
+                        a
+                    }
+                    _ => greedy,
+                }
+            }
+            _ => greedy,
+        };
         let Some(&(v, w)) = self.actions.get(act) else {
             self.errors += 1;
             out.header = cycle.fault_header();
@@ -91,9 +177,17 @@ impl Stage for PolicyStage {
         self.last_action = Some(act);
         out.header = cycle.header();
         out.header.t_source_ns = obs.header.t_source_ns;
-        out.payload = VelocityCommand { v, w, flags: act as u32, reserved: 0 };
+        out.payload = VelocityCommand { v, w, flags: flags | act as u32, reserved: 0 };
         Ok(())
     }
+}
+
+/// The action with the largest logit among those that do not drive forward (`v <= 0`), if any.
+fn best_not_forward(logits: &[f32; N_ACTIONS], actions: &[(f32, f32); N_ACTIONS]) -> Option<usize> {
+    (0..N_ACTIONS).filter(|&a| actions[a].0 <= 0.0).fold(None, |best: Option<usize>, a| match best {
+        Some(b) if logits[b] >= logits[a] => Some(b),
+        _ => Some(a),
+    })
 }
 
 /// What the safety stage reads.
@@ -142,21 +236,7 @@ impl Stage for SafetyStage {
         let c = &input.cmd;
         let cmd = (c.header.usable() && c.header.cycle == cycle.k)
             .then_some(safety::VelocityCommand { v: c.payload.v, w: c.payload.w });
-        let s = &input.scan;
-        let scan = if s.header.usable() && s.header.cycle == cycle.k {
-            let r = s.payload.ranges();
-            // Both scan capacities are 1081 beams; `ranges()` never exceeds it.
-            let n = r.len().min(safety::MAX_BEAMS);
-            self.scan.ranges[..n].copy_from_slice(&r[..n]);
-            self.scan.ranges[n..].fill(f32::INFINITY);
-            self.scan.len = n as u16;
-            self.scan.angle_min = s.payload.angle_min;
-            self.scan.angle_increment = s.payload.angle_increment;
-            self.scan.range_min = s.payload.range_min;
-            Some(&*self.scan)
-        } else {
-            None
-        };
+        let scan = load_scan(&mut self.scan, &input.scan, cycle.k).then_some(&*self.scan);
         let o = self.gov.process(cmd, scan);
         out.header = cycle.header();
         out.header.t_source_ns = if cmd.is_some() { c.header.t_source_ns } else { cycle.t_ns };
@@ -169,7 +249,7 @@ impl Stage for SafetyStage {
 mod tests {
     use super::*;
     use crate::policy::PolicyArch;
-    use crate::safety::{SafetyConfig, FLAG_NO_COMMAND, FLAG_NO_SCAN};
+    use crate::safety::{FLAG_NO_COMMAND, FLAG_NO_SCAN};
     use std::collections::BTreeMap;
 
     fn net() -> PolicyNet {
@@ -194,21 +274,77 @@ mod tests {
     fn policy_maps_the_greedy_action_to_its_velocity_and_refuses_stale_input() {
         let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (i as f32 * 0.1, -(i as f32)));
         let mut st = PolicyStage::new(net(), table);
-        let mut obs = Stamped::new(Cycle { k: 2, t_ns: 5 }.header(), Observation::default());
-        obs.payload.count = OBS_LEN as u32;
-        obs.payload.values[..OBS_LEN].fill(0.5);
+        let mut input = PolicyInput { obs: observation(2), ..PolicyInput::default() };
         let mut out = Stamped::default();
-        st.process(Cycle { k: 2, t_ns: 5 }, &obs, &mut out).unwrap();
+        st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         let a = st.last_action().unwrap();
         assert_eq!((out.payload.v, out.payload.w, out.payload.flags), (table[a].0, table[a].1, a as u32));
-        assert!(st.process(Cycle { k: 3, t_ns: 6 }, &obs, &mut out).is_err());
+        assert!(st.process(Cycle { k: 3, t_ns: 6 }, &input, &mut out).is_err());
         assert!(!out.header.usable());
-        obs.header.cycle = 4;
-        obs.payload.values[7] = f32::NAN;
+        input.obs.header.cycle = 4;
+        input.obs.payload.values[7] = f32::NAN;
         assert_eq!(
-            st.process(Cycle { k: 4, t_ns: 7 }, &obs, &mut out),
+            st.process(Cycle { k: 4, t_ns: 7 }, &input, &mut out),
             Err(StageError::BadInput("non-finite observation"))
         );
+    }
+
+    fn observation(k: u64) -> Stamped<Observation> {
+        let mut obs = Stamped::new(Cycle { k, t_ns: 5 }.header(), Observation::default());
+        obs.payload.count = OBS_LEN as u32;
+        obs.payload.values[..OBS_LEN].fill(0.5);
+        obs
+    }
+
+    /// A 240-beam scan over the front with every return at `r` m.
+    fn scan(k: u64, r: f32) -> Stamped<LidarScan> {
+        let mut s = Stamped::new(Cycle { k, t_ns: 5 }.header(), LidarScan::default());
+        s.payload.set_ranges(&[r; 240]);
+        s.payload.angle_min = -1.2;
+        s.payload.angle_increment = 0.01;
+        s.payload.range_min = 0.05;
+        s
+    }
+
+    #[test]
+    fn the_shield_turns_a_blocked_policy_to_its_best_action_that_does_not_drive_forward() {
+        // Which action the network prefers on this observation, and its logits.
+        let obs = observation(0);
+        let mut n = net();
+        let logits = n.act(obs.payload.as_slice(), &mut LstmState::default()).unwrap().logits;
+        let greedy = n.act(obs.payload.as_slice(), &mut LstmState::default()).unwrap().action;
+        // The greedy action drives forward; two others turn on the spot or back up.
+        let (a, b) = ((greedy + 3) % N_ACTIONS, (greedy + 7) % N_ACTIONS);
+        let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| match i {
+            i if i == a => (0.0, 1.0),
+            i if i == b => (-0.1, -1.0),
+            _ => (0.8, 0.0),
+        });
+        let best = if logits[a] >= logits[b] { a } else { b };
+        let cfg = SafetyConfig::default();
+        let mut st = PolicyStage::new(net(), table).with_shield(cfg);
+        let mut out = Stamped::default();
+        // Clear ahead: the greedy action, unflagged.
+        let input = PolicyInput { obs: observation(0), scan: scan(0, 5.0) };
+        st.process(Cycle { k: 0, t_ns: 5 }, &input, &mut out).unwrap();
+        assert_eq!(out.payload.flags, greedy as u32);
+        // Something inside the corridor at rest (0.6 m): the best action that does not drive forward.
+        st.reset();
+        let input = PolicyInput { obs: observation(1), scan: scan(1, 0.5) };
+        st.process(Cycle { k: 1, t_ns: 5 }, &input, &mut out).unwrap();
+        assert_eq!(out.payload.flags, CMD_FLAG_SHIELDED | best as u32);
+        assert_eq!((out.payload.v, out.payload.w), table[best]);
+        assert_eq!(st.shielded(), 1);
+        // Near, but outside the corridor at rest: the governor will only slow it; no override.
+        st.reset();
+        let input = PolicyInput { obs: observation(2), scan: scan(2, 0.9) };
+        st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
+        assert_eq!(out.payload.flags, greedy as u32);
+        // No fresh scan: no shield (the governor stops without a scan anyway).
+        st.reset();
+        let input = PolicyInput { obs: observation(3), scan: scan(2, 0.5) };
+        st.process(Cycle { k: 3, t_ns: 5 }, &input, &mut out).unwrap();
+        assert_eq!(out.payload.flags, greedy as u32);
     }
 
     #[test]

@@ -6,7 +6,7 @@ use proptest::prelude::*;
 use sang_planner::safety::{
     SafeCommand, SafetyConfig, SafetyConfigError, SafetyGovernor, ScanInput, ScanTooLong, VelocityCommand,
     FLAG_ACCEL_LIMITED, FLAG_CLAMPED, FLAG_NON_FINITE, FLAG_NO_COMMAND, FLAG_NO_SCAN, FLAG_OBSTACLE,
-    MAX_BEAMS,
+    FLAG_SLOWED, MAX_BEAMS,
 };
 
 const EPS: f32 = 1e-5;
@@ -109,7 +109,7 @@ fn corridor_grows_with_speed() {
 
 #[test]
 fn obstacle_in_the_braking_corridor_stops_the_robot() {
-    let cfg = SafetyConfig::default();
+    let cfg = SafetyConfig { slow_to_free_distance: false, ..SafetyConfig::default() };
     let mut g = SafetyGovernor::new(cfg).unwrap();
     let clear = scan_with(30.0, None);
     run_to(&mut g, cmd(1.0, 0.0), &clear, 20);
@@ -141,6 +141,59 @@ fn obstacle_in_the_braking_corridor_stops_the_robot() {
     let out = run_to(&mut g, cmd(0.2, 0.0), &near, 5);
     assert_eq!(out.flags & FLAG_OBSTACLE, 0, "corridor at 0.2 m/s = {}", cfg.corridor_length(0.2));
     assert!((out.v - 0.2).abs() < EPS);
+}
+
+#[test]
+fn speed_for_free_distance_inverts_the_corridor_length() {
+    let cfg = SafetyConfig::default();
+    for v in [0.05f32, 0.3, 0.8, 1.0] {
+        assert!((cfg.speed_for_free_distance(cfg.corridor_length(v)) - v).abs() < 1e-4, "v = {v}");
+    }
+    assert_eq!(cfg.speed_for_free_distance(cfg.corridor_length(0.0)), 0.0);
+    assert_eq!(cfg.speed_for_free_distance(0.1), 0.0);
+    assert_eq!(cfg.speed_for_free_distance(f32::NAN), 0.0);
+}
+
+/// Driving at a wall `start` metres ahead at full speed request: the robot slows as the free distance
+/// shrinks, never drives into the corridor at rest, and ends stopped with the obstacle flag.
+#[test]
+fn approaching_an_obstacle_slows_then_stops_short_of_it() {
+    let cfg = SafetyConfig::default();
+    let mut g = SafetyGovernor::new(cfg).unwrap();
+    let clear = scan_with(30.0, None);
+    run_to(&mut g, cmd(1.0, 0.0), &clear, 20);
+    let start = 2.5f32;
+    let mut travelled = 0.0f32;
+    let mut slowed = 0;
+    let mut out = g.last();
+    for _ in 0..100 {
+        out = g.process(cmd(1.0, 0.0), Some(&scan_with(30.0, Some((0.0, start - travelled)))));
+        if out.flags & FLAG_SLOWED != 0 {
+            slowed += 1;
+            // Slowed, the output's own corridor still reaches no further than the free distance (up
+            // to the deceleration the ramp allows in one cycle).
+            assert!(out.v <= cfg.speed_for_free_distance(start - travelled) + cfg.a_max * cfg.dt + EPS);
+        }
+        travelled += out.v * cfg.dt;
+    }
+    assert!(slowed > 5, "the robot slowed over several cycles: {slowed}");
+    assert_eq!(out.v, 0.0);
+    assert_ne!(out.flags & FLAG_OBSTACLE, 0);
+    assert!(start - travelled > cfg.front_m, "stopped {} m short of the obstacle", start - travelled);
+    assert!(
+        start - travelled <= cfg.corridor_length(0.0) + 0.15,
+        "crept up to the corridor at rest: {} m free",
+        start - travelled
+    );
+    // From rest with the obstacle 1 m ahead: a request for 1 m/s puts it inside the 1.2 m corridor.
+    // Without slowing the robot never moves off; slowed, it drives on at what 1 m of free space allows.
+    let ahead = scan_with(30.0, Some((0.0, 1.0)));
+    let mut g = SafetyGovernor::new(SafetyConfig { slow_to_free_distance: false, ..cfg }).unwrap();
+    assert_eq!(run_to(&mut g, cmd(1.0, 0.0), &ahead, 20).v, 0.0);
+    let mut g = SafetyGovernor::new(cfg).unwrap();
+    let out = run_to(&mut g, cmd(1.0, 0.0), &ahead, 20);
+    // (1e-3: the obstacle beams fan over ±0.01 rad, so the nearest return is at x = r cos(a) < 1 m.)
+    assert!((out.v - cfg.speed_for_free_distance(1.0)).abs() < 1e-3 && out.v > 0.5, "v = {}", out.v);
 }
 
 #[test]

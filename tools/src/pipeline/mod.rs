@@ -47,7 +47,7 @@ use sang_perception::people::stage::{PeopleInput, PeopleStage};
 use sang_perception::stage::{GroupDetector, GroupsStage};
 use sang_planner::policy::PolicyNet;
 use sang_planner::safety::{SafetyConfig, SafetyGovernor};
-use sang_planner::stage::{PolicyStage, SafetyInput, SafetyStage};
+use sang_planner::stage::{PolicyInput, PolicyStage, SafetyInput, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};
 use sang_runtime::message::{
     status, Groups, Header, Observation, People, SafeCommand, Stamped, VelocityCommand, WatchdogStatus,
@@ -306,7 +306,8 @@ pub fn policy_kind(net: &PolicyNet) -> PolicyKind {
 /// action 13) becomes a stop rather than a blind drive into whatever is there (with reverse allowed,
 /// an untrained policy backed into the hall's wall within seconds). The simulated robot is round, so
 /// an obstacle ahead stops it but lets it turn on the spot: with both stopped, a policy that kept
-/// asking to drive on stood still until the episode's time limit.
+/// asking to drive on stood still until the episode's time limit. The policy stage is shielded with
+/// this configuration (it turns instead of asking to drive into a blocked corridor).
 pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
     let l = RobotLimits::of(kind);
     SafetyConfig {
@@ -487,6 +488,7 @@ pub struct Stack {
     observe_in: ObserveInput,
     /// Observation of the last cycle.
     pub obs: Stamped<Observation>,
+    policy_in: Box<PolicyInput>,
     /// The policy's command of the last cycle.
     pub cmd: Stamped<VelocityCommand>,
     safety_in: SafetyInput,
@@ -538,7 +540,8 @@ impl Stack {
 
     fn build(source: Source, info: &RunInfo, net: PolicyNet) -> anyhow::Result<Box<Self>> {
         let kind = policy_kind(&net);
-        let gov = SafetyGovernor::new(safety_config(kind)).context("safety configuration")?;
+        let safety = safety_config(kind);
+        let gov = SafetyGovernor::new(safety).context("safety configuration")?;
         let base = SimBase::new(BaseConfig::default(), Duration::from_nanos(CYCLE_NS), 10)
             .context("base configuration")?;
         let people_stage = match info.people {
@@ -550,7 +553,7 @@ impl Stack {
             people_stage,
             groups: GroupsStage::new(info.groups.detector()?),
             observe: ObserveStage::new(info.observe),
-            policy: PolicyStage::new(net, actions_of(kind)),
+            policy: PolicyStage::new(net, actions_of(kind)).with_shield(safety),
             safety: SafetyStage::new(gov),
             watchdog: Watchdog::new(WatchdogConfig::default()),
             base,
@@ -566,6 +569,7 @@ impl Stack {
             groups_msg: Stamped::default(),
             observe_in: ObserveInput::default(),
             obs: Stamped::default(),
+            policy_in: Box::default(),
             cmd: Stamped::default(),
             safety_in: SafetyInput::default(),
             safe: Stamped::default(),
@@ -724,8 +728,10 @@ impl Pipeline for Stack {
             ctx.publish(idx::OBSERVATION, &self.obs);
         }
 
+        self.policy_in.obs = self.obs;
+        self.policy_in.scan = self.sim.scan;
         if !f.skip[POLICY] {
-            let _ = ctx.stage(POLICY, &mut self.policy, &self.obs, &mut self.cmd);
+            let _ = ctx.stage(POLICY, &mut self.policy, &*self.policy_in, &mut self.cmd);
             if let Some((v, w)) = f.command {
                 self.cmd.payload.v = v;
                 self.cmd.payload.w = w;
@@ -808,7 +814,7 @@ pub const STAGE_INPUTS: [&[(usize, bool)]; N_STAGES] = [
     &[(idx::PLANT_MOTION, true)],
     &[(idx::PEOPLE, false)],
     &[(idx::PEOPLE, false), (idx::GROUPS, false), (idx::BASE_STATE, true)],
-    &[(idx::OBSERVATION, false)],
+    &[(idx::OBSERVATION, false), (idx::SCAN, false)],
     &[(idx::CMD_VEL, false), (idx::SCAN, false)],
     &[(idx::SAFE_CMD, false), (idx::WATCHDOG, false)],
     &[
@@ -865,7 +871,11 @@ impl Stack {
                 self.observe_in.base = self.base_out.state;
                 self.observe.process(cycle, &self.observe_in, &mut self.obs)
             }
-            POLICY => self.policy.process(cycle, &self.obs, &mut self.cmd),
+            POLICY => {
+                self.policy_in.obs = self.obs;
+                self.policy_in.scan = self.sim.scan;
+                self.policy.process(cycle, &self.policy_in, &mut self.cmd)
+            }
             SAFETY => {
                 self.safety_in.cmd = self.cmd;
                 self.safety_in.scan = self.sim.scan;
