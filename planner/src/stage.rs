@@ -155,17 +155,12 @@ impl Stage for PolicyStage {
         let greedy = act.action;
         let act = match self.shield {
             Some(cfg) if load_scan(&mut self.scan, &input.scan, cycle.k) => {
-                let blocked =
-                    cfg.nearest_ahead(&self.scan).0.is_some_and(|x| cfg.speed_for_free_distance(x) <= 0.0);
-                let chosen = if blocked { best_not_forward(&act.logits, &self.actions) } else { None };
-                match chosen {
-                    Some(a) if a != greedy => {
-                        self.shielded += 1;
-                        flags |= CMD_FLAG_SHIELDED;
-                        a
-                    }
-                    _ => greedy,
+                let a = shielded_action(&cfg, &self.scan, &act.logits, &self.actions, greedy);
+                if a != greedy {
+                    self.shielded += 1;
+                    flags |= CMD_FLAG_SHIELDED;
                 }
+                a
             }
             _ => greedy,
         };
@@ -182,12 +177,30 @@ impl Stage for PolicyStage {
     }
 }
 
-/// The action with the largest logit among those that do not drive forward (`v <= 0`), if any.
-fn best_not_forward(logits: &[f32; N_ACTIONS], actions: &[(f32, f32); N_ACTIONS]) -> Option<usize> {
-    (0..N_ACTIONS).filter(|&a| actions[a].0 <= 0.0).fold(None, |best: Option<usize>, a| match best {
-        Some(b) if logits[b] >= logits[a] => Some(b),
-        _ => Some(a),
-    })
+/// The shield: `greedy`, unless `scan` shows the governor's corridor at rest blocked and `greedy`
+/// drives forward; then the action with the largest logit among those that do not (`v <= 0`), or
+/// `greedy` still when the table has none.
+pub fn shielded_action(
+    governor: &SafetyConfig,
+    scan: &ScanInput,
+    logits: &[f32; N_ACTIONS],
+    actions: &[(f32, f32); N_ACTIONS],
+    greedy: usize,
+) -> usize {
+    if actions.get(greedy).is_none_or(|a| a.0 <= 0.0) {
+        return greedy;
+    }
+    let blocked = governor.nearest_ahead(scan).0.is_some_and(|x| governor.speed_for_free_distance(x) <= 0.0);
+    if !blocked {
+        return greedy;
+    }
+    (0..N_ACTIONS)
+        .filter(|&a| actions[a].0 <= 0.0)
+        .fold(None, |best: Option<usize>, a| match best {
+            Some(b) if logits[b] >= logits[a] => Some(b),
+            _ => Some(a),
+        })
+        .unwrap_or(greedy)
 }
 
 /// What the safety stage reads.

@@ -6,6 +6,7 @@ pub mod cli;
 pub mod data;
 pub mod detect;
 pub mod eval;
+pub mod governed;
 pub mod pipeline;
 pub mod teleop;
 pub mod train;

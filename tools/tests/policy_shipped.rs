@@ -49,3 +49,30 @@ fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
     );
     assert!(s.success_rate > random.success_rate + 0.3);
 }
+
+/// Governed evaluation (`sang eval nav --governed`): the robot executes only what the onboard
+/// governor lets through (at most 1 m/s, no reverse, the acceleration bound), and with the governor
+/// slowing and stopping for what is ahead, people are not run into. Measured for the shipped file,
+/// 200 episodes: no collisions with people in either setting (ungoverned: 8.5 % CPP, 7.5 % PS);
+/// success 12 % CPP, 66 % PS (the governor's 0.7 m corridor rarely fits between CPP's groups).
+#[test]
+fn governed_evaluation_keeps_the_commands_within_the_governors_bounds_and_off_people() {
+    use sang_tools::eval::nav::run_episodes_logged;
+    use sang_tools::pipeline::safety_config;
+    let (kind, mut driver, _) = resolve_driver("sang", true, 0).unwrap();
+    let opts =
+        NavEvalOptions { episodes: 30, seed: 0, governed: true, ..NavEvalOptions::new(kind, Setting::Ps) };
+    let (eps, log) = run_episodes_logged(&opts, &mut driver, Some((0, "governed"))).unwrap();
+    let s = summarise(&eps);
+    println!("governed: success {:.2}, people collisions {:.2}", s.success_rate, s.human_collision_rate);
+    assert!(s.human_collision_rate <= 0.05, "people collisions {:.2} (measured 0)", s.human_collision_rate);
+    let cfg = safety_config(kind);
+    let steps = log.unwrap().steps;
+    assert!(steps.len() > 20);
+    for pair in steps.windows(2) {
+        let (a, b) = (pair[0].cmd, pair[1].cmd);
+        assert!(b[0] >= 0.0 && b[0] <= cfg.v_max + 1e-6 && b[1].abs() <= cfg.w_max + 1e-6, "{b:?}");
+        assert!((b[0] - a[0]).abs() <= cfg.a_max * cfg.dt + 1e-5, "v {} -> {}", a[0], b[0]);
+        assert!((b[1] - a[1]).abs() <= cfg.alpha_max * cfg.dt + 1e-5, "w {} -> {}", a[1], b[1]);
+    }
+}

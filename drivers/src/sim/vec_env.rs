@@ -11,6 +11,7 @@
 
 use super::episode::{CrowdSource, Env, EnvConfig, StepOutcome};
 use super::rays::OBS_LEN;
+use super::robot::Velocity;
 use super::SimError;
 
 /// `N` environments with deterministic per-episode seeds.
@@ -98,6 +99,19 @@ impl VecEnv {
         obs: &mut [f32],
         out: &mut [StepOutcome],
     ) -> Result<(), SimError> {
+        self.step_with(actions, obs, out, |_, _, v| v)
+    }
+
+    /// [`VecEnv::step`], with each action's velocity passed through `filter(env index, env,
+    /// velocity)` before the robot executes it (governed training runs the onboard safety governor
+    /// there, on the scan the environment rendered last step).
+    pub fn step_with(
+        &mut self,
+        actions: &[usize],
+        obs: &mut [f32],
+        out: &mut [StepOutcome],
+        mut filter: impl FnMut(usize, &Env, Velocity) -> Velocity,
+    ) -> Result<(), SimError> {
         self.check(obs)?;
         if actions.len() != self.envs.len() || out.len() != self.envs.len() {
             return Err(SimError::Config(format!(
@@ -107,13 +121,19 @@ impl VecEnv {
                 out.len()
             )));
         }
-        for ((env, row), (&a, o)) in
-            self.envs.iter_mut().zip(obs.chunks_exact_mut(OBS_LEN)).zip(actions.iter().zip(out.iter_mut()))
+        for (i, ((env, row), (&a, o))) in self
+            .envs
+            .iter_mut()
+            .zip(obs.chunks_exact_mut(OBS_LEN))
+            .zip(actions.iter().zip(out.iter_mut()))
+            .enumerate()
         {
             *o = if env.done().is_some() {
                 StepOutcome { done: env.done(), info: *env.info() }
             } else {
-                env.step(a, row)?
+                let v = *env.actions().get(a).ok_or(SimError::InvalidAction { action: a })?;
+                let v = filter(i, env, v);
+                env.step_velocity(v, row)?
             };
         }
         Ok(())

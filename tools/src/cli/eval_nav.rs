@@ -46,6 +46,11 @@ pub struct EvalNavArgs {
     /// running a policy; --policy, --setting, --crowd, --episodes, --seed, --compare do not apply.
     #[arg(long, num_args = 1..)]
     pub episodes_from: Vec<PathBuf>,
+    /// Drive the robot through the onboard safety governor and the policy through its shield, as
+    /// `sang run` does (acceleration bound, no reverse, at most 1 m/s, slowing and stopping for what
+    /// is ahead).
+    #[arg(long)]
+    pub governed: bool,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -129,6 +134,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             crowd: crowd.clone(),
             episodes: a.episodes,
             seed: a.seed,
+            governed: a.governed,
             ..NavEvalOptions::new(kind, a.setting)
         };
         Ok((label, run_episodes(&opts, &mut driver)?))
@@ -136,9 +142,10 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
     let (label, eps) = run_one(&a.policy)?;
     let s = summarise(&eps);
     let on = format!(
-        "{} ({} setting)",
+        "{} ({} setting{})",
         crowd.as_ref().map_or("synthetic crowds", |c| c.name.as_str()),
-        a.setting.name()
+        a.setting.name(),
+        if a.governed { ", governed" } else { "" }
     );
     print_summary(&label, &on, &s);
     let mut obj = serde_json::to_value(s)?;

@@ -85,6 +85,11 @@ pub struct TrainPolicyArgs {
     /// Radius of that personal space, centre to centre, metres (Table 6.1: 0.9).
     #[arg(long)]
     pub personal_space_m: Option<f32>,
+    /// Drive every environment's robot through the onboard safety governor (limits, acceleration
+    /// bound, braking corridor: what `sang run` applies), so the policy learns the dynamics it meets
+    /// on the robot; the held-out evaluation is then governed too.
+    #[arg(long)]
+    pub governed: bool,
     /// Held-out evaluation episodes stamped into the metadata after training.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
@@ -143,6 +148,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         resume: a.resume,
         curve_png: Some(with_suffix(&a.out, ".curve.png")),
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
+        governed: a.governed,
         ..PolicyTrainOptions::default()
     };
     let trained = train_policy(&opts, !a.quiet)?;
@@ -158,6 +164,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         episodes: a.eval_episodes,
         seed: 0,
         t_max_steps: a.t_max,
+        governed: a.governed,
         ..NavEvalOptions::new(opts.reward.policy(), a.setting)
     };
     let mut net = trained.net.clone();
@@ -174,9 +181,10 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         &mut meta,
         "eval_protocol",
         format!(
-            "greedy, {} episodes, setting {}, {} (eval seed 0; sang eval nav)",
+            "greedy, {} episodes, setting {}, {}{} (eval seed 0; sang eval nav)",
             s.episodes,
             a.setting.name(),
+            if a.governed { "governed, " } else { "" },
             if opts.crowd.is_some() { "second half of the recording" } else { "synthetic crowds" }
         ),
     );

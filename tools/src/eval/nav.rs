@@ -17,6 +17,7 @@ use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
+use crate::governed::Governed;
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -182,6 +183,9 @@ pub struct NavEvalOptions {
     /// seeds by construction (see [`eval_seeds`]).
     pub seed: u64,
     pub t_max_steps: u32,
+    /// The robot drives through the onboard safety governor and the policy through its shield, as
+    /// in `sang run` ([`Governed`]).
+    pub governed: bool,
 }
 
 impl NavEvalOptions {
@@ -194,6 +198,7 @@ impl NavEvalOptions {
             episodes: 100,
             seed: 0,
             t_max_steps: 500,
+            governed: false,
         }
     }
 }
@@ -384,6 +389,7 @@ pub fn run_episodes_logged(
     }
     let mut env = eval_env(opts)?;
     let mut obs = vec![0.0f32; OBS_LEN];
+    let mut governed = opts.governed.then(|| Governed::new(opts.policy, env.actions())).transpose()?;
     let mut rng = ChaCha8Rng::seed_from_u64(match driver {
         Driver::Random(s) => *s,
         Driver::Net(_) => 0,
@@ -394,11 +400,27 @@ pub fn run_episodes_logged(
         let seed = eval_episode_seed(opts, k);
         env.reset(seed, &mut obs)?;
         let mut state = LstmState::default();
-        let mut control = |_: &Env, obs: &[f32]| -> anyhow::Result<Option<Command>> {
-            Ok(Some(Command::Action(match driver {
-                Driver::Net(net) => net.act(obs, &mut state)?.action,
+        if let Some(g) = governed.as_mut() {
+            g.reset();
+        }
+        let mut control = |env: &Env, obs: &[f32]| -> anyhow::Result<Option<Command>> {
+            let action = match driver {
+                Driver::Net(net) => {
+                    let out = net.act(obs, &mut state)?;
+                    match governed.as_mut() {
+                        Some(g) => g.shield(env, &out.logits, out.action),
+                        None => out.action,
+                    }
+                }
                 Driver::Random(_) => rng.random_range(0..N_ACTIONS),
-            })))
+            };
+            Ok(Some(match governed.as_mut() {
+                Some(g) => {
+                    let v = *env.actions().get(action).context("action out of range")?;
+                    Command::Velocity(g.command(env, v))
+                }
+                None => Command::Action(action),
+            }))
         };
         match log_k {
             Some((lk, label)) if lk == k => {

@@ -79,6 +79,8 @@ use sang_planner::policy::{
 };
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 
+use crate::governed::Governed;
+
 const _: () = assert!(OBS_LEN == sang_planner::policy::OBS_LEN);
 
 /// Which reward (and so which robot) is trained.
@@ -214,6 +216,8 @@ pub struct PolicyTrainOptions {
     pub window: usize,
     /// The command that started the run, for the metadata (empty when called as a library).
     pub command_line: String,
+    /// Every environment's robot drives through the onboard safety governor ([`Governed`]).
+    pub governed: bool,
 }
 
 impl Default for PolicyTrainOptions {
@@ -246,6 +250,7 @@ impl Default for PolicyTrainOptions {
             curve_png: None,
             window: 100,
             command_line: String::new(),
+            governed: false,
         }
     }
 }
@@ -694,6 +699,12 @@ fn metadata(
         );
     }
     put("setting", o.setting.name().to_owned());
+    if o.governed {
+        put(
+            "governed",
+            "the onboard safety governor (sang_tools::governed) between policy and robot".to_owned(),
+        );
+    }
     put("crowd", o.crowd_name.clone());
     put("seed", o.seed.to_string());
     put("env_steps", env_steps.to_string());
@@ -786,6 +797,12 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut obs = vec![0.0f32; n * OBS_LEN];
     venv.reset_all(&mut obs)?;
     let mut states = vec![LstmState::default(); n];
+    let mut governors = if opts.governed {
+        let env = venv.env(0).context("no environment")?;
+        (0..n).map(|_| Governed::new(config.policy, env.actions())).collect::<anyhow::Result<Vec<_>>>()?
+    } else {
+        Vec::new()
+    };
     let mut outcomes =
         vec![StepOutcome { done: None, info: *venv.env(0).context("no environment")?.info() }; n];
     let mut actions = vec![0usize; n];
@@ -853,7 +870,11 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
                 }
                 roll_act[t * n + e] = *a as u32;
             }
-            venv.step(&actions, &mut obs, &mut outcomes)?;
+            if governors.is_empty() {
+                venv.step(&actions, &mut obs, &mut outcomes)?;
+            } else {
+                venv.step_with(&actions, &mut obs, &mut outcomes, |e, env, v| governors[e].command(env, v))?;
+            }
             for (e, out) in outcomes.iter().enumerate() {
                 let env = venv.env(e).context("environment index")?;
                 let r = step_reward(&params, env, out);
@@ -868,6 +889,9 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
                     episodes += 1;
                     ep_return[e] = 0.0;
                     states[e].reset();
+                    if let Some(g) = governors.get_mut(e) {
+                        g.reset();
+                    }
                 }
             }
             venv.reset_done(&mut obs)?;

@@ -1,0 +1,74 @@
+//! The onboard safety path inside the training and evaluation simulator: the robot's velocity goes
+//! through the same [`SafetyGovernor`] (limits, acceleration bound, braking corridor) as in
+//! `sang run`, fed a scan made from the environment's rays, and evaluation picks actions through the
+//! same shield as the policy stage.
+//!
+//! Why: a policy trained on the bare simulator skims people at about 0.5 m, and onboard the governor
+//! keeps slowing or stopping it there. Training governed (`sang train policy --governed`) lets the
+//! policy learn the dynamics it will meet on the robot; evaluating governed (`sang eval nav
+//! --governed`) measures what the onboard loop does, across many episodes.
+//!
+//! The scan: per ray, the nearer of the wall and person channels (people are discs of 0.25 m, so
+//! a ray reads a person's surface, where the onboard LiDAR reads legs), over the 240 degrees in
+//! front, one ray per degree; "nothing within range" is a no-return.
+
+use anyhow::Context;
+use sang_drivers::sim::rays::{ray_angle, RAY_STEP_RAD};
+use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_M};
+use sang_planner::safety::{SafetyConfig, SafetyGovernor, ScanInput, VelocityCommand};
+use sang_planner::stage::shielded_action;
+
+use crate::pipeline::safety_config;
+
+/// The governor (and shield) of one environment.
+#[derive(Debug, Clone)]
+pub struct Governed {
+    gov: SafetyGovernor,
+    cfg: SafetyConfig,
+    actions: [(f32, f32); N_ACTIONS],
+    scan: Box<ScanInput>,
+}
+
+impl Governed {
+    /// The onboard configuration of `kind`'s robot ([`safety_config`]), at rest.
+    pub fn new(kind: PolicyKind, actions: &[Velocity; N_ACTIONS]) -> anyhow::Result<Self> {
+        let cfg = safety_config(kind);
+        Ok(Self {
+            gov: SafetyGovernor::new(cfg).context("safety configuration")?,
+            cfg,
+            actions: core::array::from_fn(|i| (actions[i].v, actions[i].w)),
+            scan: Box::new(ScanInput::empty()),
+        })
+    }
+
+    /// Back to rest, for a new episode.
+    pub fn reset(&mut self) {
+        self.gov.reset();
+    }
+
+    fn load_scan(&mut self, env: &Env) {
+        let rays = env.scan();
+        for i in 0..N_RAYS {
+            let r = rays.obstacle[i].min(rays.people[i]);
+            self.scan.ranges[i] = if r < RAY_RANGE_M { r } else { f32::INFINITY };
+        }
+        self.scan.ranges[N_RAYS..].fill(f32::INFINITY);
+        self.scan.len = N_RAYS as u16;
+        self.scan.angle_min = ray_angle(0);
+        self.scan.angle_increment = RAY_STEP_RAD;
+        self.scan.range_min = 0.0;
+    }
+
+    /// The command the robot executes this step when the policy asks for `cmd`.
+    pub fn command(&mut self, env: &Env, cmd: Velocity) -> Velocity {
+        self.load_scan(env);
+        let out = self.gov.process(Some(VelocityCommand { v: cmd.v, w: cmd.w }), Some(&self.scan));
+        Velocity { v: out.v, w: out.w }
+    }
+
+    /// The shield's choice ([`shielded_action`]) on the environment's current scan.
+    pub fn shield(&mut self, env: &Env, logits: &[f32; N_ACTIONS], greedy: usize) -> usize {
+        self.load_scan(env);
+        shielded_action(&self.cfg, &self.scan, logits, &self.actions, greedy)
+    }
+}
