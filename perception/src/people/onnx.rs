@@ -6,6 +6,10 @@
 //! state. tract allocates its tensors per run (its API has no caller-owned output buffers), so these
 //! two stages are the exception to "no allocation per cycle": a bounded number of allocations of
 //! fixed sizes per call, which does not make the latency depend on the scene.
+//!
+//! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs on
+//! a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero), once for up to that many people, so
+//! its cost does not grow with the people in view until more than a batch are.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -155,11 +159,18 @@ impl PersonDetector {
     }
 }
 
-/// The Deep-orientation-style biternion network on depth crops.
+/// Crops the orientation network takes per run (more people take more runs): 24, above the most
+/// detections seen in one frame of `sang eval perception --frames 200` (22; 13.2 on average).
+pub const ORIENT_BATCH: usize = 24;
+
+const CROP: usize = ORIENT_W * ORIENT_H;
+
+/// The Deep-orientation-style biternion network on depth crops, run on [`ORIENT_BATCH`] at a time.
 #[derive(Debug)]
 pub struct OrientationEstimator {
     net: OnnxNet,
-    input: Box<[f32; ORIENT_W * ORIENT_H]>,
+    input: Box<[[f32; CROP]]>,
+    raw: [f32; 2 * ORIENT_BATCH],
 }
 
 /// What the orientation network says about one box.
@@ -174,8 +185,17 @@ pub struct OrientationEstimate {
 impl OrientationEstimator {
     /// Loads a network written by `sang train orientation`.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, OnnxError> {
-        let net = OnnxNet::from_bytes(bytes, ORIENTATION_FORMAT, [1, 1, ORIENT_H, ORIENT_W], 2)?;
-        Ok(Self { net, input: Box::new([0.0; ORIENT_W * ORIENT_H]) })
+        let net = OnnxNet::from_bytes(
+            bytes,
+            ORIENTATION_FORMAT,
+            [ORIENT_BATCH, 1, ORIENT_H, ORIENT_W],
+            2 * ORIENT_BATCH,
+        )?;
+        Ok(Self {
+            net,
+            input: vec![[0.0; CROP]; ORIENT_BATCH].into_boxed_slice(),
+            raw: [0.0; 2 * ORIENT_BATCH],
+        })
     }
 
     pub fn metadata(&self) -> &BTreeMap<String, String> {
@@ -192,19 +212,57 @@ impl OrientationEstimator {
         b: &PixelBox,
         bearing: f32,
     ) -> Result<Option<OrientationEstimate>, OnnxError> {
-        let Some(box_depth_m) = orientation_input(depth_mm, width, height, b, &mut self.input) else {
-            return Ok(None);
-        };
-        let mut cs = [0.0f32; 2];
-        self.net.run(&self.input[..], &mut cs)?;
-        Ok(orientation_from_biternion(cs[0], cs[1], bearing)
-            .map(|theta| OrientationEstimate { theta, box_depth_m }))
+        let mut out = [None];
+        self.estimate_batch(depth_mm, width, height, &[(*b, bearing)], &mut out)?;
+        Ok(out[0])
     }
 
-    /// Raw biternion for a prepared input (for parity tests).
+    /// [`OrientationEstimator::estimate`] for every `(box, bearing)` of `items` into the same index
+    /// of `out` (at least as long), one network run per [`ORIENT_BATCH`] items.
+    pub fn estimate_batch(
+        &mut self,
+        depth_mm: &[u16],
+        width: usize,
+        height: usize,
+        items: &[(PixelBox, f32)],
+        out: &mut [Option<OrientationEstimate>],
+    ) -> Result<(), OnnxError> {
+        if out.len() < items.len() {
+            return Err(OnnxError::OutputSize { got: out.len(), expected: items.len() });
+        }
+        for (chunk, outs) in items.chunks(ORIENT_BATCH).zip(out.chunks_mut(ORIENT_BATCH)) {
+            let mut depths = [None; ORIENT_BATCH];
+            for (slot, ((b, _), d)) in self.input.iter_mut().zip(chunk.iter().zip(depths.iter_mut())) {
+                *d = orientation_input(depth_mm, width, height, b, slot);
+                if d.is_none() {
+                    slot.fill(0.0);
+                }
+            }
+            // Unused slots: zeros, so every run does the same work on the same kind of input.
+            for slot in &mut self.input[chunk.len()..] {
+                slot.fill(0.0);
+            }
+            self.net.run(self.input.as_flattened(), &mut self.raw)?;
+            for (k, ((_, bearing), o)) in chunk.iter().zip(outs.iter_mut()).enumerate() {
+                *o = depths[k].and_then(|box_depth_m| {
+                    orientation_from_biternion(self.raw[2 * k], self.raw[2 * k + 1], *bearing)
+                        .map(|theta| OrientationEstimate { theta, box_depth_m })
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Raw biternion for a prepared crop (for parity tests), run in slot 0 of a zero batch.
     pub fn run_raw(&mut self, input: &[f32]) -> Result<[f32; 2], OnnxError> {
-        let mut cs = [0.0f32; 2];
-        self.net.run(input, &mut cs)?;
-        Ok(cs)
+        if input.len() != CROP {
+            return Err(OnnxError::OutputSize { got: input.len(), expected: CROP });
+        }
+        self.input[0].copy_from_slice(input);
+        for slot in &mut self.input[1..] {
+            slot.fill(0.0);
+        }
+        self.net.run(self.input.as_flattened(), &mut self.raw)?;
+        Ok([self.raw[0], self.raw[1]])
     }
 }

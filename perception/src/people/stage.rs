@@ -16,9 +16,10 @@ use glam::Vec2;
 use sang_runtime::message::{DepthImage, LidarScan, People, PersonMsg, Stamped};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
+use super::boxes::PixelBox;
 use super::depth::box_depth;
 use super::geometric::{people_from_scan, LegDetectorConfig};
-use super::onnx::{OrientationEstimator, PersonDetector};
+use super::onnx::{OrientationEstimate, OrientationEstimator, PersonDetector};
 use super::project::{CameraModel, Pose2};
 use super::Detections;
 use crate::scene::MAX_PEOPLE;
@@ -69,6 +70,10 @@ pub struct PeopleStage {
     orientation: OrientationEstimator,
     legs: LegDetectorConfig,
     dets: Detections,
+    /// This cycle's placed detections: box and bearing, floor point, orientation.
+    placed: [(PixelBox, f32); MAX_PEOPLE],
+    floor: [Vec2; MAX_PEOPLE],
+    estimates: [Option<OrientationEstimate>; MAX_PEOPLE],
     leg_points: [Vec2; MAX_PEOPLE],
     counters: PeopleCounters,
 }
@@ -88,6 +93,9 @@ impl PeopleStage {
             orientation,
             legs,
             dets: Detections::default(),
+            placed: [(PixelBox::default(), 0.0); MAX_PEOPLE],
+            floor: [Vec2::ZERO; MAX_PEOPLE],
+            estimates: [None; MAX_PEOPLE],
             leg_points: [Vec2::ZERO; MAX_PEOPLE],
             counters: PeopleCounters::default(),
         }
@@ -117,18 +125,25 @@ impl PeopleStage {
             .detect(pixels, w, h, &mut self.dets)
             .map_err(|_| StageError::Fault("person detector"))?;
         let pose = Pose2::default();
+        let mut n = 0;
         for b in self.dets.as_slice() {
             let (u, v) = b.centre();
             let Some(p) = box_depth(pixels, w, h, b).and_then(|d| self.camera.to_floor(pose, u, v, d)) else {
                 self.counters.unplaced += 1;
                 continue;
             };
-            let bearing = self.camera.bearing_to(pose, p);
-            let Some(est) = self
-                .orientation
-                .estimate(pixels, w, h, b, bearing)
-                .map_err(|_| StageError::Fault("orientation"))?
-            else {
+            // Detections never exceed MAX_PEOPLE (their capacity), so neither does `n`.
+            if let (Some(slot), Some(f)) = (self.placed.get_mut(n), self.floor.get_mut(n)) {
+                *slot = (*b, self.camera.bearing_to(pose, p));
+                *f = p;
+                n += 1;
+            }
+        }
+        self.orientation
+            .estimate_batch(pixels, w, h, &self.placed[..n], &mut self.estimates[..n])
+            .map_err(|_| StageError::Fault("orientation"))?;
+        for (p, est) in self.floor[..n].iter().zip(&self.estimates[..n]) {
+            let Some(est) = est else {
                 self.counters.unplaced += 1;
                 continue;
             };

@@ -68,7 +68,8 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         "{} frames ({:.1} people in view each), seeds from {}\n\
          detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}\n\
          orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg)\n\
-         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
+         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
+         placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} detections per frame, at most {})\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
         e.frames,
         e.mean_people_per_frame,
@@ -83,6 +84,12 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         e.latency_p50_us,
         e.latency_p99_us,
         e.latency_max_us,
+        e.detect_p50_us,
+        e.detect_p99_us,
+        e.orient_p50_us,
+        e.orient_p99_us,
+        e.mean_detections_per_frame,
+        e.max_detections_per_frame,
         e.group_f1_raw,
         e.group_f1_raw_all,
         e.group_f1_gt

@@ -15,6 +15,7 @@
 //!   the ground truth (`group_f1_raw`: how well the detected people are grouped), or kept in it
 //!   (`group_f1_raw_all`: missed people cost their groups).
 
+use glam::Vec2;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::time::Instant;
@@ -51,6 +52,15 @@ pub struct PerceptionEvaluation {
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
+    /// The detector alone (one run on the image, decoding, NMS).
+    pub detect_p50_us: f64,
+    pub detect_p99_us: f64,
+    /// Placement and the orientation network (one batched run per `ORIENT_BATCH` placed boxes).
+    pub orient_p50_us: f64,
+    pub orient_p99_us: f64,
+    /// Detections per frame, mean and largest.
+    pub mean_detections_per_frame: f64,
+    pub max_detections_per_frame: usize,
     pub mean_people_per_frame: f64,
     /// Group F1@2/3 from raw sensors, undetected people removed from the ground truth.
     pub group_f1_raw: f64,
@@ -97,7 +107,9 @@ pub fn evaluate_perception(
     let camera_cfg = DepthCameraConfig::default();
     let camera = camera_cfg.camera;
     let mut groups = AhcDetector::new(*ahc).context("invalid AHC configuration")?;
-    let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram")?;
+    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram");
+    let (mut latency, mut detect_lat, mut orient_lat) = (histogram()?, histogram()?, histogram()?);
+    let (mut n_dets, mut max_dets) = (0usize, 0usize);
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
     let (mut unocc_truth, mut unocc_found) = (0usize, 0usize);
     let (mut orient_err, mut orient_n) = (0.0f64, 0usize);
@@ -117,21 +129,39 @@ pub fn evaluate_perception(
         let ignored: Vec<PixelBox> = ign.iter().map(|(_, b)| *b).collect();
         people_seen += truth.len();
 
+        // The people stage's work, timed: detect, place each box on the floor, one batched
+        // orientation run.
         let start = Instant::now();
         detector.detect(depth, w, h, &mut dets)?;
-        let mut estimates = Vec::with_capacity(dets.len());
-        for b in dets.as_slice() {
-            let (u, v) = b.centre();
-            let floor = box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d));
-            let est = match floor {
-                Some(p) => {
-                    orientation.estimate(depth, w, h, b, camera.bearing_to(r.pose, p))?.map(|e| (p, e.theta))
-                }
-                None => None,
-            };
-            estimates.push(est);
+        let detected = start.elapsed();
+        let floors: Vec<Option<Vec2>> = dets
+            .as_slice()
+            .iter()
+            .map(|b| {
+                let (u, v) = b.centre();
+                box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d))
+            })
+            .collect();
+        let placed: Vec<(usize, (PixelBox, f32))> = dets
+            .as_slice()
+            .iter()
+            .zip(&floors)
+            .enumerate()
+            .filter_map(|(i, (b, f))| f.map(|p| (i, (*b, camera.bearing_to(r.pose, p)))))
+            .collect();
+        let items: Vec<(PixelBox, f32)> = placed.iter().map(|(_, it)| *it).collect();
+        let mut thetas = vec![None; items.len()];
+        orientation.estimate_batch(depth, w, h, &items, &mut thetas)?;
+        let mut estimates: Vec<Option<(Vec2, f32)>> = vec![None; dets.len()];
+        for ((i, _), e) in placed.iter().zip(&thetas) {
+            estimates[*i] = e.and_then(|e| floors[*i].map(|p| (p, e.theta)));
         }
-        latency.saturating_record(start.elapsed().as_micros().max(1) as u64);
+        let total = start.elapsed();
+        latency.saturating_record(total.as_micros().max(1) as u64);
+        detect_lat.saturating_record(detected.as_micros().max(1) as u64);
+        orient_lat.saturating_record((total - detected).as_micros().max(1) as u64);
+        n_dets += dets.len();
+        max_dets = max_dets.max(dets.len());
 
         // Detection scores.
         let matched = match_boxes(dets.as_slice(), &truth);
@@ -225,6 +255,12 @@ pub fn evaluate_perception(
         latency_p50_us: latency.value_at_quantile(0.5) as f64,
         latency_p99_us: latency.value_at_quantile(0.99) as f64,
         latency_max_us: latency.max() as f64,
+        detect_p50_us: detect_lat.value_at_quantile(0.5) as f64,
+        detect_p99_us: detect_lat.value_at_quantile(0.99) as f64,
+        orient_p50_us: orient_lat.value_at_quantile(0.5) as f64,
+        orient_p99_us: orient_lat.value_at_quantile(0.99) as f64,
+        mean_detections_per_frame: n_dets as f64 / frames.max(1) as f64,
+        max_detections_per_frame: max_dets,
         mean_people_per_frame: ratio(people_seen, frames),
         group_f1_raw: evaluate(&pairs_raw).f1_t23,
         group_f1_raw_all: evaluate(&pairs_raw_all).f1_t23,
