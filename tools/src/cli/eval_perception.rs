@@ -1,5 +1,6 @@
 //! `sang eval perception`: the shipped (or given) detector and orientation networks on rendered
-//! synthetic scenes held out from training (see `eval::perception`).
+//! synthetic scenes held out from training, or on a recorded crowd's frames (`--crowd`; see
+//! `eval::perception`).
 
 use std::path::PathBuf;
 
@@ -9,6 +10,7 @@ use sang_perception::ahc::AhcConfig;
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 
 use crate::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
+use crate::eval::nav::{load_crowd, CrowdPart};
 use crate::eval::perception::evaluate_perception;
 
 /// First generator seed of the evaluation scenes: far from the training seeds (0 by default).
@@ -19,9 +21,15 @@ pub struct EvalPerceptionArgs {
     /// Scenes to render and score.
     #[arg(long, default_value_t = 200)]
     pub frames: usize,
-    /// Generator seed of the scenes (the shipped networks trained on seed 0).
+    /// Generator seed of the scenes (the shipped networks trained on seed 0); with --crowd, it
+    /// places the robot.
     #[arg(long, default_value_t = EVAL_SEED)]
     pub seed: u64,
+    /// Whose people: `synthetic` (the generator's held-out scenes), a dataset name (salsa-ps,
+    /// salsa-cpp, cocktail-party, ...) or a frames JSON-lines file; a recording's annotated frames
+    /// are taken evenly spaced over it.
+    #[arg(long, default_value = "synthetic")]
+    pub crowd: String,
     /// Detector ONNX file (default: the shipped one).
     #[arg(long)]
     pub detector: Option<PathBuf>,
@@ -56,14 +64,17 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         anyhow::ensure!((0.0..=1.0).contains(&t), "--threshold must lie in [0, 1], got {t}");
         detector.decode.threshold = t;
     }
+    let crowd = load_crowd(&a.crowd, CrowdPart::All)?;
     let e = evaluate_perception(
         &mut detector,
         &mut orientation,
         &AhcConfig::default(),
         a.frames,
         a.seed,
+        crowd.as_ref(),
         !a.json,
     )?;
+    println!("people from {}", crowd.as_ref().map_or("synthetic scenes", |c| c.name.as_str()));
     println!(
         "{} frames ({:.1} people in view each), seeds from {}\n\
          detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}\n\

@@ -20,8 +20,9 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{ensure, Context};
 use sang_drivers::sensors::DepthCameraConfig;
+use sang_drivers::sim::CrowdRecording;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
 use sang_perception::people::depth::box_depth;
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
@@ -30,7 +31,7 @@ use sang_perception::{wrap_angle, Frame, Grouping, Person};
 
 use super::groups::{evaluate, FramePair};
 use crate::detect::ids_of;
-use crate::train::perception::{ground_truth_boxes, render_scenes};
+use crate::train::perception::{ground_truth_boxes, render_frames, render_scenes, RenderedScene};
 
 /// IoU a detection needs to count.
 pub const IOU_THRESHOLD: f32 = 0.4;
@@ -95,13 +96,16 @@ fn match_boxes(dets: &[PixelBox], truth: &[PixelBox]) -> Vec<Option<usize>> {
         .collect()
 }
 
-/// Evaluates the networks on `frames` scenes of generator seed `seed`, grouping with `ahc`.
+/// Evaluates the networks on `frames` scenes, grouping with `ahc`: synthetic scenes of generator
+/// seed `seed`, or with `crowd`, `frames` of its frames evenly spaced over the recording (each seen
+/// from a robot placed as for the synthetic ones, by `seed`).
 pub fn evaluate_perception(
     detector: &mut PersonDetector,
     orientation: &mut OrientationEstimator,
     ahc: &AhcConfig,
     frames: usize,
     seed: u64,
+    crowd: Option<&CrowdRecording>,
     progress: bool,
 ) -> anyhow::Result<PerceptionEvaluation> {
     let camera_cfg = DepthCameraConfig::default();
@@ -120,7 +124,8 @@ pub fn evaluate_perception(
         if progress { indicatif::ProgressBar::new(frames as u64) } else { indicatif::ProgressBar::hidden() };
     let mut dets = Detections::default();
     let mut grouping = Grouping::default();
-    render_scenes(frames, seed, camera_cfg, |r| {
+    let mut rendered = 0usize;
+    let visit = |r: &RenderedScene| -> anyhow::Result<()> {
         let cam = &r.camera;
         let depth = cam.depth_mm();
         let (w, h) = (camera.width, camera.height);
@@ -235,9 +240,21 @@ pub fn evaluate_perception(
         pairs_raw_all.push(FramePair::new(&raw_groups, &truth_in_view));
         pairs_gt.push(FramePair::new(&gt_groups, &truth_in_view));
         bar.inc(1);
+        rendered += 1;
         Ok(())
-    })?;
+    };
+    match crowd {
+        None => render_scenes(frames, seed, camera_cfg, visit)?,
+        Some(rec) => {
+            ensure!(!rec.frames.is_empty(), "{} has no annotated frames", rec.name);
+            let n = rec.frames.len();
+            let picks = (0..frames.min(n)).map(|k| &rec.frames[k * n / frames.min(n)]);
+            render_frames(picks.map(|f| (&f.people, &f.grouping)), seed, camera_cfg, visit)?
+        }
+    }
     bar.finish_and_clear();
+    ensure!(rendered > 0, "no frame with people in it to evaluate");
+    let frames = rendered;
     let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
     Ok(PerceptionEvaluation {
         frames,

@@ -43,7 +43,7 @@ use sang_perception::people::encode::{
 };
 use sang_perception::people::onnx::{PersonDetector, DETECTOR_FORMAT, FORMAT_KEY, ORIENTATION_FORMAT};
 use sang_perception::people::{Detections, PixelBox};
-use sang_perception::Person;
+use sang_perception::{Frame, Grouping, Person};
 
 use super::cnn::{tensors_of, CnnSpec, Layer};
 
@@ -145,9 +145,21 @@ pub fn render_scenes(
     frames: usize,
     seed: u64,
     camera: DepthCameraConfig,
-    mut visit: impl FnMut(&RenderedScene) -> anyhow::Result<()>,
+    visit: impl FnMut(&RenderedScene) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let scenes = generate(&CrowdConfig::default(), seed, frames);
+    ensure!(scenes.iter().all(|s| !s.frame.is_empty()), "a synthetic scene has nobody");
+    render_frames(scenes.iter().map(|s| (&s.frame, &s.grouping)), seed, camera, visit)
+}
+
+/// [`render_scenes`] on given frames (a recorded crowd's, `sang eval perception --crowd`); frames
+/// with nobody in them are skipped. `index` counts the frames rendered.
+pub fn render_frames<'a>(
+    scenes: impl IntoIterator<Item = (&'a Frame, &'a Grouping)>,
+    seed: u64,
+    camera: DepthCameraConfig,
+    mut visit: impl FnMut(&RenderedScene) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ca3e);
     let mut sensor_scene = SensorScene::default();
     let mut rendered = RenderedScene {
@@ -157,9 +169,8 @@ pub fn render_scenes(
         index: 0,
         groups: Vec::new(),
     };
-    for (k, s) in scenes.iter().enumerate() {
-        let f = s.frame.people();
-        ensure!(!f.is_empty(), "synthetic scene {k} has nobody");
+    for (k, (frame, grouping)) in scenes.into_iter().filter(|(f, _)| !f.is_empty()).enumerate() {
+        let f = frame.people();
         let n = f.len() as f32;
         let (mx, my) = f.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
         let radius = f.iter().map(|p| (p.x - mx).hypot(p.y - my)).fold(0.0f32, f32::max);
@@ -185,7 +196,7 @@ pub fn render_scenes(
         sensor_scene.set([x0 - margin, y0 - margin, x1 + margin, y1 + margin], &rendered.people);
         rendered.camera.render(&sensor_scene, rendered.pose);
         rendered.index = k;
-        rendered.groups = crate::detect::ids_of(&s.frame, &s.grouping);
+        rendered.groups = crate::detect::ids_of(frame, grouping);
         visit(&rendered)?;
     }
     Ok(())
