@@ -643,7 +643,11 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
     let mut cells = Vec::new();
     let mut missing = Vec::new();
     for (cname, setting, rec) in &crowds {
-        for spec in ["random", "do2019", "sang"] {
+        // The governed columns drive as `sang run` does (`--governed`), after the plain ones, so the
+        // t-tests below still compare the plain policies.
+        for (spec, governed) in
+            [("random", false), ("do2019", false), ("sang", false), ("do2019", true), ("sang", true)]
+        {
             let (kind, mut driver, label) = match resolve_driver(spec, rec.is_none(), seed) {
                 Ok(d) => d,
                 Err(e) => {
@@ -651,10 +655,19 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
                     continue;
                 }
             };
-            let opts =
-                NavEvalOptions { crowd: rec.clone(), episodes, seed, ..NavEvalOptions::new(kind, *setting) };
+            let opts = NavEvalOptions {
+                crowd: rec.clone(),
+                episodes,
+                seed,
+                governed,
+                ..NavEvalOptions::new(kind, *setting)
+            };
             let eps = run_episodes(&opts, &mut driver)?;
-            let label = if spec == "random" { "random".to_string() } else { format!("{spec} (`{label}`)") };
+            let label = match (spec, governed) {
+                ("random", _) => "random".to_string(),
+                (_, false) => format!("{spec} (`{label}`)"),
+                (_, true) => format!("{spec}, governed"),
+            };
             cells.push(ReportCell {
                 policy: label,
                 setting: *setting,
@@ -680,7 +693,10 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          centre to centre. O-space breaches: steps inside a group's convex hull (a pair: the disc on \
          the segment between them). Intrusions: steps with a person's centre within 0.45 m \
          (intimate) / 1.2 m (personal) of the robot's body, mean per episode, and the share of \
-         episodes with any.\n\n",
+         episodes with any. *Governed* columns: the same policy file, its robot driving through the \
+         onboard safety governor and its actions through the shield, as in `sang run` (`sang eval nav \
+         --governed`: at most 1 m/s, no reverse, the acceleration bound, slowing and stopping for \
+         what the braking corridor holds).\n\n",
     );
     for (cname, setting, _) in &crowds {
         let col: Vec<&ReportCell> =
