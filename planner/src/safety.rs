@@ -354,14 +354,9 @@ impl SafetyGovernor {
         self.last = SafeCommand::default();
     }
 
-    /// Is there a valid return inside the braking corridor for forward speed `v`?
-    pub fn obstacle_in_corridor(&mut self, scan: &ScanInput, v: f32) -> bool {
-        self.nearest_ahead(scan).is_some_and(|x| x <= self.cfg.corridor_length(v))
-    }
-
     /// The nearest valid return ahead within the corridor's width ([`SafetyConfig::nearest_ahead`]),
     /// counting the no-return beams.
-    pub fn nearest_ahead(&mut self, scan: &ScanInput) -> Option<f32> {
+    fn nearest_ahead(&mut self, scan: &ScanInput) -> Option<f32> {
         let (nearest, invalid) = self.cfg.nearest_ahead(scan);
         self.counters.invalid_beams += invalid;
         nearest

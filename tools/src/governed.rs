@@ -15,7 +15,7 @@
 use anyhow::Context;
 use sang_drivers::sim::rays::{ray_angle, RAY_STEP_RAD};
 use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_M};
-use sang_planner::safety::{SafetyConfig, SafetyGovernor, ScanInput, VelocityCommand};
+use sang_planner::safety::{SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;
 
 use crate::pipeline::safety_config;
@@ -24,7 +24,6 @@ use crate::pipeline::safety_config;
 #[derive(Debug, Clone)]
 pub struct Governed {
     gov: SafetyGovernor,
-    cfg: SafetyConfig,
     actions: [(f32, f32); N_ACTIONS],
     scan: Box<ScanInput>,
 }
@@ -32,10 +31,8 @@ pub struct Governed {
 impl Governed {
     /// The onboard configuration of `kind`'s robot ([`safety_config`]), at rest.
     pub fn new(kind: PolicyKind, actions: &[Velocity; N_ACTIONS]) -> anyhow::Result<Self> {
-        let cfg = safety_config(kind);
         Ok(Self {
-            gov: SafetyGovernor::new(cfg).context("safety configuration")?,
-            cfg,
+            gov: SafetyGovernor::new(safety_config(kind)).context("safety configuration")?,
             actions: core::array::from_fn(|i| (actions[i].v, actions[i].w)),
             scan: Box::new(ScanInput::empty()),
         })
@@ -69,6 +66,6 @@ impl Governed {
     /// The shield's choice ([`shielded_action`]) on the environment's current scan.
     pub fn shield(&mut self, env: &Env, logits: &[f32; N_ACTIONS], greedy: usize) -> usize {
         self.load_scan(env);
-        shielded_action(&self.cfg, &self.scan, logits, &self.actions, greedy)
+        shielded_action(self.gov.config(), &self.scan, logits, &self.actions, greedy)
     }
 }

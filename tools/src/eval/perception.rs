@@ -139,27 +139,21 @@ pub fn evaluate_perception(
         let start = Instant::now();
         detector.detect(depth, w, h, &mut dets)?;
         let detected = start.elapsed();
-        let floors: Vec<Option<Vec2>> = dets
-            .as_slice()
-            .iter()
-            .map(|b| {
-                let (u, v) = b.centre();
-                box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d))
-            })
-            .collect();
-        let placed: Vec<(usize, (PixelBox, f32))> = dets
-            .as_slice()
-            .iter()
-            .zip(&floors)
-            .enumerate()
-            .filter_map(|(i, (b, f))| f.map(|p| (i, (*b, camera.bearing_to(r.pose, p)))))
-            .collect();
-        let items: Vec<(PixelBox, f32)> = placed.iter().map(|(_, it)| *it).collect();
+        // Which detection each placed box is, where it stands, and the network's input.
+        let mut placed: Vec<(usize, Vec2)> = Vec::new();
+        let mut items: Vec<(PixelBox, f32)> = Vec::new();
+        for (i, b) in dets.as_slice().iter().enumerate() {
+            let (u, v) = b.centre();
+            if let Some(p) = box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d)) {
+                placed.push((i, p));
+                items.push((*b, camera.bearing_to(r.pose, p)));
+            }
+        }
         let mut thetas = vec![None; items.len()];
         orientation.estimate_batch(depth, w, h, &items, &mut thetas)?;
         let mut estimates: Vec<Option<(Vec2, f32)>> = vec![None; dets.len()];
-        for ((i, _), e) in placed.iter().zip(&thetas) {
-            estimates[*i] = e.and_then(|e| floors[*i].map(|p| (p, e.theta)));
+        for (&(i, p), e) in placed.iter().zip(&thetas) {
+            estimates[i] = e.map(|e| (p, e.theta));
         }
         let total = start.elapsed();
         latency.saturating_record(total.as_micros().max(1) as u64);

@@ -870,11 +870,10 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
                 }
                 roll_act[t * n + e] = *a as u32;
             }
-            if governors.is_empty() {
-                venv.step(&actions, &mut obs, &mut outcomes)?;
-            } else {
-                venv.step_with(&actions, &mut obs, &mut outcomes, |e, env, v| governors[e].command(env, v))?;
-            }
+            // Ungoverned, `governors` is empty and the velocity passes unchanged.
+            venv.step_with(&actions, &mut obs, &mut outcomes, |e, env, v| {
+                governors.get_mut(e).map_or(v, |g| g.command(env, v))
+            })?;
             for (e, out) in outcomes.iter().enumerate() {
                 let env = venv.env(e).context("environment index")?;
                 let r = step_reward(&params, env, out);
