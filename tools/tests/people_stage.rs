@@ -83,14 +83,16 @@ fn a_depth_image_from_another_camera_is_not_used() {
 }
 
 /// `sang eval perception --crowd salsa-ps`: the recording's people, rendered, are what is scored.
-/// Measured on 100 frames: recall 0.873, F1 from ground truth 0.936 (from raw sensors 0.294).
+/// Measured on 100 frames: detector recall 0.873, F1 from ground truth 0.936; from raw sensors
+/// 0.731 with fragments of a person merged on the floor (0.294 before the merge).
 #[test]
 fn perception_is_evaluated_on_a_recorded_crowd() {
     use sang_perception::ahc::AhcConfig;
     use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+    use sang_perception::people::place::MIN_PERSON_SEPARATION_M;
     use sang_tools::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
     use sang_tools::eval::nav::{load_crowd, CrowdPart};
-    use sang_tools::eval::perception::evaluate_perception;
+    use sang_tools::eval::perception::{evaluate_perception, EvalScenes};
     if !sang_tools::data::shared_data_available() {
         eprintln!("skipping: ../shared/datasets is absent (set SANG_DATA to evaluate on SALSA-PS)");
         return;
@@ -98,11 +100,21 @@ fn perception_is_evaluated_on_a_recorded_crowd() {
     let crowd = load_crowd("salsa-ps", CrowdPart::All).unwrap().expect("a recording");
     let mut det = PersonDetector::from_bytes(SHIPPED_DETECTOR).unwrap();
     let mut orient = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION).unwrap();
-    let e =
-        evaluate_perception(&mut det, &mut orient, &AhcConfig::default(), 10, 1_000_000, Some(&crowd), false)
-            .unwrap();
+    let scenes = EvalScenes { frames: 10, seed: 1_000_000, crowd: Some(&crowd) };
+    let e = evaluate_perception(
+        &mut det,
+        &mut orient,
+        &AhcConfig::default(),
+        scenes,
+        MIN_PERSON_SEPARATION_M,
+        false,
+    )
+    .unwrap();
     assert_eq!(e.frames, 10);
     assert!(e.mean_people_per_frame > 3.0, "{} people in view", e.mean_people_per_frame);
-    assert!(e.det_recall > 0.7, "recall {}", e.det_recall);
+    assert!(e.det_recall_boxes > 0.7, "detector recall {}", e.det_recall_boxes);
+    // The floor merge trades recall (0.698 on 100 frames) for precision (0.870 against 0.620).
+    assert!(e.det_precision > e.det_precision_boxes, "{} vs {}", e.det_precision, e.det_precision_boxes);
+    assert!(e.group_f1_raw > 0.5, "F1 from raw sensors {}", e.group_f1_raw);
     assert!(e.group_f1_gt > 0.7, "F1 from ground truth {}", e.group_f1_gt);
 }

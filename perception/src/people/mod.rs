@@ -7,6 +7,7 @@
 //!   output grid to boxes (top-K, NMS), depth crop to orientation input. Training (in `tools/`) uses
 //!   the very same functions, so what the networks see onboard is what they learnt from.
 //! - [`depth`]: the weighted-average depth of a box (Eq. 4.1-4.2) and a robust box depth.
+//! - [`place`]: detections placed on the floor, fragments of one person merged.
 //! - [`project`]: the thesis's top-down projection and the metric one through the camera.
 //! - [`onnx`]: the detector and the orientation network run with tract at a fixed input size.
 //! - [`geometric`]: the model-free fallback detector from LiDAR leg clusters.
@@ -17,6 +18,7 @@ pub mod depth;
 pub mod encode;
 pub mod geometric;
 pub mod onnx;
+pub mod place;
 pub mod project;
 pub mod stage;
 

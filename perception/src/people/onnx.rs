@@ -159,9 +159,10 @@ impl PersonDetector {
     }
 }
 
-/// Crops the orientation network takes per run (more people take more runs): 24, above the most
-/// detections seen in one frame of `sang eval perception --frames 200` (22; 13.2 on average).
-pub const ORIENT_BATCH: usize = 24;
+/// Crops the orientation network takes per run (more people take more runs): 16, above the most
+/// people placed in one frame of `sang eval perception --frames 200` (13 after the floor merge;
+/// 6.9 on average).
+pub const ORIENT_BATCH: usize = 16;
 
 const CROP: usize = ORIENT_W * ORIENT_H;
 

@@ -2,8 +2,9 @@
 //! and the policy's observation read, in the robot's frame.
 //!
 //! In the camera's field of view people come from the depth image: the ONNX detector's boxes, each
-//! placed on the floor at its robust box depth through the camera model ([`CameraModel::to_floor`])
-//! and given the orientation network's body orientation. The camera covers only its horizontal
+//! placed on the floor at its robust box depth through the camera model ([`CameraModel::to_floor`]),
+//! fragments of a person merged into it on the floor ([`super::place`]), and given the orientation
+//! network's body orientation. The camera covers only its horizontal
 //! field of view (58 degrees by default) while the LiDAR covers 240, so outside the camera's view the
 //! model-free LiDAR leg detector ([`super::geometric`]) adds the people it finds; it cannot see which
 //! way they face, so they carry [`PersonMsg::ORIENTATION_GUESSED`] and face the robot. When the
@@ -16,10 +17,9 @@ use glam::Vec2;
 use sang_runtime::message::{DepthImage, LidarScan, People, PersonMsg, Stamped};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use super::boxes::PixelBox;
-use super::depth::box_depth;
 use super::geometric::{people_from_scan, LegDetectorConfig};
 use super::onnx::{OrientationEstimate, OrientationEstimator, PersonDetector};
+use super::place::{Placements, MIN_PERSON_SEPARATION_M};
 use super::project::{CameraModel, Pose2};
 use super::Detections;
 use crate::scene::MAX_PEOPLE;
@@ -56,6 +56,8 @@ pub struct PeopleCounters {
     pub from_lidar: u64,
     /// Detections left out because no valid depth lay in their box or the orientation failed.
     pub unplaced: u64,
+    /// Detections merged on the floor into a better detection of the same person.
+    pub merged: u64,
     /// Cycles the depth image was missing, stale or unusable (the LiDAR alone served).
     pub depth_unavailable: u64,
     /// Cycles the detector or orientation network failed (the LiDAR alone served).
@@ -70,9 +72,8 @@ pub struct PeopleStage {
     orientation: OrientationEstimator,
     legs: LegDetectorConfig,
     dets: Detections,
-    /// This cycle's placed detections: box and bearing, floor point, orientation.
-    placed: [(PixelBox, f32); MAX_PEOPLE],
-    floor: [Vec2; MAX_PEOPLE],
+    /// This cycle's placed detections and their orientations.
+    placements: Placements,
     estimates: [Option<OrientationEstimate>; MAX_PEOPLE],
     leg_points: [Vec2; MAX_PEOPLE],
     counters: PeopleCounters,
@@ -93,8 +94,7 @@ impl PeopleStage {
             orientation,
             legs,
             dets: Detections::default(),
-            placed: [(PixelBox::default(), 0.0); MAX_PEOPLE],
-            floor: [Vec2::ZERO; MAX_PEOPLE],
+            placements: Placements::default(),
             estimates: [None; MAX_PEOPLE],
             leg_points: [Vec2::ZERO; MAX_PEOPLE],
             counters: PeopleCounters::default(),
@@ -124,25 +124,15 @@ impl PeopleStage {
         self.detector
             .detect(pixels, w, h, &mut self.dets)
             .map_err(|_| StageError::Fault("person detector"))?;
-        let pose = Pose2::default();
-        let mut n = 0;
-        for b in self.dets.as_slice() {
-            let (u, v) = b.centre();
-            let Some(p) = box_depth(pixels, w, h, b).and_then(|d| self.camera.to_floor(pose, u, v, d)) else {
-                self.counters.unplaced += 1;
-                continue;
-            };
-            // Detections never exceed MAX_PEOPLE (their capacity), so neither does `n`.
-            if let (Some(slot), Some(f)) = (self.placed.get_mut(n), self.floor.get_mut(n)) {
-                *slot = (*b, self.camera.bearing_to(pose, p));
-                *f = p;
-                n += 1;
-            }
-        }
+        let placed = &mut self.placements;
+        placed.place(&self.camera, Pose2::default(), pixels, w, h, &self.dets, MIN_PERSON_SEPARATION_M);
+        self.counters.unplaced += placed.unplaced as u64;
+        self.counters.merged += placed.merged as u64;
+        let n = placed.len();
         self.orientation
-            .estimate_batch(pixels, w, h, &self.placed[..n], &mut self.estimates[..n])
+            .estimate_batch(pixels, w, h, placed.items(), &mut self.estimates[..n])
             .map_err(|_| StageError::Fault("orientation"))?;
-        for (p, est) in self.floor[..n].iter().zip(&self.estimates[..n]) {
+        for (p, est) in placed.floor().iter().zip(&self.estimates[..n]) {
             let Some(est) = est else {
                 self.counters.unplaced += 1;
                 continue;

@@ -11,7 +11,8 @@ use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 
 use crate::detect::{SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
 use crate::eval::nav::{load_crowd, CrowdPart};
-use crate::eval::perception::evaluate_perception;
+use crate::eval::perception::{evaluate_perception, EvalScenes};
+use sang_perception::people::place::MIN_PERSON_SEPARATION_M;
 
 /// First generator seed of the evaluation scenes: far from the training seeds (0 by default).
 pub const EVAL_SEED: u64 = 1_000_000;
@@ -39,6 +40,9 @@ pub struct EvalPerceptionArgs {
     /// Lowest detector score kept (default: the detector's decoding default).
     #[arg(long)]
     pub threshold: Option<f32>,
+    /// Detections closer than this on the floor are merged into the best one (m; 0 merges none).
+    #[arg(long, default_value_t = MIN_PERSON_SEPARATION_M)]
+    pub merge_m: f32,
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
@@ -65,22 +69,24 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         detector.decode.threshold = t;
     }
     let crowd = load_crowd(&a.crowd, CrowdPart::All)?;
+    anyhow::ensure!(a.merge_m.is_finite() && a.merge_m >= 0.0, "--merge-m must be finite and >= 0");
+    let scenes = EvalScenes { frames: a.frames, seed: a.seed, crowd: crowd.as_ref() };
     let e = evaluate_perception(
         &mut detector,
         &mut orientation,
         &AhcConfig::default(),
-        a.frames,
-        a.seed,
-        crowd.as_ref(),
+        scenes,
+        a.merge_m,
         !a.json,
     )?;
     println!("people from {}", crowd.as_ref().map_or("synthetic scenes", |c| c.name.as_str()));
     println!(
         "{} frames ({:.1} people in view each), seeds from {}\n\
-         detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}\n\
+         detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}; \
+         detector boxes before the floor merge: precision {:.3}, recall {:.3}, {:.1} merged per frame\n\
          orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg)\n\
          detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
-         placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} detections per frame, at most {})\n\
+         placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} people placed per frame, at most {})\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
         e.frames,
         e.mean_people_per_frame,
@@ -89,6 +95,9 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         e.det_recall,
         e.det_recall_unoccluded_6m,
         e.det_mean_iou,
+        e.det_precision_boxes,
+        e.det_recall_boxes,
+        e.mean_merged_per_frame,
         e.orient_mae_deg,
         e.orient_samples,
         e.orient_mae_truth_box_deg,

@@ -1,7 +1,9 @@
 //! `sang eval perception`: people from the simulated depth camera against the renderer's ground
 //! truth, on scenes from generator seeds the networks never trained on.
 //!
-//! - Detection: a detection is correct when its IoU with a ground-truth box (the person's amodal
+//! - Detection: what the people stage outputs is scored: the detector's boxes after fragments of
+//!   one person are merged on the floor ([`Placements`]); the detector's own boxes are scored too
+//!   (`det_precision_boxes`). A detection is correct when its IoU with a ground-truth box (the person's amodal
 //!   box, as in training) reaches 0.4, the thesis's Fig. 4.1 measure; boxes are matched greedily by
 //!   score. Detections on people the training set ignores (mostly hidden or tiny) are neither
 //!   correct nor false. Recall is also reported for the subset: people at least 90 % visible
@@ -24,8 +26,8 @@ use anyhow::{ensure, Context};
 use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::CrowdRecording;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
-use sang_perception::people::depth::box_depth;
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+use sang_perception::people::place::Placements;
 use sang_perception::people::{Detections, PixelBox};
 use sang_perception::{wrap_angle, Frame, Grouping, Person};
 
@@ -42,6 +44,11 @@ pub struct PerceptionEvaluation {
     pub frames: usize,
     pub det_precision: f64,
     pub det_recall: f64,
+    /// Precision and recall of the detector's boxes before the floor merge (what image NMS leaves).
+    pub det_precision_boxes: f64,
+    pub det_recall_boxes: f64,
+    /// Detections merged on the floor into a better one, per frame.
+    pub mean_merged_per_frame: f64,
     /// Recall on people at least 90 % visible within 6 m.
     pub det_recall_unoccluded_6m: f64,
     pub det_mean_iou: f64,
@@ -59,7 +66,7 @@ pub struct PerceptionEvaluation {
     /// Placement and the orientation network (one batched run per `ORIENT_BATCH` placed boxes).
     pub orient_p50_us: f64,
     pub orient_p99_us: f64,
-    /// Detections per frame, mean and largest.
+    /// People placed per frame (detections after the floor merge), mean and largest.
     pub mean_detections_per_frame: f64,
     pub max_detections_per_frame: usize,
     pub mean_people_per_frame: f64,
@@ -96,18 +103,28 @@ fn match_boxes(dets: &[PixelBox], truth: &[PixelBox]) -> Vec<Option<usize>> {
         .collect()
 }
 
-/// Evaluates the networks on `frames` scenes, grouping with `ahc`: synthetic scenes of generator
-/// seed `seed`, or with `crowd`, `frames` of its frames evenly spaced over the recording (each seen
-/// from a robot placed as for the synthetic ones, by `seed`).
+/// Which scenes `sang eval perception` scores.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalScenes<'a> {
+    pub frames: usize,
+    /// Generator seed of the synthetic scenes, or with `crowd`, of the robot placements.
+    pub seed: u64,
+    /// `frames` of this recording's frames, evenly spaced, instead of synthetic scenes.
+    pub crowd: Option<&'a CrowdRecording>,
+}
+
+/// Evaluates the networks on `scenes`, merging detections closer than `min_separation_m` on the
+/// floor (the people stage uses [`sang_perception::people::place::MIN_PERSON_SEPARATION_M`]) and
+/// grouping with `ahc`.
 pub fn evaluate_perception(
     detector: &mut PersonDetector,
     orientation: &mut OrientationEstimator,
     ahc: &AhcConfig,
-    frames: usize,
-    seed: u64,
-    crowd: Option<&CrowdRecording>,
+    scenes: EvalScenes<'_>,
+    min_separation_m: f32,
     progress: bool,
 ) -> anyhow::Result<PerceptionEvaluation> {
+    let EvalScenes { frames, seed, crowd } = scenes;
     let camera_cfg = DepthCameraConfig::default();
     let camera = camera_cfg.camera;
     let mut groups = AhcDetector::new(*ahc).context("invalid AHC configuration")?;
@@ -115,6 +132,7 @@ pub fn evaluate_perception(
     let (mut latency, mut detect_lat, mut orient_lat) = (histogram()?, histogram()?, histogram()?);
     let (mut n_dets, mut max_dets) = (0usize, 0usize);
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
+    let (mut tp_boxes, mut fp_boxes, mut n_merged) = (0usize, 0usize, 0usize);
     let (mut unocc_truth, mut unocc_found) = (0usize, 0usize);
     let (mut orient_err, mut orient_n) = (0.0f64, 0usize);
     let (mut truth_box_err, mut truth_box_n) = (0.0f64, 0usize);
@@ -123,6 +141,8 @@ pub fn evaluate_perception(
     let bar =
         if progress { indicatif::ProgressBar::new(frames as u64) } else { indicatif::ProgressBar::hidden() };
     let mut dets = Detections::default();
+    let mut placements = Placements::default();
+    let mut kept = Detections::default();
     let mut grouping = Grouping::default();
     let mut rendered = 0usize;
     let visit = |r: &RenderedScene| -> anyhow::Result<()> {
@@ -134,41 +154,43 @@ pub fn evaluate_perception(
         let ignored: Vec<PixelBox> = ign.iter().map(|(_, b)| *b).collect();
         people_seen += truth.len();
 
-        // The people stage's work, timed: detect, place each box on the floor, one batched
-        // orientation run.
+        // The people stage's work, timed: detect, place each box on the floor (merging fragments),
+        // one batched orientation run.
         let start = Instant::now();
         detector.detect(depth, w, h, &mut dets)?;
         let detected = start.elapsed();
-        // Which detection each placed box is, where it stands, and the network's input.
-        let mut placed: Vec<(usize, Vec2)> = Vec::new();
-        let mut items: Vec<(PixelBox, f32)> = Vec::new();
-        for (i, b) in dets.as_slice().iter().enumerate() {
-            let (u, v) = b.centre();
-            if let Some(p) = box_depth(depth, w, h, b).and_then(|d| camera.to_floor(r.pose, u, v, d)) {
-                placed.push((i, p));
-                items.push((*b, camera.bearing_to(r.pose, p)));
-            }
-        }
-        let mut thetas = vec![None; items.len()];
-        orientation.estimate_batch(depth, w, h, &items, &mut thetas)?;
-        let mut estimates: Vec<Option<(Vec2, f32)>> = vec![None; dets.len()];
-        for (&(i, p), e) in placed.iter().zip(&thetas) {
-            estimates[i] = e.map(|e| (p, e.theta));
-        }
+        placements.place(&camera, r.pose, depth, w, h, &dets, min_separation_m);
+        let mut thetas = vec![None; placements.len()];
+        orientation.estimate_batch(depth, w, h, placements.items(), &mut thetas)?;
         let total = start.elapsed();
         latency.saturating_record(total.as_micros().max(1) as u64);
         detect_lat.saturating_record(detected.as_micros().max(1) as u64);
         orient_lat.saturating_record((total - detected).as_micros().max(1) as u64);
-        n_dets += dets.len();
-        max_dets = max_dets.max(dets.len());
+        n_merged += placements.merged;
+        // The stage's people: placed boxes (best first) with floor point and orientation.
+        kept.clear();
+        for &(b, _) in placements.items() {
+            kept.push(b);
+        }
+        let estimates: Vec<Option<(Vec2, f32)>> =
+            placements.floor().iter().zip(&thetas).map(|(p, e)| e.map(|e| (*p, e.theta))).collect();
+        n_dets += kept.len();
+        max_dets = max_dets.max(kept.len());
+        let is_false = |d: &PixelBox, m: &Option<usize>| {
+            m.is_none() && !ignored.iter().any(|g| d.iou(g) >= IOU_THRESHOLD)
+        };
+        for (d, m) in dets.as_slice().iter().zip(match_boxes(dets.as_slice(), &truth)) {
+            tp_boxes += usize::from(m.is_some());
+            fp_boxes += usize::from(is_false(d, &m));
+        }
 
         // Detection scores.
-        let matched = match_boxes(dets.as_slice(), &truth);
+        let matched = match_boxes(kept.as_slice(), &truth);
         let origin = camera.origin(r.pose).truncate();
         n_truth += truth.len();
-        for (k, (_, b)) in pos.iter().enumerate() {
-            let person = r.people[pos[k].0];
-            let view = cam.views()[pos[k].0];
+        for (k, &(idx, _)) in pos.iter().enumerate() {
+            let person = r.people[idx];
+            let view = cam.views()[idx];
             let dist = (person.x - origin.x).hypot(person.y - origin.y);
             if view.visible_fraction() >= 0.9 && dist <= 6.0 {
                 unocc_truth += 1;
@@ -176,10 +198,9 @@ pub fn evaluate_perception(
                     unocc_found += 1;
                 }
             }
-            let _ = b;
         }
         let mut raw_people = Vec::new();
-        for (d, (m, est)) in dets.as_slice().iter().zip(matched.iter().zip(&estimates)) {
+        for (d, (m, est)) in kept.as_slice().iter().zip(matched.iter().zip(&estimates)) {
             match m {
                 Some(k) => {
                     tp += 1;
@@ -199,9 +220,7 @@ pub fn evaluate_perception(
                     }
                 }
                 None => {
-                    if !ignored.iter().any(|g| d.iou(g) >= IOU_THRESHOLD) {
-                        fp += 1;
-                    }
+                    fp += usize::from(is_false(d, m));
                     if let Some((p, theta)) = est {
                         // A false detection is a person nobody knows: an id no ground truth uses.
                         raw_people.push(Person::new(1_000_000 + raw_people.len() as u32, p.x, p.y, *theta));
@@ -254,6 +273,9 @@ pub fn evaluate_perception(
         frames,
         det_precision: ratio(tp, tp + fp),
         det_recall: ratio(tp, n_truth),
+        det_precision_boxes: ratio(tp_boxes, tp_boxes + fp_boxes),
+        det_recall_boxes: ratio(tp_boxes, n_truth),
+        mean_merged_per_frame: n_merged as f64 / frames.max(1) as f64,
         det_recall_unoccluded_6m: ratio(unocc_found, unocc_truth),
         det_mean_iou: if tp == 0 { 0.0 } else { iou_sum / tp as f64 },
         orient_mae_deg: if orient_n == 0 { f64::NAN } else { orient_err / orient_n as f64 },
