@@ -14,7 +14,8 @@ use sang_perception::people::onnx::{
 use sang_perception::people::Detections;
 use sang_tools::train::cnn::{onnx_initializers, tensors_of, CnnSpec};
 use sang_tools::train::perception::{
-    detector_spec, orientation_spec, render_training_set, train_detector, PerceptionTrainOptions,
+    detector_spec, orientation_spec, render_training_set, train_detector, train_orientation,
+    PerceptionTrainOptions,
 };
 
 fn parity(spec: &CnnSpec, format: &'static str, seed: u64) {
@@ -77,6 +78,8 @@ fn a_short_detector_training_lowers_the_loss_and_loads_in_tract() {
         learning_rate: 3e-3,
         seed: 5,
         command: "test".into(),
+        checkpoint: None,
+        resume: false,
     };
     let net = train_detector(&set, &o, false).unwrap();
     let (first, last) = (net.train_loss[0], *net.train_loss.last().unwrap());
@@ -88,4 +91,42 @@ fn a_short_detector_training_lowers_the_loss_and_loads_in_tract() {
     det.detect(&depth, 640, 480, &mut out).unwrap();
     assert_eq!(det.raw_output().len(), DET_CHANNELS * GRID_CELLS);
     let _ = (DET_W, DET_H, ORIENT_W, ORIENT_H);
+}
+
+#[test]
+fn orientation_training_checkpoints_and_resumes() {
+    let set = render_training_set(16, 7, None, false).unwrap();
+    assert!(set.crops() > 8, "crops: {}", set.crops());
+    let dir = std::env::temp_dir().join(format!("sang-perception-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ck = dir.join("orientation.ckpt");
+    let _ = std::fs::remove_file(&ck);
+    let o = |epochs: usize, resume: bool| PerceptionTrainOptions {
+        frames: 16,
+        epochs,
+        batch: 16,
+        learning_rate: 1e-3,
+        seed: 7,
+        command: "test".into(),
+        checkpoint: Some(ck.clone()),
+        resume,
+    };
+    // Two epochs, then resumed to four: the first two epochs are the checkpoint's.
+    let first = train_orientation(&set, &o(2, false), false).unwrap();
+    assert_eq!(first.train_loss.len(), 2);
+    assert!(ck.exists(), "no checkpoint written");
+    let resumed = train_orientation(&set, &o(4, true), false).unwrap();
+    assert_eq!(resumed.train_loss.len(), 4);
+    assert_eq!(resumed.train_loss[..2], first.train_loss[..]);
+    assert_eq!(resumed.val_loss[..2], first.val_loss[..]);
+    // It continued from the checkpoint's weights, not from scratch: its third epoch starts lower
+    // than a fresh run's first.
+    assert!(resumed.train_loss[2] < first.train_loss[0], "{:?}", resumed.train_loss);
+    // A finished checkpoint resumes to nothing left to do, and another seed is refused.
+    let again = train_orientation(&set, &o(4, true), false).unwrap();
+    assert_eq!(again.train_loss, resumed.train_loss);
+    let mut other = o(5, true);
+    other.seed = 8;
+    assert!(train_orientation(&set, &other, false).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
 }

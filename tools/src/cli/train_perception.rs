@@ -1,5 +1,7 @@
 //! `sang train detector` and `sang train orientation`: render synthetic scenes, train the network
 //! with candle, write it as ONNX (with its training metadata) and its learning curves as a PNG.
+//! After every epoch the network so far goes to `<out>.ckpt` (an ONNX file), which `--resume`
+//! continues from.
 
 use std::path::PathBuf;
 
@@ -40,6 +42,9 @@ pub struct TrainPerceptionArgs {
     /// shipped `models/detector-synthetic.onnx`), so the network learns from the boxes it gets onboard.
     #[arg(long)]
     pub detector: Option<PathBuf>,
+    /// Continue from the checkpoint `<out>.ckpt` (written after every epoch) when it exists.
+    #[arg(long)]
+    pub resume: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -60,6 +65,8 @@ pub fn run(net: PerceptionNet, a: &TrainPerceptionArgs) -> anyhow::Result<()> {
         learning_rate: a.lr,
         seed: a.seed,
         command: std::env::args().collect::<Vec<_>>().join(" "),
+        checkpoint: Some(crate::cli::train_policy_args::with_suffix(&a.out, ".ckpt")),
+        resume: a.resume,
     };
     let progress = !a.quiet;
     let mut detector = match net {

@@ -25,9 +25,16 @@
 //! true fraction, squared error on the log sizes, both only at centre cells. Orientation: the
 //! biternion loss `1 - cos(error)` on the normalised output (Beyer et al.'s von Mises loss at
 //! kappa = 1). Adam, seeded initialisation and shuffling.
+//!
+//! # Checkpoints and resume
+//! After every epoch the network so far is written to the checkpoint file as a normal ONNX model
+//! whose metadata also carries the epochs done and both loss curves. Resuming loads the weights
+//! and curves and goes on with the next epoch; the batch order is replayed (the shuffler is run
+//! through the epochs done), but Adam's moments start afresh (candle keeps them private), so a
+//! resumed run is close to, not bit-identical with, an uninterrupted one.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{ensure, Context};
 use candle_core::{Device, Tensor, D};
@@ -331,6 +338,10 @@ pub struct PerceptionTrainOptions {
     pub seed: u64,
     /// The command line, for the metadata.
     pub command: String,
+    /// Written after every epoch (see the module note).
+    pub checkpoint: Option<PathBuf>,
+    /// Start from the checkpoint when it exists.
+    pub resume: bool,
 }
 
 /// A trained network: its ONNX bytes and learning curves (train and validation loss per epoch).
@@ -406,8 +417,78 @@ fn metadata(
     m
 }
 
+/// Metadata keys of a checkpoint.
+const CK_EPOCHS: &str = "checkpoint_epochs";
+const CK_TRAIN: &str = "checkpoint_train_loss";
+const CK_VAL: &str = "checkpoint_val_loss";
+
+fn curve_text(c: &[f64]) -> String {
+    c.iter().map(|v| format!("{v:e}")).collect::<Vec<_>>().join(",")
+}
+
+fn curve_of(text: &str) -> anyhow::Result<Vec<f64>> {
+    text.split(',').filter(|t| !t.is_empty()).map(|t| t.parse().context("loss curve")).collect()
+}
+
+/// A checkpoint read back: weights, epochs done, both curves.
+struct Checkpoint {
+    params: Vec<Tensor>,
+    epochs: usize,
+    train: Vec<f64>,
+    val: Vec<f64>,
+}
+
+fn read_checkpoint(path: &Path, spec: &CnnSpec, o: &PerceptionTrainOptions) -> anyhow::Result<Checkpoint> {
+    use prost::Message;
+    let bytes = std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
+    let model = tract_onnx::pb::ModelProto::decode(bytes.as_slice()).context("decoding the checkpoint")?;
+    let meta: BTreeMap<String, String> = model.metadata_props.into_iter().map(|p| (p.key, p.value)).collect();
+    let get = |k: &str| meta.get(k).with_context(|| format!("checkpoint {} has no {k}", path.display()));
+    ensure!(
+        get("architecture")? == &spec.describe(),
+        "checkpoint {} is another architecture: {}",
+        path.display(),
+        get("architecture")?
+    );
+    for (k, want) in [("seed", o.seed.to_string()), ("frames", o.frames.to_string())] {
+        ensure!(
+            get(k)? == &want,
+            "checkpoint {} was trained with {k} {}, not {want}",
+            path.display(),
+            get(k)?
+        );
+    }
+    let params = super::cnn::onnx_initializers(&bytes, &Device::Cpu)?;
+    Ok(Checkpoint {
+        params,
+        epochs: get(CK_EPOCHS)?.parse().context("checkpoint epochs")?,
+        train: curve_of(get(CK_TRAIN)?)?,
+        val: curve_of(get(CK_VAL)?)?,
+    })
+}
+
+fn write_checkpoint(
+    path: &Path,
+    spec: &CnnSpec,
+    o: &PerceptionTrainOptions,
+    vars: &[candle_core::Var],
+    train: &[f64],
+    val: &[f64],
+) -> anyhow::Result<()> {
+    let mut m = metadata(spec, "sang-perception-checkpoint", o, &[]);
+    m.insert(CK_EPOCHS.to_owned(), train.len().to_string());
+    m.insert(CK_TRAIN.to_owned(), curve_text(train));
+    m.insert(CK_VAL.to_owned(), curve_text(val));
+    let onnx = spec.to_onnx(&tensors_of(vars), &m)?;
+    // Write then rename, so a run ended mid-write leaves the previous checkpoint whole.
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, onnx).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing checkpoint {}", path.display()))?;
+    Ok(())
+}
+
 /// Generic minibatch loop: `loss(params, batch indices)`; returns per-epoch mean train and
-/// validation losses.
+/// validation losses (including a resumed checkpoint's).
 fn fit(
     spec: &CnnSpec,
     o: &PerceptionTrainOptions,
@@ -420,16 +501,36 @@ fn fit(
     ensure!(!train.is_empty(), "no training samples");
     let dev = Device::Cpu;
     let vars = spec.init(o.seed, &dev)?;
+    let (mut train_curve, mut val_curve) = (Vec::new(), Vec::new());
+    let mut rng = ChaCha8Rng::seed_from_u64(o.seed.wrapping_add(1));
+    let mut order = train.to_vec();
+    if let (true, Some(ck)) = (o.resume, o.checkpoint.as_deref().filter(|p| p.exists())) {
+        let c = read_checkpoint(ck, spec, o)?;
+        ensure!(
+            c.params.len() == vars.len(),
+            "checkpoint {} holds {} tensors, not {}",
+            ck.display(),
+            c.params.len(),
+            vars.len()
+        );
+        for (v, t) in vars.iter().zip(&c.params) {
+            v.set(t).with_context(|| format!("checkpoint {}: tensor shapes differ", ck.display()))?;
+        }
+        // The same batch order as an uninterrupted run.
+        for _ in 0..c.epochs {
+            order.shuffle(&mut rng);
+        }
+        eprintln!("resuming {what} from {} after {} of {} epochs", ck.display(), c.epochs, o.epochs);
+        (train_curve, val_curve) = (c.train, c.val);
+    }
     let mut opt = AdamW::new(
         vars.clone(),
         ParamsAdamW { lr: o.learning_rate, weight_decay: 0.0, ..Default::default() },
     )?;
-    let mut rng = ChaCha8Rng::seed_from_u64(o.seed.wrapping_add(1));
-    let mut order = train.to_vec();
     let batches = train.len().div_ceil(o.batch);
-    let bar = progress_bar((batches * o.epochs) as u64, what, progress);
-    let (mut train_curve, mut val_curve) = (Vec::new(), Vec::new());
-    for _ in 0..o.epochs {
+    let done = train_curve.len().min(o.epochs);
+    let bar = progress_bar((batches * (o.epochs - done)) as u64, what, progress);
+    for _ in done..o.epochs {
         order.shuffle(&mut rng);
         let mut sum = 0.0;
         for chunk in order.chunks(o.batch) {
@@ -447,6 +548,9 @@ fn fit(
         }
         val_curve.push(if val.is_empty() { f64::NAN } else { vsum / val.len() as f64 });
         bar.set_message(format!("{what} {:.4}", train_curve.last().copied().unwrap_or_default()));
+        if let Some(ck) = &o.checkpoint {
+            write_checkpoint(ck, spec, o, &vars, &train_curve, &val_curve)?;
+        }
     }
     bar.finish_and_clear();
     Ok((vars, train_curve, val_curve))
