@@ -272,10 +272,8 @@ const MASTER_OUTPUTS: &[usize] = &[idx::BASE_STATE];
 const DRIVES_INPUTS: &[(usize, bool)] = &[(idx::BASE_STATE, false)];
 const DRIVES_OUTPUTS: &[usize] = &[idx::PLANT_MOTION];
 
-/// How often the watchdog node's liveness thread lists the nodes. A listing reads every iceoryx2
-/// node on the machine (about 1.5 ms of CPU here): every 10 ms it took 15 % of a core, every 25 ms
-/// about 6 %.
-pub const LIVENESS_PERIOD: Duration = Duration::from_millis(25);
+/// How often the watchdog node's liveness thread lists the nodes.
+pub const LIVENESS_PERIOD: Duration = Duration::from_millis(10);
 
 /// The watchdog node's view of which stage processes are dead, kept by a thread of its own: the
 /// listing allocates and takes a while, so it stays off the cycle, which only loads a bit mask.
