@@ -257,7 +257,6 @@ impl CycleCtx<'_> {
             last_cycle: st.last_ok_cycle,
             overran: recent && st.last_overran,
             errored: recent && st.last_errored,
-            dead: false,
         }
     }
 

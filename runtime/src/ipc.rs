@@ -133,24 +133,6 @@ pub fn nodes_named(prefix: &str) -> Result<(usize, usize), IpcError> {
     Ok((alive, dead))
 }
 
-/// Calls `dead` with the name of every dead iceoryx2 node on this machine whose name starts with
-/// `prefix` (its process ended without releasing its node: killed). Lists the nodes, which
-/// allocates: call it off the cycle.
-pub fn for_each_dead_node(prefix: &str, mut dead: impl FnMut(&str)) -> Result<(), IpcError> {
-    use iceoryx2::node::{NodeState, NodeView};
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(v) = &state {
-            if let Some(name) = v.details().as_ref().map(|d| d.name().as_str()) {
-                if name.starts_with(prefix) {
-                    dead(name);
-                }
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| err("list nodes", prefix, e))
-}
-
 /// Most notifiers, listeners and nodes on one wake-up event service.
 pub const WAKE_MAX_PORTS: usize = 16;
 

@@ -4,8 +4,7 @@
 //! cycles (or marked FAULT / NO_DATA for that long), a stage missing its deadline
 //! [`WatchdogConfig::max_consecutive_overruns`] cycles in a row, a stage that has not completed a
 //! cycle for [`WatchdogConfig::max_silent_cycles`] (a dead or hung process: the multi-process
-//! executor fills [`StageHealth::last_cycle`] from the stage's outputs, and [`StageHealth::dead`]
-//! from iceoryx2's node listing, which knows a killed process at once),
+//! executor fills [`StageHealth::last_cycle`] from iceoryx2 node liveness and the stage's outputs),
 //! a drive whose heartbeat was lost, a drive in fault, a CAN bus-off, or a non-finite command that
 //! the governor had to reject (a broken planner). A trip is latched: the status says
 //! "stop" until [`Watchdog::request_reset`] is called *and* the cause has cleared. The first cause
@@ -98,9 +97,6 @@ pub struct StageHealth {
     pub overran: bool,
     /// It returned an error this cycle.
     pub errored: bool,
-    /// Its process is known dead (the multi-process watchdog learns this from iceoryx2's node
-    /// listing, so a killed stage trips at once rather than after its silence).
-    pub dead: bool,
 }
 
 /// What the watchdog reads each cycle (fixed size, `Copy`).
@@ -210,8 +206,7 @@ impl Watchdog {
             if h.errored {
                 self.errors[i] = self.errors[i].saturating_add(1);
             }
-            let silent =
-                h.dead || k.saturating_sub(h.last_cycle.unwrap_or(0)) > self.config.max_silent_cycles;
+            let silent = k.saturating_sub(h.last_cycle.unwrap_or(0)) > self.config.max_silent_cycles;
             if stage_cause.is_none() {
                 if silent {
                     stage_cause = Some((TripCause::StageSilent, i as u32));
@@ -424,19 +419,6 @@ mod tests {
             assert_eq!(stop, k >= 7, "stage 1 completed cycle 4 last; cycle {k}");
         }
         assert_eq!(w.tripped(), Some((TripCause::StageSilent, 1, 7)));
-    }
-
-    #[test]
-    fn a_dead_stage_trips_in_the_cycle_it_is_known_dead() {
-        let mut w = Watchdog::new(WatchdogConfig::default());
-        for k in 10..14 {
-            let mut i = healthy(k, 5);
-            // Its last output is this cycle's (it died after publishing): silence would take
-            // three more cycles to show.
-            i.stages[3].dead = k >= 12;
-            assert_eq!(w.check(cyc(k), &i), k >= 12, "cycle {k}");
-        }
-        assert_eq!(w.tripped(), Some((TripCause::StageSilent, 3, 12)));
     }
 
     #[test]

@@ -43,7 +43,7 @@ proptest! {
                 input.people.flags = flags & status::ALL;
             }
             for s in &mut input.stages[..3] {
-                *s = StageHealth { last_cycle: Some(k - u64::from(stl)), overran, errored: false, dead: false };
+                *s = StageHealth { last_cycle: Some(k - u64::from(stl)), overran, errored: false };
             }
             let cycle = Cycle { k, t_ns: k * 100_000_000 };
             let r = w.process(cycle, &input, &mut out);
@@ -74,7 +74,6 @@ fn a_cycle_allocates_nothing() {
                     last_cycle: Some(k),
                     overran: (k + i as u64).is_multiple_of(4),
                     errored: false,
-                    dead: false,
                 };
             }
             if k.is_multiple_of(100) {

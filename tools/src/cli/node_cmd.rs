@@ -21,10 +21,7 @@
 //! ([`LOCKSTEP_INPUT_UNIT`], [`REALTIME_INPUT_UNIT`]), so a dead or hung producer costs its
 //! consumers a few cycles' worth of waiting, not a hang. An input that did not come is left at its
 //! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
-//! behind. The watchdog node then sees the producer silent and trips, and the base commands zero. A
-//! killed stage process trips it sooner: a thread of the watchdog node lists iceoryx2's nodes every
-//! [`LIVENESS_PERIOD`] and marks the stages whose node is dead ([`Liveness`]), so the next watchdog
-//! cycle stops the robot without waiting for the silence to last; if
+//! behind. The watchdog node then sees the producer silent and trips, and the base commands zero; if
 //! the watchdog itself is dead, the base treats the missing status as no command and its driver's own
 //! 250 ms timeout stops the wheels. In a lockstep run a node that had to do so exits with an error at
 //! the end (its outputs are no longer the in-process ones), so the launcher fails rather than print a
@@ -272,59 +269,6 @@ const MASTER_OUTPUTS: &[usize] = &[idx::BASE_STATE];
 const DRIVES_INPUTS: &[(usize, bool)] = &[(idx::BASE_STATE, false)];
 const DRIVES_OUTPUTS: &[usize] = &[idx::PLANT_MOTION];
 
-/// How often the watchdog node's liveness thread lists the nodes.
-pub const LIVENESS_PERIOD: Duration = Duration::from_millis(10);
-
-/// The watchdog node's view of which stage processes are dead, kept by a thread of its own: the
-/// listing allocates and takes a while, so it stays off the cycle, which only loads a bit mask.
-/// A node once seen dead stays dead (a killed process does not come back under its name).
-struct Liveness {
-    dead: std::sync::Arc<std::sync::atomic::AtomicU32>,
-    stop: std::sync::Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Liveness {
-    fn spawn(prefix: &str) -> anyhow::Result<Self> {
-        use std::sync::atomic::AtomicU32;
-        use std::sync::Arc;
-        let dead = Arc::new(AtomicU32::new(0));
-        let stop = Arc::new(AtomicBool::new(false));
-        // The watched stages are the node stages numbered before the watchdog.
-        let names: Vec<String> =
-            NODE_STAGES[..stage_idx::WATCHDOG].iter().map(|s| format!("{prefix}-{s}")).collect();
-        let (d, st, prefix) = (dead.clone(), stop.clone(), prefix.to_owned());
-        let thread = std::thread::Builder::new()
-            .name("liveness".into())
-            .spawn(move || {
-                while !st.load(Ordering::Relaxed) {
-                    let _ = sang_runtime::ipc::for_each_dead_node(&prefix, |name| {
-                        if let Some(i) = names.iter().position(|n| n == name) {
-                            d.fetch_or(1 << i, Ordering::Relaxed);
-                        }
-                    });
-                    std::thread::sleep(LIVENESS_PERIOD);
-                }
-            })
-            .context("starting the liveness thread")?;
-        Ok(Self { dead, stop, thread: Some(thread) })
-    }
-
-    /// Stages (bit = stage index) whose node is dead.
-    fn dead_stages(&self) -> u32 {
-        self.dead.load(Ordering::Relaxed)
-    }
-}
-
-impl Drop for Liveness {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 /// What a node runs.
 enum Runner {
     /// One stage of the stack.
@@ -439,9 +383,6 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         let _ = node.interrupted();
         install_dropout_signal()?;
     }
-    // Only in real time: in a lockstep run the outputs must be the in-process ones.
-    let liveness =
-        (id == stage_idx::WATCHDOG && a.realtime).then(|| Liveness::spawn(&a.prefix)).transpose()?;
     let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = input_table
         .iter()
         .map(|&(t, prev)| Ok((t, prev, subscriber(&node, &a.prefix, t)?)))
@@ -513,9 +454,6 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             break Ok(());
         }
         stack.faults.sensor_dropout = SENSOR_DROPOUT.load(Ordering::Relaxed);
-        if let Some(l) = &liveness {
-            stack.dead_stages = l.dead_stages();
-        }
         if let Some(log) = runner.candump(&mut stack) {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
             // sets the scheduled time, to which this epoch is added).

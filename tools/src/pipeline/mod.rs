@@ -477,9 +477,6 @@ pub struct Stack {
     base_in: BaseInput,
     /// Last cycle each watched stage's output was usable (the multi-process watchdog's view).
     seen_ok: [Option<u64>; WATCHED],
-    /// Watched stages (bit = stage index) whose process is known dead: the multi-process watchdog
-    /// node sets it from iceoryx2's node listing; always 0 in-process.
-    pub dead_stages: u32,
     /// The source's output of the last cycle.
     pub sim: SimOutput,
     /// The people stage's input (this cycle's depth image and scan).
@@ -566,7 +563,6 @@ impl Stack {
             wd: Stamped::default(),
             base_in: BaseInput::default(),
             seen_ok: [None; WATCHED],
-            dead_stages: 0,
             sim: SimOutput::default(),
             people_in: PeopleInput::boxed(),
             people: Stamped::default(),
@@ -896,7 +892,6 @@ impl Stack {
                         last_cycle: self.seen_ok[i],
                         overran: false,
                         errored: h.has(status::FAULT) && h.cycle + 1 >= cycle.k,
-                        dead: self.dead_stages & (1 << i) != 0,
                     };
                 }
                 self.watchdog.process(cycle, &self.wd_in, &mut self.wd)
