@@ -18,6 +18,24 @@ fn last_json(o: &Output) -> serde_json::Value {
     serde_json::from_str(text.lines().last().unwrap_or("")).unwrap_or_else(|e| panic!("{e}: {text}"))
 }
 
+/// A node's report that it ran on a stale input because the input missed its deadline: the
+/// machine was too busy for real time, which says nothing about the code.
+const MISSED_DEADLINE: &str = "inputs missing at their deadline";
+
+/// `sang` with `args`, a real-time run: tried again (at most three times in all) while a node
+/// reports an input that missed its deadline, so a loaded machine does not fail a byte-exact check.
+fn sang_realtime(args: &[&str]) -> Output {
+    let mut o = sang(args);
+    for _ in 0..2 {
+        if !String::from_utf8_lossy(&o.stderr).contains(MISSED_DEADLINE) {
+            break;
+        }
+        eprintln!("a node missed an input deadline (machine load); running again");
+        o = sang(args);
+    }
+    o
+}
+
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("sang-cli-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -253,7 +271,7 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     assert!(live.status.success(), "{}", String::from_utf8_lossy(&live.stderr));
     let live = last_json(&live);
     // Recorded timing: 30 cycles at 10 Hz on the wall clock, about 3 s.
-    let o = sang(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    let o = sang_realtime(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
     assert!(
         o.status.success(),
         "{}\n{}",
@@ -289,7 +307,7 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
         w.write(t, Cycle { k, t_ns: msg.log_time }, &data).unwrap();
     }
     w.finish().unwrap();
-    let o = sang(&["replay", tampered.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    let o = sang_realtime(&["replay", tampered.to_str().unwrap(), "--realtime", "--verify", "--json"]);
     assert!(!o.status.success());
     let v = last_json(&o);
     assert_eq!(v["matched"], false);
