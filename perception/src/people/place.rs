@@ -123,68 +123,71 @@ impl Placements {
 mod tests {
     use super::*;
 
-    /// A flat depth image at `d_mm` everywhere.
-    fn flat(w: usize, h: usize, d_mm: u16) -> Vec<u16> {
-        vec![d_mm; w * h]
+    /// A depth image of the default camera at `d_mm` everywhere.
+    fn flat(d_mm: u16) -> Vec<u16> {
+        let cam = CameraModel::default();
+        vec![d_mm; cam.width * cam.height]
+    }
+
+    /// `boxes` seen by the default camera at the origin in `depth`, merged at `min_separation_m`.
+    fn place(depth: &[u16], boxes: &[PixelBox], min_separation_m: f32) -> Placements {
+        let cam = CameraModel::default();
+        let mut dets = Detections::default();
+        for b in boxes {
+            dets.push(*b);
+        }
+        let mut p = Placements::default();
+        p.place(&cam, Pose2::default(), depth, cam.width, cam.height, &dets, min_separation_m);
+        p
     }
 
     #[test]
     fn a_fragment_of_a_placed_person_is_merged_and_a_second_person_is_kept() {
-        let cam = CameraModel::default();
-        let (w, h) = (cam.width, cam.height);
-        let depth = flat(w, h, 3000);
-        let mut dets = Detections::default();
+        let depth = flat(3000);
         // Whole body, a leg fragment inside it (IoU with the body well under 0.4), and a person
         // a metre to the side at the same depth.
-        dets.push(PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95));
-        dets.push(PixelBox::new(330.0, 280.0, 350.0, 400.0, 0.9));
-        dets.push(PixelBox::new(480.0, 150.0, 540.0, 400.0, 0.8));
-        assert!(dets.as_slice()[0].iou(&dets.as_slice()[1]) < 0.4);
-        let mut p = Placements::default();
-        p.place(&cam, Pose2::default(), &depth, w, h, &dets, MIN_PERSON_SEPARATION_M);
+        let dets = [
+            PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95),
+            PixelBox::new(330.0, 280.0, 350.0, 400.0, 0.9),
+            PixelBox::new(480.0, 150.0, 540.0, 400.0, 0.8),
+        ];
+        assert!(dets[0].iou(&dets[1]) < 0.4);
+        let p = place(&depth, &dets, MIN_PERSON_SEPARATION_M);
         assert_eq!((p.len(), p.merged, p.unplaced), (2, 1, 0));
         assert_eq!(p.detection(), &[0, 2]);
         assert!(p.floor()[0].distance(p.floor()[1]) > 0.8);
         // A fragment that scores better than its whole body: the body's box still stands for it.
-        let mut frag_first = Detections::default();
-        frag_first.push(PixelBox::new(330.0, 280.0, 350.0, 400.0, 0.97));
-        frag_first.push(PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95));
-        p.place(&cam, Pose2::default(), &depth, w, h, &frag_first, MIN_PERSON_SEPARATION_M);
+        let frag_first = [
+            PixelBox::new(330.0, 280.0, 350.0, 400.0, 0.97),
+            PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95),
+        ];
+        let p = place(&depth, &frag_first, MIN_PERSON_SEPARATION_M);
         assert_eq!((p.len(), p.merged), (1, 1));
         assert_eq!(p.detection(), &[1]);
-        assert_eq!(p.items()[0].0, frag_first.as_slice()[1]);
+        assert_eq!(p.items()[0].0, frag_first[1]);
         // With no merging, all three are placed.
-        p.place(&cam, Pose2::default(), &depth, w, h, &dets, 0.0);
+        let p = place(&depth, &dets, 0.0);
         assert_eq!((p.len(), p.merged), (3, 0));
     }
 
     #[test]
     fn a_person_behind_another_in_the_image_is_kept() {
-        let cam = CameraModel::default();
-        let (w, h) = (cam.width, cam.height);
         // Left half of the image at 2 m, right half at 4 m: two overlapping boxes straddling the
         // edge sample different depths.
-        let mut depth = flat(w, h, 2000);
+        let w = CameraModel::default().width;
+        let mut depth = flat(2000);
         for row in depth.chunks_mut(w) {
             row[w / 2..].fill(4000);
         }
-        let mut dets = Detections::default();
-        dets.push(PixelBox::new(250.0, 150.0, 310.0, 400.0, 0.9));
-        dets.push(PixelBox::new(330.0, 200.0, 380.0, 360.0, 0.8));
-        let mut p = Placements::default();
-        p.place(&cam, Pose2::default(), &depth, w, h, &dets, MIN_PERSON_SEPARATION_M);
+        let dets =
+            [PixelBox::new(250.0, 150.0, 310.0, 400.0, 0.9), PixelBox::new(330.0, 200.0, 380.0, 360.0, 0.8)];
+        let p = place(&depth, &dets, MIN_PERSON_SEPARATION_M);
         assert_eq!((p.len(), p.merged), (2, 0));
     }
 
     #[test]
     fn a_box_without_depth_is_unplaced() {
-        let cam = CameraModel::default();
-        let (w, h) = (cam.width, cam.height);
-        let depth = flat(w, h, 0);
-        let mut dets = Detections::default();
-        dets.push(PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95));
-        let mut p = Placements::default();
-        p.place(&cam, Pose2::default(), &depth, w, h, &dets, MIN_PERSON_SEPARATION_M);
+        let p = place(&flat(0), &[PixelBox::new(300.0, 150.0, 360.0, 400.0, 0.95)], MIN_PERSON_SEPARATION_M);
         assert_eq!((p.len(), p.unplaced), (0, 1));
     }
 }
