@@ -3,8 +3,9 @@
 //! It trips on any of: a sensor or people message older than [`WatchdogConfig::max_input_age`]
 //! cycles (or marked FAULT / NO_DATA for that long), a stage missing its deadline
 //! [`WatchdogConfig::max_consecutive_overruns`] cycles in a row, a stage that has not completed a
-//! cycle for [`WatchdogConfig::max_silent_cycles`] (a dead or hung process: the multi-process
-//! executor fills [`StageHealth::last_cycle`] from iceoryx2 node liveness and the stage's outputs),
+//! cycle for more than [`WatchdogConfig::max_silent_cycles`] (a dead or hung process, or a sensor
+//! source that delivers nothing: the executors fill [`StageHealth::last_cycle`] from the last
+//! usable output of the stage, so a silent sensor trips this way before its data is stale),
 //! a drive whose heartbeat was lost, a drive in fault, a CAN bus-off, or a non-finite command that
 //! the governor had to reject (a broken planner). A trip is latched: the status says
 //! "stop" until [`Watchdog::request_reset`] is called *and* the cause has cleared. The first cause
@@ -78,13 +79,16 @@ pub struct WatchdogConfig {
     pub max_input_age: u64,
     /// Consecutive cycles with a deadline overrun of one stage before tripping.
     pub max_consecutive_overruns: u32,
-    /// Cycles a stage may go without completing one before it counts as dead or hung.
+    /// Cycles in a row a stage may go without completing one; one more and it counts as dead or
+    /// hung. 1: a stage that misses two cycles in a row trips. A fault that strikes just after a
+    /// stage published shows only from the next cycle on, so on 10 Hz cycles a stop within 300 ms
+    /// of the fault (the wall-clock bound) leaves room for one missed cycle and no more.
     pub max_silent_cycles: u64,
 }
 
 impl Default for WatchdogConfig {
     fn default() -> Self {
-        Self { max_input_age: 2, max_consecutive_overruns: 3, max_silent_cycles: 2 }
+        Self { max_input_age: 2, max_consecutive_overruns: 3, max_silent_cycles: 1 }
     }
 }
 
@@ -416,9 +420,9 @@ mod tests {
             let mut i = healthy(k, 5);
             i.stages[1].last_cycle = Some(k.min(4));
             let stop = w.check(cyc(k), &i);
-            assert_eq!(stop, k >= 7, "stage 1 completed cycle 4 last; cycle {k}");
+            assert_eq!(stop, k >= 6, "stage 1 completed cycle 4 last, missed 5 and then 6; cycle {k}");
         }
-        assert_eq!(w.tripped(), Some((TripCause::StageSilent, 1, 7)));
+        assert_eq!(w.tripped(), Some((TripCause::StageSilent, 1, 6)));
     }
 
     #[test]
