@@ -18,7 +18,9 @@
 //! # The stop path
 //! The driver enforces its own command timeout: if no fresh, finite command arrived within
 //! [`BaseConfig::command_timeout`] (250 ms), both drives get target velocity 0 and the quick-stop
-//! controlword, whatever runs above. That stop clears by itself when fresh commands come back (the
+//! controlword, whatever runs above. A cycle only every 100 ms would send that stop up to a period
+//! late, so a real-time loop also wakes at [`BaseDriver::command_lapses_at`] and calls
+//! [`BaseDriver::stop_if_command_lapsed`]. That stop clears by itself when fresh commands come back (the
 //! watchdog latches, not the driver). A lost heartbeat, a drive in fault, an error EMCY or bus-off
 //! also quick-stop both drives, and those latch until [`BaseDriver::request_reset`]. A non-zero velocity
 //! is only ever sent while both drives report Operation Enabled, so one wheel never drives alone.
@@ -295,6 +297,9 @@ pub struct CanCounters {
     pub rejected_commands: u64,
     /// Cycles in which the command timeout held the base stopped.
     pub timeout_cycles: u64,
+    /// Quick stops sent between cycles because the command lapsed there
+    /// ([`BaseDriver::stop_if_command_lapsed`]).
+    pub lapse_stops: u64,
 }
 
 /// Per-drive view in [`BaseState`].
@@ -361,6 +366,9 @@ pub struct BaseDriver {
     cfg: BaseConfig,
     links: [Link; 2],
     last_command: Option<(Duration, BaseCommand)>,
+    /// [`BaseDriver::stop_if_command_lapsed`] stopped the drives on `last_command`: it stays
+    /// lapsed until a new command arrives, even if a late cycle's time still finds it fresh.
+    lapsed: bool,
     latched: u32,
     cause: Option<StopCause>,
     last_error: Option<CanError>,
@@ -386,6 +394,7 @@ impl BaseDriver {
             cfg,
             links,
             last_command: None,
+            lapsed: false,
             latched: 0,
             cause: None,
             last_error: None,
@@ -580,6 +589,43 @@ impl BaseDriver {
         }
     }
 
+    /// When the command the drives are moving on lapses (its arrival plus the command timeout), if
+    /// they were last sent a non-zero target; `None` when they are already commanded to stand still.
+    /// The loop uses it to wake between cycles at exactly that instant.
+    pub fn command_lapses_at(&self) -> Option<Duration> {
+        let moving = self.links.iter().any(|l| l.view.target_velocity != 0);
+        match self.last_command {
+            Some((t, _)) if moving && !self.lapsed => Some(t + self.cfg.command_timeout),
+            _ => None,
+        }
+    }
+
+    /// Enforces the command timeout between cycles: if at `now` the drives are still moving on a
+    /// command older than the timeout, sends both the quick-stop controlword with target 0, and a
+    /// SYNC so they take it over at once, and returns true. Otherwise sends nothing. A loop that
+    /// calls [`BaseDriver::process`] only every 100 ms would otherwise stop the wheels up to one
+    /// period after the timeout; waking at [`BaseDriver::command_lapses_at`] makes the bound the
+    /// timeout itself. Reads no frames (the next cycle does) and never allocates.
+    pub fn stop_if_command_lapsed<B: CanBus>(&mut self, now: Duration, bus: &mut B) -> bool {
+        if self.command_lapses_at().is_none_or(|t| now < t) {
+            return false;
+        }
+        for side in [LEFT, RIGHT] {
+            let l = self.links[side];
+            let state = if l.state_known { l.view.state } else { State::SwitchOnDisabled };
+            let controlword = cia402::next_controlword(state, Goal::QuickStop, self.cycle);
+            let p = Rpdo1 { controlword, target_velocity: 0 };
+            self.send(bus, &canopen::encode_rpdo1(l.view.node, &p));
+            let v = &mut self.links[side].view;
+            v.controlword = controlword;
+            v.target_velocity = 0;
+        }
+        self.send(bus, &canopen::encode_sync());
+        self.counters.lapse_stops += 1;
+        self.lapsed = true;
+        true
+    }
+
     /// One cycle at time `now` with this cycle's command (`None` if no fresh command arrived): reads
     /// the bus, supervises heartbeats and faults, and sends RPDO1 to both drives and a SYNC. Never
     /// blocks, never allocates, never reads a clock.
@@ -639,13 +685,14 @@ impl BaseDriver {
         if let Some(c) = cmd {
             if c.v.is_finite() && c.w.is_finite() {
                 self.last_command = Some((now, c));
+                self.lapsed = false;
             } else {
                 self.counters.rejected_commands += 1;
                 info |= INFO_COMMAND_REJECTED;
             }
         }
         let fresh = match self.last_command {
-            Some((t, c)) if now.saturating_sub(t) < self.cfg.command_timeout => Some(c),
+            Some((t, c)) if !self.lapsed && now.saturating_sub(t) < self.cfg.command_timeout => Some(c),
             _ => None,
         };
 

@@ -138,6 +138,12 @@ impl SimBase {
     pub fn missing_commands(&self) -> u64 {
         self.missing_commands
     }
+    /// Between cycles, at `now` (the stage's time base): stops the drives if their command lapsed
+    /// (see [`BaseDriver::stop_if_command_lapsed`]); true if it sent the stop. The simulated drives
+    /// read it with the next cycle's frames (they already ran this period).
+    pub fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
+        stop_if_lapsed(&mut self.master, self.candump.as_mut(), now, self.bus.port(0))
+    }
 }
 
 /// The command the base takes in `cycle`: `(command, fresh, watchdog_stop)`. A tripped, fresh
@@ -170,6 +176,25 @@ fn run_master<B: CanBus>(
         None => {
             let mut bus = bus;
             master.process(now, cmd, &mut bus)
+        }
+    }
+}
+
+/// [`BaseDriver::stop_if_command_lapsed`] on `bus`, logged to `candump` if set.
+fn stop_if_lapsed<B: CanBus>(
+    master: &mut BaseDriver,
+    candump: Option<&mut CandumpWriter<CandumpSink>>,
+    now: Duration,
+    bus: B,
+) -> bool {
+    match candump {
+        Some(log) => {
+            log.set_time(now);
+            master.stop_if_command_lapsed(now, &mut log.wrap(bus))
+        }
+        None => {
+            let mut bus = bus;
+            master.stop_if_command_lapsed(now, &mut bus)
         }
     }
 }
@@ -318,6 +343,11 @@ impl<B: CanBus> MasterBase<B> {
     /// Cycles in which the watchdog's trip turned the command into a zero.
     pub fn watchdog_stops(&self) -> u64 {
         self.watchdog_stops
+    }
+    /// Between cycles, at `now` (the stage's time base): stops the drives if their command lapsed
+    /// (see [`BaseDriver::stop_if_command_lapsed`]); true if it sent the stop.
+    pub fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
+        stop_if_lapsed(&mut self.master, self.candump.as_mut(), now, &mut self.bus)
     }
 }
 
@@ -482,6 +512,48 @@ mod tests {
         assert!(rpdo_targets(&log(), t(23)).iter().all(|&(_, v)| v > 0), "200 ms: within the timeout");
         step(&mut b, &mut input, &mut out, 24, false, false);
         assert_eq!(rpdo_targets(&log(), t(24)), vec![(0x201, 0), (0x202, 0)]);
+    }
+
+    #[test]
+    fn between_cycles_the_base_stops_the_instant_its_command_lapses_and_only_then() {
+        let buf = Shared::default();
+        let mut b = SimBase::new(BaseConfig::default(), Duration::from_millis(100), 10).unwrap();
+        b.set_candump(Some(CandumpWriter::new(CandumpSink(Box::new(buf.clone())), "can0")));
+        let mut out = SimBaseOutput::default();
+        let mut input = BaseInput::default();
+        let log = || String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+        let ms = Duration::from_millis;
+        let mut cycle = |b: &mut SimBase, k: u64, watchdog: bool| {
+            let c = Cycle { k, t_ns: k * 100_000_000 };
+            input.safe = Stamped::new(c.header(), SafeCommand { v: 0.5, w: 0.0, flags: 0, reserved: 0 });
+            if watchdog {
+                input.watchdog.header = c.header();
+            }
+            b.process(c, &input, &mut out).unwrap();
+        };
+        for k in 0..=20u64 {
+            cycle(&mut b, k, true);
+            if k >= 10 {
+                assert_eq!(b.driver().command_lapses_at(), Some(ms(100 * k + 250)), "cycle {k}");
+            }
+        }
+        // The watchdog goes silent: cycle 21 carries no fresh command, the last one is cycle 20's.
+        cycle(&mut b, 21, false);
+        assert!(rpdo_targets(&log(), ms(2100)).iter().all(|&(_, v)| v > 0), "within the timeout");
+        assert_eq!(b.driver().command_lapses_at(), Some(ms(2250)));
+        assert!(!b.stop_if_command_lapsed(ms(2249)), "1 ms early");
+        assert!(rpdo_targets(&log(), ms(2249)).is_empty());
+        assert!(b.stop_if_command_lapsed(ms(2250)));
+        assert_eq!(rpdo_targets(&log(), ms(2250)), vec![(0x201, 0), (0x202, 0)]);
+        assert_eq!(b.driver().command_lapses_at(), None, "standing still: nothing left to lapse");
+        assert!(!b.stop_if_command_lapsed(ms(2260)), "sent once");
+        assert_eq!(b.driver().state().counters.lapse_stops, 0, "counted in the next cycle's report");
+        // Cycle 22 runs late (its inputs came after 2250 ms on the wall clock) but sees its scheduled
+        // time, at which cycle 20's command would still be fresh: the lapse holds.
+        cycle(&mut b, 22, false);
+        assert_eq!(rpdo_targets(&log(), ms(2200)), vec![(0x201, 0), (0x202, 0)]);
+        assert_ne!(out.state.payload.stop_flags & STOP_COMMAND_TIMEOUT, 0);
+        assert_eq!(b.driver().state().counters.lapse_stops, 1);
     }
 
     #[test]

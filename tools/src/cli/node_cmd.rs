@@ -301,6 +301,24 @@ impl Runner {
         };
     }
 
+    /// When the base's command lapses (stage time), if this node runs the base and its drives move.
+    fn command_lapses_at(&self, stack: &Stack) -> Option<Duration> {
+        match self {
+            Self::Stack(stage_idx::BASE) => stack.base().driver().command_lapses_at(),
+            Self::Master(m) => m.driver().command_lapses_at(),
+            _ => None,
+        }
+    }
+
+    /// The base's command-timeout stop between cycles, at stage time `now`; true if it was sent.
+    fn stop_if_command_lapsed(&mut self, stack: &mut Stack, now: Duration) -> bool {
+        match self {
+            Self::Stack(stage_idx::BASE) => stack.base_mut().stop_if_command_lapsed(now),
+            Self::Master(m) => m.stop_if_command_lapsed(now),
+            _ => false,
+        }
+    }
+
     fn candump<'a>(&'a mut self, stack: &'a mut Stack) -> Option<&'a mut CandumpWriter<CandumpSink>> {
         match self {
             Self::Stack(_) => stack.base_mut().candump_mut(),
@@ -308,6 +326,34 @@ impl Runner {
             Self::Drives(_) => None,
         }
     }
+}
+
+/// Real time, a base node: the base's own command timeout on the wall clock, between and within
+/// cycles. If the drives' command has lapsed by now (`anchor`: the wall instant of the latest tick
+/// and that cycle's scheduled time), sends the stop at once; otherwise returns when it will lapse.
+/// A 10 Hz cycle alone would send that stop up to a period late: with a silent watchdog, 250 ms
+/// after the last command, not at the first cycle after that.
+fn lapse_due(runner: &mut Runner, stack: &mut Stack, anchor: Option<(Instant, u64)>) -> Option<Instant> {
+    let (at, t_ns) = anchor?;
+    let lapse = runner.command_lapses_at(stack)?;
+    let t0 = Duration::from_nanos(t_ns);
+    let due = at + lapse.saturating_sub(t0);
+    let now = Instant::now();
+    if now < due {
+        return Some(due);
+    }
+    let stage_now = t0 + now.duration_since(at);
+    if let Some(log) = runner.candump(stack) {
+        // Stamped with the wall clock now, as a cycle's frames are with the instant it ran.
+        log.set_epoch(wall_since_epoch().saturating_sub(stage_now));
+    }
+    if runner.stop_if_command_lapsed(stack, stage_now) {
+        if let Some(log) = runner.candump(stack) {
+            // The stop is on the bus: the log shows it whenever the run ends.
+            let _ = std::io::Write::flush(log.writer_mut());
+        }
+    }
+    None
 }
 
 /// Counters a node prints when it ends (stderr), for diagnosis.
@@ -400,6 +446,9 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let mut tick = Stamped::<ClockTick>::default();
     let parent = std::os::unix::process::parent_id();
     let mut last_tick = Instant::now();
+    // Real time: when this node saw the latest tick and that cycle's scheduled time, which maps
+    // the stage's time base to the wall clock.
+    let mut anchor: Option<(Instant, u64)> = None;
     let mut n = NodeCounters::default();
     let waiter = Waiter { node: &node, wake: &wake, strict: !a.realtime };
     let result = loop {
@@ -409,7 +458,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         }
         let pending = clock.receive_latest(&mut tick)?;
         if pending == 0 {
-            if wake.wait(&node, TICK_CHECK)? == Woken::Interrupted {
+            let mut wait = TICK_CHECK;
+            if let Some(due) = lapse_due(&mut runner, &mut stack, anchor) {
+                wait = wait.min(due.saturating_duration_since(Instant::now()));
+            }
+            if wake.wait(&node, wait)? == Woken::Interrupted {
                 break Ok(());
             }
             // An orphan (the launcher died without ending the run) or a silent clock ends the node.
@@ -422,6 +475,9 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             continue;
         }
         last_tick = Instant::now();
+        if a.realtime {
+            anchor = Some((last_tick, tick.header.t_valid_ns));
+        }
         n.skipped_ticks += pending as u64 - 1;
         if tick.payload.period_ns == 0 {
             break Ok(());
@@ -436,7 +492,17 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             }
             let want = if *prev { k - 1 } else { k };
             let name = topics::ALL[*t].name;
-            match waiter.wait_for(sub.as_ref(), want, &mut buf, deadline, name)? {
+            // Waits in steps that end where the base's command lapses, to send that stop on time.
+            let mut older_seen = false;
+            let input = loop {
+                let until = lapse_due(&mut runner, &mut stack, anchor).map_or(deadline, |d| d.min(deadline));
+                match waiter.wait_for(sub.as_ref(), want, &mut buf, until, name)? {
+                    Input::Missing { older } if until < deadline => older_seen |= older,
+                    Input::Missing { older } => break Input::Missing { older: older || older_seen },
+                    arrived_or_interrupted => break arrived_or_interrupted,
+                }
+            };
+            match input {
                 Input::Arrived => stack.set_message_bytes(*t, &buf)?,
                 Input::Missing { older } => {
                     n.missing_inputs += 1;
