@@ -80,6 +80,8 @@ pub struct MpFaultRun {
     pub seed: u64,
     /// The fault was injected during cycle `fault_cycle`.
     pub fault_cycle: Option<u64>,
+    /// The seeded instant of the injection within that cycle, ms after its release.
+    pub phase_ms: f64,
     /// Both wheels were commanded to move in the last cycle before the injection.
     pub moving_before: bool,
     /// Wall-clock ms from the injection to the first of the final run of zero-target RPDO pairs.
@@ -196,6 +198,7 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
         fault,
         seed,
         fault_cycle,
+        phase_ms: phase.as_secs_f64() * 1e3,
         moving_before,
         stop_ms: stop.map(|t| (t - t_fault).as_secs_f64() * 1e3),
         ended_at_zero: targets.last().is_some_and(|(_, v)| zero(v)),
