@@ -84,7 +84,8 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         "{} frames ({:.1} people in view each), seeds from {}\n\
          detection @IoU 0.4: precision {:.3}, recall {:.3} (unoccluded within 6 m: {:.3}), mean IoU {:.3}; \
          detector boxes before the floor merge: precision {:.3}, recall {:.3}, {:.1} merged per frame\n\
-         orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg)\n\
+         orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg); \
+         median {:.1} deg, {:.1} % read facing the other way (error > 135 deg), the rest {:.1} deg\n\
          detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
          placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} people placed per frame, at most {})\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
@@ -101,6 +102,9 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         e.orient_mae_deg,
         e.orient_samples,
         e.orient_mae_truth_box_deg,
+        e.orient_median_deg,
+        100.0 * e.orient_flip_share,
+        e.orient_mae_without_flips_deg,
         e.latency_p50_us,
         e.latency_p99_us,
         e.latency_max_us,

@@ -57,6 +57,12 @@ pub struct PerceptionEvaluation {
     /// The same error with the crop taken from the person's true box instead of the detected one
     /// (what the orientation network alone gets wrong, detector box errors aside).
     pub orient_mae_truth_box_deg: f64,
+    /// Median of the orientation error (crops from the placed boxes).
+    pub orient_median_deg: f64,
+    /// Share of those errors above 135 degrees: the body read facing the other way.
+    pub orient_flip_share: f64,
+    /// Mean absolute error of the rest (errors up to 135 degrees).
+    pub orient_mae_without_flips_deg: f64,
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
@@ -134,7 +140,7 @@ pub fn evaluate_perception(
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
     let (mut tp_boxes, mut fp_boxes, mut n_merged) = (0usize, 0usize, 0usize);
     let (mut unocc_truth, mut unocc_found) = (0usize, 0usize);
-    let (mut orient_err, mut orient_n) = (0.0f64, 0usize);
+    let mut orient_errs: Vec<f64> = Vec::new();
     let (mut truth_box_err, mut truth_box_n) = (0.0f64, 0usize);
     let mut people_seen = 0usize;
     let (mut pairs_raw, mut pairs_raw_all, mut pairs_gt) = (Vec::new(), Vec::new(), Vec::new());
@@ -208,8 +214,7 @@ pub fn evaluate_perception(
                     let (idx, _) = pos[*k];
                     if let Some((p, theta)) = est {
                         if cam.views()[idx].visible_fraction() >= 0.7 {
-                            orient_err += angle_error_deg(*theta, r.people[idx].theta);
-                            orient_n += 1;
+                            orient_errs.push(angle_error_deg(*theta, r.people[idx].theta));
                             let bearing = camera.bearing_to(r.pose, *p);
                             if let Some(e) = orientation.estimate(depth, w, h, &truth[*k], bearing)? {
                                 truth_box_err += angle_error_deg(e.theta, r.people[idx].theta);
@@ -269,6 +274,7 @@ pub fn evaluate_perception(
     ensure!(rendered > 0, "no frame with people in it to evaluate");
     let frames = rendered;
     let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
     Ok(PerceptionEvaluation {
         frames,
         det_precision: ratio(tp, tp + fp),
@@ -278,8 +284,17 @@ pub fn evaluate_perception(
         mean_merged_per_frame: n_merged as f64 / frames.max(1) as f64,
         det_recall_unoccluded_6m: ratio(unocc_found, unocc_truth),
         det_mean_iou: if tp == 0 { 0.0 } else { iou_sum / tp as f64 },
-        orient_mae_deg: if orient_n == 0 { f64::NAN } else { orient_err / orient_n as f64 },
-        orient_samples: orient_n,
+        orient_mae_deg: mean(&orient_errs),
+        orient_samples: orient_errs.len(),
+        orient_median_deg: {
+            let mut e = orient_errs.clone();
+            e.sort_by(f64::total_cmp);
+            e.get(e.len() / 2).copied().unwrap_or(f64::NAN)
+        },
+        orient_flip_share: ratio(orient_errs.iter().filter(|&&e| e > 135.0).count(), orient_errs.len()),
+        orient_mae_without_flips_deg: mean(
+            &orient_errs.iter().copied().filter(|&e| e <= 135.0).collect::<Vec<_>>(),
+        ),
         orient_mae_truth_box_deg: if truth_box_n == 0 {
             f64::NAN
         } else {
