@@ -209,6 +209,11 @@ fn faults_multiprocess(a: &FaultsArgs, policy: &crate::pipeline::LoadedPolicy) -
     for (seed, fault) in todo {
         bar.set_message(format!("{} seed {seed}", fault.name()));
         let r = run_mp_fault(&file, fault, seed, &dir.0)?;
+        if r.interrupted {
+            bar.abandon_with_message("interrupted");
+            eprintln!("interrupted: the unfinished run is dropped, the finished ones are reported below");
+            break;
+        }
         let rec = MpRecord {
             policy: policy_name.clone(),
             fault: fault.name().to_owned(),

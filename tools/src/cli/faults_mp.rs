@@ -96,6 +96,8 @@ pub struct MpFaultRun {
     pub dead_nodes_cleaned: u64,
     /// iceoryx2 nodes of the run still listed after it, alive or dead: should be none.
     pub leftover_nodes: usize,
+    /// SIGINT/SIGTERM ended the run early: its figures mean nothing.
+    pub interrupted: bool,
 }
 
 /// splitmix64.
@@ -206,6 +208,7 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
         incomplete_cycles: report.incomplete_cycles,
         dead_nodes_cleaned: report.dead_nodes_cleaned,
         leftover_nodes: report.leftover_nodes,
+        interrupted: report.interrupted,
     })
 }
 
