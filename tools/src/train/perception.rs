@@ -49,7 +49,6 @@ use sang_perception::people::encode::{
     GRID_CELLS, GRID_H, GRID_W, ORIENT_H, ORIENT_W,
 };
 use sang_perception::people::onnx::{PersonDetector, DETECTOR_FORMAT, FORMAT_KEY, ORIENTATION_FORMAT};
-use sang_perception::people::place::{Placements, MIN_PERSON_SEPARATION_M};
 use sang_perception::people::{Detections, PixelBox};
 use sang_perception::{Frame, Grouping, Person};
 
@@ -242,9 +241,9 @@ pub fn ground_truth_boxes(camera: &DepthCamera) -> (IndexedBoxes, IndexedBoxes) 
 /// onboard the crop comes from a detected box (mean IoU with the truth about 0.6), not the true one.
 pub const CROP_JITTER: f32 = 0.15;
 
-/// Renders the training set. With `detector`, every placed detection (the people stage's floor
-/// merge of the detector's boxes) that matches a cropped person (IoU >= 0.4) gives that person a
-/// second orientation crop, from that box: what the orientation network gets onboard.
+/// Renders the training set. With `detector`, every detection that matches a cropped person
+/// (IoU >= 0.4) gives that person a second orientation crop, from the detected box: what the
+/// orientation network gets onboard.
 pub fn render_training_set(
     frames: usize,
     seed: u64,
@@ -257,7 +256,6 @@ pub fn render_training_set(
     let mut det = [0.0f32; DET_W * DET_H];
     let mut crop = [0.0f32; ORIENT_W * ORIENT_H];
     let mut dets = Detections::default();
-    let mut placed = Placements::default();
     render_scenes(frames, seed, DepthCameraConfig::default(), |r| {
         let cam = &r.camera;
         let (w, h) = (cam.config().camera.width, cam.config().camera.height);
@@ -276,9 +274,6 @@ pub fn render_training_set(
         let origin = cam.config().camera.origin(r.pose).truncate();
         if let Some(d) = detector.as_deref_mut() {
             d.detect(cam.depth_mm(), w, h, &mut dets)?;
-            // The boxes the people stage crops from: detections merged on the floor.
-            let camera = cam.config().camera;
-            placed.place(&camera, r.pose, cam.depth_mm(), w, h, &dets, MIN_PERSON_SEPARATION_M);
         }
         for (i, b) in &pos {
             let v = cam.views()[*i];
@@ -296,10 +291,10 @@ pub fn render_training_set(
             let p = r.people[*i];
             let bearing = (p.y - origin.y).atan2(p.x - origin.x);
             let (c, s) = orientation_target(p.theta, bearing);
-            let detected = placed
-                .items()
+            let detected = dets
+                .as_slice()
                 .iter()
-                .map(|(d, _)| *d)
+                .copied()
                 .filter(|d| d.iou(b) >= 0.4)
                 .max_by(|a, b2| a.iou(b).total_cmp(&b2.iou(b)));
             for crop_box in std::iter::once(jb).chain(detected) {
