@@ -20,8 +20,8 @@
 //! [`BaseConfig::command_timeout`] (250 ms), both drives get target velocity 0 and the quick-stop
 //! controlword, whatever runs above. A cycle only every 100 ms would send that stop up to a period
 //! late, so a real-time loop also wakes at [`BaseDriver::command_lapses_at`] and calls
-//! [`BaseDriver::stop_if_command_lapsed`]. That stop clears by itself when fresh commands come back (the
-//! watchdog latches, not the driver). A lost heartbeat, a drive in fault, an error EMCY or bus-off
+//! [`BaseDriver::stop_if_command_lapsed`]. That stop clears by itself when fresh commands come
+//! back (the watchdog latches, not the driver). A lost heartbeat, a drive in fault, an error EMCY or bus-off
 //! also quick-stop both drives, and those latch until [`BaseDriver::request_reset`]. A non-zero velocity
 //! is only ever sent while both drives report Operation Enabled, so one wheel never drives alone.
 //!

@@ -18,7 +18,8 @@
 //! notifies it after publishing, and a waiting process sleeps in the listener until a notification
 //! or its deadline, never sleep-polling. Deadlines are bounded: a stage at depth d of the cycle
 //! ([`STAGE_DEPTH`]) waits for its inputs at most `d` input units after it saw the tick
-//! ([`LOCKSTEP_INPUT_UNIT`], [`REALTIME_INPUT_UNIT`]), so a dead or hung producer costs its
+//! ([`LOCKSTEP_INPUT_UNIT`], [`REALTIME_INPUT_UNIT`]), and for each input at most one unit past
+//! its producer's depth ([`input_budget`]), so a dead or hung producer costs its
 //! consumers a few cycles' worth of waiting, not a hang. An input that did not come is left at its
 //! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
 //! behind. The watchdog node then sees the producer silent and trips, and the base commands zero; if
@@ -64,6 +65,15 @@ pub const NODE_STAGES: [&str; 7] = ["sim", "groups", "observe", "policy", "safet
 /// inputs may take. Each consumer gets one unit more than its latest producer, so when a producer
 /// gives up waiting and publishes on stale inputs, its consumers still see that output.
 pub const STAGE_DEPTH: [u32; 7] = [1, 2, 3, 4, 5, 7, 6];
+/// Input units after the tick a node at `depth` waits for this cycle's message on topic `t`: one
+/// past its producer's depth, and never past its own. Waiting for a silent producer until its own
+/// deadline instead, the watchdog (depth 6) would publish 72 ms into a real-time cycle and leave the
+/// base (84 ms) 12 ms to get its status: under load the base then missed it and stopped a cycle late.
+fn input_budget(t: usize, depth: u32) -> u32 {
+    let producer = (0..STAGE_DEPTH.len()).find(|&s| STAGE_OUTPUTS[s].contains(&t));
+    producer.map_or(depth, |s| (STAGE_DEPTH[s] + 1).min(depth))
+}
+
 /// The input unit of a lockstep run (generous: simulated time does not pass while a node waits, and
 /// on a loaded machine a node may not be scheduled for a while).
 pub const LOCKSTEP_INPUT_UNIT: Duration = Duration::from_millis(100);
@@ -492,6 +502,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             }
             let want = if *prev { k - 1 } else { k };
             let name = topics::ALL[*t].name;
+            let deadline = if *prev { deadline } else { last_tick + unit * input_budget(*t, depth) };
             // Waits in steps that end where the base's command lapses, to send that stop on time.
             let mut older_seen = false;
             let input = loop {
@@ -1010,4 +1021,24 @@ pub fn run_multiprocess_with(
         r.finish()?;
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_node_waits_for_an_input_one_unit_past_its_producer_and_never_past_its_own_deadline() {
+        let depth = |stage: usize| STAGE_DEPTH[stage];
+        // The watchdog (6) gives up on a silent groups node (2) at 3 units, on safety (5) at 6.
+        assert_eq!(input_budget(idx::GROUPS, depth(stage_idx::WATCHDOG)), 3);
+        assert_eq!(input_budget(idx::SAFE_CMD, depth(stage_idx::WATCHDOG)), 6);
+        // The base (7) waits for the watchdog's status to the end of its own budget.
+        assert_eq!(input_budget(idx::WATCHDOG, depth(stage_idx::BASE)), 7);
+        // Each consumer is one unit deeper than its latest producer, so that input keeps its budget.
+        for (stage, inputs) in STAGE_INPUTS.iter().enumerate().take(STAGE_DEPTH.len()) {
+            let latest = inputs.iter().filter(|(_, prev)| !prev).map(|&(t, _)| input_budget(t, depth(stage)));
+            assert!(latest.max().is_none_or(|b| b == depth(stage)), "stage {}", NODE_STAGES[stage]);
+        }
+    }
 }
