@@ -259,8 +259,9 @@ fn heartbeat_loss_stops_latches_and_reports_the_node() {
         }
     }
     let stopped_at = stopped_at.expect("heartbeat loss detected");
-    // Last heartbeat at most 100 ms before t0, timeout 250 ms, one master cycle of detection.
-    assert!(stopped_at - t0 <= Duration::from_millis(250) + CYCLE, "{:?}", stopped_at - t0);
+    // The master reads the heartbeats once a cycle: the first cycle that finds none from the
+    // right drive (its last one read at most one cycle before t0) is past the 50 ms timeout.
+    assert!(stopped_at - t0 <= CYCLE, "{:?}", stopped_at - t0);
     assert_eq!(rig.master.cause(), Some(StopCause::HeartbeatLost { node: 2 }));
     assert_eq!(first_zero_stop(&rig.log_text(), t0), Some(stopped_at));
     // Latched: heartbeats coming back do not restart the base by themselves.

@@ -77,7 +77,8 @@ impl TripCause {
 pub struct WatchdogConfig {
     /// Sensor and people inputs may be at most this many cycles old (DESIGN: 2).
     pub max_input_age: u64,
-    /// Consecutive cycles with a deadline overrun of one stage before tripping.
+    /// Consecutive cycles with a deadline overrun of one stage before tripping. 2: on 10 Hz cycles
+    /// three late cycles before the trip would already be the whole 300 ms stop bound.
     pub max_consecutive_overruns: u32,
     /// Cycles in a row a stage may go without completing one; one more and it counts as dead or
     /// hung. 1: a stage that misses two cycles in a row trips. A fault that strikes just after a
@@ -88,7 +89,7 @@ pub struct WatchdogConfig {
 
 impl Default for WatchdogConfig {
     fn default() -> Self {
-        Self { max_input_age: 2, max_consecutive_overruns: 3, max_silent_cycles: 1 }
+        Self { max_input_age: 2, max_consecutive_overruns: 2, max_silent_cycles: 1 }
     }
 }
 
@@ -392,7 +393,7 @@ mod tests {
     }
 
     #[test]
-    fn three_consecutive_overruns_of_one_stage_trip_naming_it() {
+    fn two_consecutive_overruns_of_one_stage_trip_naming_it() {
         let mut w = Watchdog::new(WatchdogConfig::default());
         // Isolated overruns never trip.
         for k in 0..30 {
@@ -400,16 +401,16 @@ mod tests {
             i.stages[2].overran = k % 3 == 0;
             assert!(!w.check(cyc(k), &i));
         }
-        for k in 30..33 {
+        for k in 30..32 {
             let mut i = healthy(k, 4);
             i.stages[2].overran = true;
-            assert_eq!(w.check(cyc(k), &i), k == 32, "cycle {k}");
+            assert_eq!(w.check(cyc(k), &i), k == 31, "cycle {k}");
         }
-        assert_eq!(w.tripped(), Some((TripCause::DeadlineMisses, 2, 32)));
+        assert_eq!(w.tripped(), Some((TripCause::DeadlineMisses, 2, 31)));
         let mut out = Stamped::<WatchdogStatus>::default();
         w.write_status(cyc(32), &healthy(32, 4), &mut out);
         assert_eq!((out.payload.tripped, out.payload.cause, out.payload.trip_stage), (1, 3, 2));
-        assert_eq!(out.payload.overruns[2], 13);
+        assert_eq!(out.payload.overruns[2], 12);
         assert_eq!(out.header.cycle, 32);
     }
 

@@ -1,5 +1,5 @@
-//! `sang bench faults --multiprocess`: process faults injected into the real multi-process stack in
-//! real time. Asserts behaviour only (every run ends with both drives commanded to zero, a stop time
+//! `sang bench faults --multiprocess`: faults injected into the real multi-process stack in real
+//! time. Asserts behaviour only (every run ends with both drives commanded to zero, a stop time
 //! was measured, nothing is left in shared memory); the time bound is asserted in simulated time
 //! (`tests/tests/faults.rs`), the wall-clock figures are the bench's to report.
 
@@ -11,7 +11,7 @@ use std::sync::Mutex;
 static SERIAL: Mutex<()> = Mutex::new(());
 
 #[test]
-fn every_process_fault_ends_with_both_drives_commanded_to_zero_and_nothing_left_behind() {
+fn every_fault_in_the_multiprocess_stack_ends_with_both_drives_commanded_to_zero_and_nothing_left_behind() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let out = Command::new(env!("CARGO_BIN_EXE_sang"))
         .args(["bench", "faults", "--multiprocess", "--runs", "2", "--json"])
@@ -21,7 +21,21 @@ fn every_process_fault_ends_with_both_drives_commanded_to_zero_and_nothing_left_
     assert!(out.status.success(), "{text}\n{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     assert_eq!(v["time"], "wall");
-    for fault in ["planner_killed", "perception_hung", "watchdog_killed", "sensor_dropout"] {
+    let faults = [
+        "planner_killed",
+        "perception_hung",
+        "watchdog_killed",
+        "sensor_dropout",
+        "nan_command",
+        "corrupted_frames",
+        "dropped_frames",
+        "heartbeat_lost",
+        "drive_fault",
+        "bus_off",
+        "executor_overrun",
+    ];
+    assert_eq!(v["faults"].as_object().unwrap().len(), faults.len(), "{}", v["faults"]);
+    for fault in faults {
         let f = &v["faults"][fault];
         assert_eq!(f["runs"], 2, "{fault}: {f}");
         assert_eq!(f["not_moving"], 0, "{fault}: the wheels were turning when the fault came: {f}");

@@ -44,7 +44,7 @@ pub struct SimDriveConfig {
 
 impl SimDriveConfig {
     /// Defaults for node `node_id`: acceleration 400 000 inc/s^2 (about 3 m/s^2 at the wheel with the
-    /// default base geometry), quick stop 800 000 inc/s^2, heartbeat every 100 ms, boot after 10 ms,
+    /// default base geometry), quick stop 800 000 inc/s^2, heartbeat every 20 ms, boot after 10 ms,
     /// RPDO timeout 500 ms.
     pub fn new(node_id: u8) -> Self {
         Self {
@@ -52,7 +52,7 @@ impl SimDriveConfig {
             max_accel: 400_000.0,
             quick_stop_decel: 800_000.0,
             max_velocity: 1.0e7,
-            heartbeat_period: Duration::from_millis(100),
+            heartbeat_period: Duration::from_millis(20),
             boot_delay: Duration::from_millis(10),
             rpdo_timeout: Duration::from_millis(500),
             seed: u64::from(node_id),

@@ -13,7 +13,11 @@
 //! Each [`BaseDriver::process`] call (the loop calls it every cycle, 10 Hz, or faster) reads the frames
 //! waiting on the bus, then sends RPDO1 to both drives followed by one SYNC: the drives take the RPDOs
 //! over on that SYNC and answer with TPDO1/TPDO2, which the next call reads. Heartbeats are consumed with
-//! [`BaseConfig::heartbeat_timeout`] (default 250 ms against the drives' 100 ms producer period).
+//! [`BaseConfig::heartbeat_timeout`] (default 50 ms against the drives' 20 ms producer period: at 10 Hz,
+//! a drive that sent no heartbeat since the previous cycle is lost. The consumer is checked once a
+//! cycle, so a timeout of a cycle or more would add whole cycles to the stop: with 250 ms, a drive
+//! gone silent just after the master's cycle was stopped 300 ms later in simulated time and up to
+//! 390 ms later on the wall clock).
 //!
 //! # The stop path
 //! The driver enforces its own command timeout: if no fresh, finite command arrived within
@@ -105,7 +109,7 @@ pub struct BaseConfig {
 
 impl Default for BaseConfig {
     /// Nodes 1 (left) and 2 (right), 0.1 m wheels, 0.5 m track, 20:1 gear, 4096 increments/rev,
-    /// 1.5 m/s wheel limit, 250 ms command and heartbeat timeouts.
+    /// 1.5 m/s wheel limit, 250 ms command timeout, 50 ms heartbeat consumer timeout.
     fn default() -> Self {
         Self {
             left_node: 1,
@@ -118,7 +122,7 @@ impl Default for BaseConfig {
             invert_right: false,
             max_wheel_speed_mps: 1.5,
             command_timeout: Duration::from_millis(250),
-            heartbeat_timeout: Duration::from_millis(250),
+            heartbeat_timeout: Duration::from_millis(50),
         }
     }
 }

@@ -407,6 +407,10 @@ impl<B: CanBus> DriveRig<B> {
     pub fn drives(&self) -> &[SimDrive; 2] {
         &self.drives
     }
+    /// The drives, for fault injection.
+    pub fn drives_mut(&mut self) -> &mut [SimDrive; 2] {
+        &mut self.drives
+    }
 }
 
 impl<B: CanBus + core::fmt::Debug> Stage for DriveRig<B> {

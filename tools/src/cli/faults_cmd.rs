@@ -2,8 +2,9 @@
 //! in simulated time on the in-process stack; per fault the time from the fault to the first CAN frame
 //! pair commanding zero to both drives (read from the candump log), p50 and max.
 //!
-//! `--multiprocess`: four process-level faults injected into the real multi-process stack in real
-//! time, timed on the wall clock (see [`super::faults_mp`]).
+//! `--multiprocess`: the faults injected into the real multi-process stack in real time (process
+//! faults as signals, the rest by SIGUSR1 into the node whose stage they hit), timed on the wall
+//! clock (see [`super::faults_mp`]).
 
 use std::path::PathBuf;
 
@@ -17,8 +18,8 @@ pub struct FaultsArgs {
     /// Seeded runs per fault (default 100; 10 with `--multiprocess`, where a run takes seconds).
     #[arg(long)]
     pub runs: Option<u64>,
-    /// Inject process faults (SIGKILL, SIGSTOP, SIGUSR1) into the multi-process stack running in real
-    /// time, and time the stop on the wall clock.
+    /// Inject the faults into the multi-process stack running in real time (SIGKILL, SIGSTOP, or
+    /// SIGUSR1 to the node that plays the fault), and time the stop on the wall clock.
     #[arg(long)]
     pub multiprocess: bool,
     /// Policy weights (default: a network that always drives straight ahead at half speed, so the

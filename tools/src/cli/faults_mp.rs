@@ -11,7 +11,11 @@
 //! - `perception_hung`: SIGSTOP to the groups node (continued at the end so it can exit cleanly);
 //! - `watchdog_killed`: SIGKILL to the watchdog node: the base driver's own 250 ms command timeout is
 //!   the only stop path left;
-//! - `sensor_dropout`: SIGUSR1 to the sim node, which from then on marks scan and people NO_DATA.
+//! - the simulated suite's other faults, by SIGUSR1 to the node started with `--on-sigusr1` for it,
+//!   which injects the fault into its stage from then on: `sensor_dropout` (sim node: scan and people
+//!   NO_DATA), `nan_command` (policy node), `corrupted_frames`, `dropped_frames`, `heartbeat_lost`,
+//!   `drive_fault` and `bus_off` (one of the simulated drives, in the base node), `executor_overrun`
+//!   (the policy node takes 80 ms longer every cycle, past its consumers' input deadlines).
 //!
 //! The stop time is read back from the candump log: from the injection (wall clock) to the first
 //! cycle whose RPDO1 frames command target velocity 0 to both drives and after which no non-zero
@@ -27,8 +31,10 @@ use std::time::{Duration, Instant, SystemTime};
 use anyhow::Context;
 use sang_drivers::can::BaseConfig;
 
-use super::node_cmd::{run_multiprocess_with, signal, sleep_until, MultiprocessConfig, NodePids};
-use crate::pipeline::faults::rpdo_targets;
+use super::node_cmd::{
+    run_multiprocess_with, signal, sleep_until, MultiprocessConfig, NodePids, NODE_STAGES,
+};
+use crate::pipeline::faults::{rpdo_targets, FaultKind};
 use crate::pipeline::GroupsMethod;
 
 /// The faults injected into the multi-process stack.
@@ -40,14 +46,28 @@ pub enum MpFault {
     PerceptionHung,
     /// SIGKILL to the watchdog node.
     WatchdogKilled,
-    /// SIGUSR1 to the sim node: scan and people marked NO_DATA.
-    SensorDropout,
+    /// SIGUSR1 to the node that runs the fault's stage, started with `--on-sigusr1`: the fault of
+    /// the simulated suite, injected there.
+    Signalled(FaultKind),
 }
 
 impl MpFault {
-    /// Every fault, in report order.
-    pub const ALL: [MpFault; 4] =
-        [Self::PlannerKilled, Self::PerceptionHung, Self::WatchdogKilled, Self::SensorDropout];
+    /// Every fault, in report order (also the order the seeds' randomness is drawn by). The
+    /// out-of-range command is not here: it is clamped, not stopped, and its check (no target above
+    /// the limits) is the simulated suite's and the governor's proptest.
+    pub const ALL: [MpFault; 11] = [
+        Self::PlannerKilled,
+        Self::PerceptionHung,
+        Self::WatchdogKilled,
+        Self::Signalled(FaultKind::SensorDropout),
+        Self::Signalled(FaultKind::NanCommand),
+        Self::Signalled(FaultKind::CorruptedFrames),
+        Self::Signalled(FaultKind::DroppedFrames),
+        Self::Signalled(FaultKind::HeartbeatLost),
+        Self::Signalled(FaultKind::DriveFault),
+        Self::Signalled(FaultKind::BusOff),
+        Self::Signalled(FaultKind::ExecutorOverrun),
+    ];
 
     /// Name in reports and JSON.
     pub fn name(self) -> &'static str {
@@ -55,8 +75,12 @@ impl MpFault {
             Self::PlannerKilled => "planner_killed",
             Self::PerceptionHung => "perception_hung",
             Self::WatchdogKilled => "watchdog_killed",
-            Self::SensorDropout => "sensor_dropout",
+            Self::Signalled(f) => f.name(),
         }
+    }
+
+    fn index(self) -> u64 {
+        Self::ALL.iter().position(|&f| f == self).unwrap_or(0) as u64
     }
 
     fn inject(self, pids: &NodePids) -> anyhow::Result<()> {
@@ -64,7 +88,7 @@ impl MpFault {
             Self::PlannerKilled => ("policy", libc::SIGKILL),
             Self::PerceptionHung => ("groups", libc::SIGSTOP),
             Self::WatchdogKilled => ("watchdog", libc::SIGKILL),
-            Self::SensorDropout => ("sim", libc::SIGUSR1),
+            Self::Signalled(f) => (NODE_STAGES[f.stage()], libc::SIGUSR1),
         };
         let pid = pids.of(stage).context("no such node")?;
         signal(pid, sig).with_context(|| format!("injecting {} into node {stage}", self.name()))
@@ -132,12 +156,15 @@ pub fn run_mp_fault(policy: &Path, fault: MpFault, seed: u64, dir: &Path) -> any
     let log = dir.join(format!("{}-{seed}.candump", fault.name()));
     let base = BaseConfig::default();
     let nodes = [base.left_node, base.right_node];
-    let mut rng = seed ^ (fault as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F);
+    let mut rng = seed ^ (fault.index() + 1).wrapping_mul(0xA076_1D64_78BD_642F);
     let earliest = 12 + mix(&mut rng) % 10;
     let phase = Duration::from_micros(mix(&mut rng) % 100_000);
     let mut cfg = MultiprocessConfig::new("synthetic", seed, GroupsMethod::Ahc, policy, u64::MAX);
     cfg.realtime = true;
     cfg.faults = true;
+    if let MpFault::Signalled(f) = fault {
+        cfg.on_sigusr1 = Some(f);
+    }
     cfg.candump = Some(&log);
     let when: Arc<Mutex<Option<Duration>>> = Arc::default();
     // Set when the run ended (or failed) before the injector fired: then it must not signal pids

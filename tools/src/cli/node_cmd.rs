@@ -29,7 +29,8 @@
 //! digest that silently differs.
 //!
 //! SIGINT/SIGTERM end a node's loop cleanly (dropping its iceoryx2 ports releases the shared memory);
-//! SIGUSR1 to the sim node injects a sensor dropout (scan and people marked NO_DATA from then on).
+//! With `--on-sigusr1 FAULT`, SIGUSR1 injects that fault of the suite into the node's stage (a
+//! sensor dropout into the sim, a NaN command into the policy, a CAN fault into a drive...).
 //! The launcher kills and reaps any child still running when it returns, errors or is interrupted,
 //! and removes the shared memory of nodes that were killed.
 
@@ -52,6 +53,7 @@ use sang_runtime::message::{
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 
+use crate::pipeline::faults::{inject_into_drive, inject_into_stack, FaultKind, OVERRUN};
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::replay::ReplaySource;
 use crate::pipeline::{
@@ -119,6 +121,19 @@ pub struct NodeArgs {
     /// shared-memory CAN bus (`sang/can/<NAME>`), each in its own process.
     #[arg(long)]
     pub can_bus: Option<String>,
+    /// Fault injection: SIGUSR1 injects this fault (a `sang bench faults` name) into this node's
+    /// stage and holds it. The node must run the fault's stage (the CAN faults: the base, or the
+    /// drives node with `--can-bus`); a drive fault hits the left drive for an even seed, else the
+    /// right; `executor_overrun` makes the policy node take [`OVERRUN`] longer every cycle.
+    #[arg(long, value_parser = parse_fault)]
+    pub on_sigusr1: Option<FaultKind>,
+}
+
+fn parse_fault(name: &str) -> Result<FaultKind, String> {
+    FaultKind::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = FaultKind::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown fault {name:?}; one of {}", names.join(", "))
+    })
 }
 
 trait AnyPub {
@@ -248,14 +263,14 @@ impl Waiter<'_> {
     }
 }
 
-static SENSOR_DROPOUT: AtomicBool = AtomicBool::new(false);
+static FAULT_SIGNALLED: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_sigusr1(_: libc::c_int) {
-    SENSOR_DROPOUT.store(true, Ordering::Relaxed);
+    FAULT_SIGNALLED.store(true, Ordering::Relaxed);
 }
 
-/// The sim node's fault hook: SIGUSR1 starts a sensor dropout.
-fn install_dropout_signal() -> anyhow::Result<()> {
+/// The fault hook of a node run with `--on-sigusr1`.
+fn install_fault_signal() -> anyhow::Result<()> {
     let handler = on_sigusr1 as extern "C" fn(libc::c_int);
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     let old = unsafe { libc::signal(libc::SIGUSR1, handler as libc::sighandler_t) };
@@ -278,6 +293,16 @@ const MASTER_OUTPUTS: &[usize] = &[idx::BASE_STATE];
 /// The drives run once the master has sent this cycle's frames (its state is published after).
 const DRIVES_INPUTS: &[(usize, bool)] = &[(idx::BASE_STATE, false)];
 const DRIVES_OUTPUTS: &[usize] = &[idx::PLANT_MOTION];
+
+/// The node (by [`NODE_STAGES`] index, or the drives node) that injects `fault`: its stage's, or for
+/// a CAN fault the drives node when the drives run there (`ipc_can`).
+pub fn fault_node(fault: FaultKind, ipc_can: bool) -> usize {
+    if ipc_can && fault.stage() == stage_idx::BASE {
+        DRIVES_ID
+    } else {
+        fault.stage()
+    }
+}
 
 /// What a node runs.
 enum Runner {
@@ -326,6 +351,21 @@ impl Runner {
             Self::Stack(stage_idx::BASE) => stack.base_mut().stop_if_command_lapsed(now),
             Self::Master(m) => m.stop_if_command_lapsed(now),
             _ => false,
+        }
+    }
+
+    /// Injects `fault` (see [`NodeArgs::on_sigusr1`], checked against [`fault_node`]) into what
+    /// this node runs. The executor's overrun is the node loop's to play.
+    fn inject(&mut self, stack: &mut Stack, fault: FaultKind, side: usize) {
+        match self {
+            Self::Drives(d) => {
+                inject_into_drive(&mut d.drives_mut()[side], fault);
+            }
+            Self::Master(_) => {}
+            Self::Stack(_) => {
+                let _ = inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault)
+                    || inject_into_stack(&mut stack.faults, fault);
+            }
         }
     }
 
@@ -434,10 +474,14 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let (input_table, output_table, depth) = runner.tables();
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
-    if id == stage_idx::SOURCE {
+    let side = (a.seed % 2) as usize;
+    if let Some(f) = a.on_sigusr1 {
+        if fault_node(f, a.can_bus.is_some()) != id {
+            bail!("--on-sigusr1 {}: the fault is not node {}'s to inject", f.name(), a.stage);
+        }
         // After iceoryx2's signal handler is set up (it captures SIGUSR1 too, lazily, on first use).
         let _ = node.interrupted();
-        install_dropout_signal()?;
+        install_fault_signal()?;
     }
     let inputs: Vec<(usize, bool, Box<dyn AnySub>)> = input_table
         .iter()
@@ -461,6 +505,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let mut anchor: Option<(Instant, u64)> = None;
     let mut n = NodeCounters::default();
     let waiter = Waiter { node: &node, wake: &wake, strict: !a.realtime };
+    let mut injected = false;
     let result = loop {
         // A SIGINT/SIGTERM that arrived outside a wait is seen here.
         if node.interrupted() {
@@ -530,7 +575,12 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         if interrupted {
             break Ok(());
         }
-        stack.faults.sensor_dropout = SENSOR_DROPOUT.load(Ordering::Relaxed);
+        if let (Some(f), false) = (a.on_sigusr1, injected) {
+            if FAULT_SIGNALLED.load(Ordering::Relaxed) {
+                runner.inject(&mut stack, f, side);
+                injected = true;
+            }
+        }
         if let Some(log) = runner.candump(&mut stack) {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
             // sets the scheduled time, to which this epoch is added).
@@ -538,6 +588,9 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         }
         // Errors show as FAULT headers in the outputs, exactly as in-process.
         runner.run(&mut stack, cycle);
+        if injected && a.on_sigusr1 == Some(FaultKind::ExecutorOverrun) {
+            std::thread::sleep(OVERRUN);
+        }
         for (t, p) in &outputs {
             let bytes = stack.message_bytes(*t).context("output topic")?;
             p.send_bytes(bytes)?;
@@ -631,6 +684,8 @@ pub struct MultiprocessConfig<'a> {
     pub recording: Option<&'a Path>,
     /// Nodes may die or hang (fault injection): the run goes on and its end does not fail for it.
     pub faults: bool,
+    /// The node that injects this fault starts with `--on-sigusr1` (see [`fault_node`]).
+    pub on_sigusr1: Option<FaultKind>,
     /// The simulated drives run in their own process (`sang node drives`) behind a shared-memory CAN
     /// bus to the base's master, as hardware would be.
     pub ipc_can: bool,
@@ -659,6 +714,7 @@ impl<'a> MultiprocessConfig<'a> {
             candump: None,
             recording: None,
             faults: false,
+            on_sigusr1: None,
             ipc_can: false,
             pin: false,
         }
@@ -838,6 +894,9 @@ pub fn run_multiprocess_with(
         }
         if cfg.ipc_can && (name == "base" || name == DRIVES_NODE) {
             cmd.args(["--can-bus", &bus]);
+        }
+        if let Some(f) = cfg.on_sigusr1.filter(|&f| fault_node(f, cfg.ipc_can) == i) {
+            cmd.args(["--on-sigusr1", f.name()]);
         }
         if let Some(&cpu) = allowed.get(i % allowed.len().max(1)) {
             pin_before_exec(&mut cmd, cpu)?;

@@ -18,7 +18,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use sang_drivers::can::candump::parse_line;
 use sang_drivers::can::canopen::{decode_rpdo1, COB_RPDO1};
-use sang_drivers::can::CandumpWriter;
+use sang_drivers::can::{CandumpWriter, SimDrive};
 use sang_drivers::stage::CandumpSink;
 use sang_runtime::clock::TimeSource;
 use sang_runtime::executor::{LockstepExecutor, MessageSink};
@@ -26,7 +26,7 @@ use sang_runtime::message::CYCLE_NS;
 use sang_runtime::watchdog::TripCause;
 
 use super::foxglove::RunRecorder;
-use super::{executor_config, stage_idx, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
+use super::{executor_config, stage_idx, Faults, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
 
 /// The faults the suite injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -73,6 +73,28 @@ impl FaultKind {
         Self::ExecutorOverrun,
         Self::WatchdogDead,
     ];
+
+    /// The fault named `name` (as [`Self::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|f| f.name() == name)
+    }
+
+    /// The stage the fault is injected into (by [`stage_idx`]): the drives' faults into the base,
+    /// whose drives they are; the executor's overrun into the policy, the stage that computes most.
+    pub fn stage(self) -> usize {
+        use stage_idx::*;
+        match self {
+            Self::PlannerDead | Self::NanCommand | Self::OutOfRangeCommand | Self::ExecutorOverrun => POLICY,
+            Self::PerceptionHung => GROUPS,
+            Self::SensorDropout => SOURCE,
+            Self::WatchdogDead => WATCHDOG,
+            Self::CorruptedFrames
+            | Self::DroppedFrames
+            | Self::HeartbeatLost
+            | Self::DriveFault
+            | Self::BusOff => BASE,
+        }
+    }
 
     /// Name in reports and JSON.
     pub fn name(self) -> &'static str {
@@ -306,8 +328,22 @@ pub fn run_fault(
 }
 
 fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
+    if fault == FaultKind::ExecutorOverrun {
+        clock.set_slow(OVERRUN.as_nanos() as u64);
+    } else if !inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault) {
+        inject_into_stack(&mut stack.faults, fault);
+    }
+}
+
+/// How much longer than usual an overrunning stage takes: longer than every stage's deadline and,
+/// in-process, the cycle's. In the multi-process stack the policy node then publishes some 85 ms into
+/// the cycle, well past its consumers' 60 ms input deadline, and still before the next tick.
+pub const OVERRUN: Duration = Duration::from_millis(80);
+
+/// Injects a fault of the stack's own stages into `f` (by skipping a stage, marking the sensors
+/// silent or replacing the command); false for the drives' faults and the executor's overrun.
+pub fn inject_into_stack(f: &mut Faults, fault: FaultKind) -> bool {
     use stage_idx::*;
-    let f = &mut stack.faults;
     match fault {
         FaultKind::PlannerDead => f.skip[POLICY] = true,
         FaultKind::PerceptionHung => f.skip[GROUPS] = true,
@@ -315,14 +351,22 @@ fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
         FaultKind::NanCommand => f.command = Some((f32::NAN, 0.3)),
         FaultKind::OutOfRangeCommand => f.command = Some((25.0, -40.0)),
         FaultKind::WatchdogDead => f.skip[WATCHDOG] = true,
-        // Longer than every stage's deadline and the cycle's.
-        FaultKind::ExecutorOverrun => clock.set_slow(60_000_000),
-        FaultKind::CorruptedFrames => stack.base_mut().drives_mut()[side].set_corrupt_probability(1.0),
-        FaultKind::DroppedFrames => stack.base_mut().drives_mut()[side].set_drop_probability(1.0),
-        FaultKind::HeartbeatLost => stack.base_mut().drives_mut()[side].set_heartbeat_loss(true),
-        FaultKind::DriveFault => stack.base_mut().drives_mut()[side].inject_over_current(),
-        FaultKind::BusOff => stack.base_mut().drives_mut()[side].set_bus_off(true),
+        _ => return false,
     }
+    true
+}
+
+/// Injects a CAN fault into one simulated drive; false for the other faults.
+pub fn inject_into_drive(d: &mut SimDrive, fault: FaultKind) -> bool {
+    match fault {
+        FaultKind::CorruptedFrames => d.set_corrupt_probability(1.0),
+        FaultKind::DroppedFrames => d.set_drop_probability(1.0),
+        FaultKind::HeartbeatLost => d.set_heartbeat_loss(true),
+        FaultKind::DriveFault => d.inject_over_current(),
+        FaultKind::BusOff => d.set_bus_off(true),
+        _ => return false,
+    }
+    true
 }
 
 /// A policy that always picks action 7 (half speed, straight ahead): the trainer's seeded initial

@@ -874,7 +874,12 @@ impl Stack {
             POLICY => {
                 self.policy_in.obs = self.obs;
                 self.policy_in.scan = self.sim.scan;
-                self.policy.process(cycle, &self.policy_in, &mut self.cmd)
+                let r = self.policy.process(cycle, &self.policy_in, &mut self.cmd);
+                if let Some((v, w)) = self.faults.command {
+                    self.cmd.payload.v = v;
+                    self.cmd.payload.w = w;
+                }
+                r
             }
             SAFETY => {
                 self.safety_in.cmd = self.cmd;
@@ -888,9 +893,13 @@ impl Stack {
                     if h.usable() {
                         self.seen_ok[i] = Some(self.seen_ok[i].map_or(h.cycle, |c| c.max(h.cycle)));
                     }
+                    // The base's state comes after the watchdog, the others' before it: an output
+                    // older than that missed its consumers' input deadline, which is the
+                    // multi-process stack's deadline overrun.
+                    let due = if i == WATCHED - 1 { cycle.k.saturating_sub(1) } else { cycle.k };
                     self.wd_in.stages[i] = StageHealth {
                         last_cycle: self.seen_ok[i],
-                        overran: false,
+                        overran: h.cycle < due,
                         errored: h.has(status::FAULT) && h.cycle + 1 >= cycle.k,
                     };
                 }
