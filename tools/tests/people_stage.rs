@@ -84,7 +84,8 @@ fn a_depth_image_from_another_camera_is_not_used() {
 
 /// `sang eval perception --crowd salsa-ps`: the recording's people, rendered, are what is scored.
 /// Measured on 100 frames: detector recall 0.873, F1 from ground truth 0.936; from raw sensors
-/// 0.731 with fragments of a person merged on the floor (0.294 before the merge).
+/// 0.782 with fragments of a person merged on the floor and the 24-epoch orientation network (0.731
+/// with the 12-epoch one, 0.294 before the merge).
 #[test]
 fn perception_is_evaluated_on_a_recorded_crowd() {
     use sang_perception::ahc::AhcConfig;
@@ -100,7 +101,9 @@ fn perception_is_evaluated_on_a_recorded_crowd() {
     let crowd = load_crowd("salsa-ps", CrowdPart::All).unwrap().expect("a recording");
     let mut det = PersonDetector::from_bytes(SHIPPED_DETECTOR).unwrap();
     let mut orient = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION).unwrap();
-    let scenes = EvalScenes { frames: 10, seed: 1_000_000, crowd: Some(&crowd) };
+    // 100 frames, the figures above: on 10, F1 from raw sensors swung from 0.603 (orientation network
+    // of 12 epochs) to 0.477 (24 epochs) while on 100 it went from 0.731 to 0.782.
+    let scenes = EvalScenes { frames: 100, seed: 1_000_000, crowd: Some(&crowd) };
     let e = evaluate_perception(
         &mut det,
         &mut orient,
@@ -110,7 +113,7 @@ fn perception_is_evaluated_on_a_recorded_crowd() {
         false,
     )
     .unwrap();
-    assert_eq!(e.frames, 10);
+    assert_eq!(e.frames, 100);
     assert!(e.mean_people_per_frame > 3.0, "{} people in view", e.mean_people_per_frame);
     assert!(e.det_recall_boxes > 0.7, "detector recall {}", e.det_recall_boxes);
     // The floor merge trades recall (0.698 on 100 frames) for precision (0.870 against 0.620).
