@@ -105,6 +105,21 @@ fn unknown_dataset_is_a_clear_error() {
 }
 
 #[test]
+fn a_node_refuses_a_fault_it_cannot_play() {
+    for (stage, fault, says) in [
+        ("policy", "planner_dead", "SIGKILL"),
+        ("sim", "nan_command", "not node sim's"),
+        ("policy", "no_such_fault", "unknown fault"),
+    ] {
+        let out =
+            sang(&["node", stage, "--prefix", "sang-test-refuse", "--policy", "none", "--on-sigusr1", fault]);
+        assert!(!out.status.success(), "{stage} {fault}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{stage} {fault}: {err}");
+    }
+}
+
+#[test]
 fn predictions_missing_a_frame_are_refused() {
     let dir = scratch("missing");
     let frames = dir.join("frames.jsonl");

@@ -439,6 +439,17 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         None if a.stage == DRIVES_NODE => DRIVES_ID,
         None => bail!("unknown stage {:?}; one of {}, {DRIVES_NODE}", a.stage, NODE_STAGES.join(", ")),
     };
+    if let Some(f) = a.on_sigusr1 {
+        if matches!(f, FaultKind::PlannerDead | FaultKind::PerceptionHung | FaultKind::WatchdogDead) {
+            bail!(
+                "--on-sigusr1 {}: a dead or hung stage is a signal to its node (SIGKILL, SIGSTOP), not a fault the node plays",
+                f.name()
+            );
+        }
+        if fault_node(f, a.can_bus.is_some()) != id {
+            bail!("--on-sigusr1 {}: the fault is not node {}'s to inject", f.name(), a.stage);
+        }
+    }
     let mut stack = build_stack(a)?;
     let candump = match &a.candump {
         Some(path) if id == stage_idx::BASE => {
@@ -475,10 +486,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
     let side = (a.seed % 2) as usize;
-    if let Some(f) = a.on_sigusr1 {
-        if fault_node(f, a.can_bus.is_some()) != id {
-            bail!("--on-sigusr1 {}: the fault is not node {}'s to inject", f.name(), a.stage);
-        }
+    if a.on_sigusr1.is_some() {
         // After iceoryx2's signal handler is set up (it captures SIGUSR1 too, lazily, on first use).
         let _ = node.interrupted();
         install_fault_signal()?;
