@@ -53,7 +53,7 @@ use sang_runtime::message::{
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 
-use crate::pipeline::faults::{inject_into_drive, inject_into_stack, FaultKind, OVERRUN};
+use crate::pipeline::faults::{inject_into, inject_into_drive, FaultKind, OVERRUN};
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::replay::ReplaySource;
 use crate::pipeline::{
@@ -354,19 +354,15 @@ impl Runner {
         }
     }
 
-    /// Injects `fault` (see [`NodeArgs::on_sigusr1`], checked against [`fault_node`]) into what
-    /// this node runs. The executor's overrun is the node loop's to play.
+    /// Injects `fault` (see [`NodeArgs::on_sigusr1`], checked against [`fault_node`], so never
+    /// into the master, whose drives are elsewhere) into what this node runs. The executor's
+    /// overrun is the node loop's to play.
     fn inject(&mut self, stack: &mut Stack, fault: FaultKind, side: usize) {
-        match self {
-            Self::Drives(d) => {
-                inject_into_drive(&mut d.drives_mut()[side], fault);
-            }
-            Self::Master(_) => {}
-            Self::Stack(_) => {
-                let _ = inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault)
-                    || inject_into_stack(&mut stack.faults, fault);
-            }
-        }
+        let _ = match self {
+            Self::Drives(d) => inject_into_drive(&mut d.drives_mut()[side], fault),
+            Self::Master(_) => false,
+            Self::Stack(_) => inject_into(stack, fault, side),
+        };
     }
 
     fn candump<'a>(&'a mut self, stack: &'a mut Stack) -> Option<&'a mut CandumpWriter<CandumpSink>> {

@@ -274,7 +274,18 @@ pub fn evaluate_perception(
     ensure!(rendered > 0, "no frame with people in it to evaluate");
     let frames = rendered;
     let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
-    let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let mean = |v: &mut dyn Iterator<Item = f64>| {
+        let (sum, n) = v.fold((0.0, 0usize), |(s, n), e| (s + e, n + 1));
+        if n == 0 {
+            f64::NAN
+        } else {
+            sum / n as f64
+        }
+    };
+    let orient_mae_deg = mean(&mut orient_errs.iter().copied());
+    let orient_mae_without_flips_deg = mean(&mut orient_errs.iter().copied().filter(|&e| e <= 135.0));
+    let orient_flip_share = ratio(orient_errs.iter().filter(|&&e| e > 135.0).count(), orient_errs.len());
+    orient_errs.sort_by(f64::total_cmp);
     Ok(PerceptionEvaluation {
         frames,
         det_precision: ratio(tp, tp + fp),
@@ -284,17 +295,11 @@ pub fn evaluate_perception(
         mean_merged_per_frame: n_merged as f64 / frames.max(1) as f64,
         det_recall_unoccluded_6m: ratio(unocc_found, unocc_truth),
         det_mean_iou: if tp == 0 { 0.0 } else { iou_sum / tp as f64 },
-        orient_mae_deg: mean(&orient_errs),
+        orient_mae_deg,
         orient_samples: orient_errs.len(),
-        orient_median_deg: {
-            let mut e = orient_errs.clone();
-            e.sort_by(f64::total_cmp);
-            e.get(e.len() / 2).copied().unwrap_or(f64::NAN)
-        },
-        orient_flip_share: ratio(orient_errs.iter().filter(|&&e| e > 135.0).count(), orient_errs.len()),
-        orient_mae_without_flips_deg: mean(
-            &orient_errs.iter().copied().filter(|&e| e <= 135.0).collect::<Vec<_>>(),
-        ),
+        orient_median_deg: orient_errs.get(orient_errs.len() / 2).copied().unwrap_or(f64::NAN),
+        orient_flip_share,
+        orient_mae_without_flips_deg,
         orient_mae_truth_box_deg: if truth_box_n == 0 {
             f64::NAN
         } else {

@@ -328,11 +328,16 @@ pub fn run_fault(
 }
 
 fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
-    if fault == FaultKind::ExecutorOverrun {
+    if !inject_into(stack, fault, side) {
         clock.set_slow(OVERRUN.as_nanos() as u64);
-    } else if !inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault) {
-        inject_into_stack(&mut stack.faults, fault);
     }
+}
+
+/// Injects `fault` into the stack: into its stages (see [`inject_into_stack`]) or, for a CAN fault,
+/// into drive `side` of its base. False for the executor's overrun, which is the executor's to play.
+pub fn inject_into(stack: &mut Stack, fault: FaultKind, side: usize) -> bool {
+    inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault)
+        || inject_into_stack(&mut stack.faults, fault)
 }
 
 /// How much longer than usual an overrunning stage takes: longer than every stage's deadline and,
@@ -342,7 +347,7 @@ pub const OVERRUN: Duration = Duration::from_millis(80);
 
 /// Injects a fault of the stack's own stages into `f` (by skipping a stage, marking the sensors
 /// silent or replacing the command); false for the drives' faults and the executor's overrun.
-pub fn inject_into_stack(f: &mut Faults, fault: FaultKind) -> bool {
+fn inject_into_stack(f: &mut Faults, fault: FaultKind) -> bool {
     use stage_idx::*;
     match fault {
         FaultKind::PlannerDead => f.skip[POLICY] = true,

@@ -619,6 +619,23 @@ impl Stack {
         i.stage_count = WATCHED;
     }
 
+    /// An injected sensor dropout: scan and people marked NO_DATA.
+    fn apply_sensor_dropout(&mut self) {
+        if self.faults.sensor_dropout {
+            for h in [&mut self.sim.scan.header, &mut self.sim.people.header] {
+                h.flags = (h.flags & !status::VALID) | status::NO_DATA;
+            }
+        }
+    }
+
+    /// An injected command replaces the policy's.
+    fn apply_command_fault(&mut self) {
+        if let Some((v, w)) = self.faults.command {
+            self.cmd.payload.v = v;
+            self.cmd.payload.w = w;
+        }
+    }
+
     /// The headers of the watched stages' outputs (the base's is last cycle's).
     fn output_headers(&self) -> [Header; WATCHED] {
         [
@@ -691,11 +708,7 @@ impl Pipeline for Stack {
                 Source::Replay(r) => ctx.stage(SOURCE, r, &(), &mut self.sim),
             };
         }
-        if f.sensor_dropout {
-            for h in [&mut self.sim.scan.header, &mut self.sim.people.header] {
-                h.flags = (h.flags & !status::VALID) | status::NO_DATA;
-            }
-        }
+        self.apply_sensor_dropout();
         // A dead stage publishes nothing; its consumers keep its last message, now stale.
         if self.people_stage.is_some() {
             if !f.skip[SOURCE] {
@@ -732,10 +745,7 @@ impl Pipeline for Stack {
         self.policy_in.scan = self.sim.scan;
         if !f.skip[POLICY] {
             let _ = ctx.stage(POLICY, &mut self.policy, &*self.policy_in, &mut self.cmd);
-            if let Some((v, w)) = f.command {
-                self.cmd.payload.v = v;
-                self.cmd.payload.w = w;
-            }
+            self.apply_command_fault();
             ctx.publish(idx::CMD_VEL, &self.cmd);
         }
 
@@ -850,11 +860,7 @@ impl Stack {
                     Source::Sim(s) => s.process(cycle, &motion, &mut self.sim),
                     Source::Replay(r) => r.process(cycle, &(), &mut self.sim),
                 };
-                if self.faults.sensor_dropout {
-                    for h in [&mut self.sim.scan.header, &mut self.sim.people.header] {
-                        h.flags = (h.flags & !status::VALID) | status::NO_DATA;
-                    }
-                }
+                self.apply_sensor_dropout();
                 if self.people_stage.is_none() {
                     self.people = self.sim.people;
                 }
@@ -875,10 +881,7 @@ impl Stack {
                 self.policy_in.obs = self.obs;
                 self.policy_in.scan = self.sim.scan;
                 let r = self.policy.process(cycle, &self.policy_in, &mut self.cmd);
-                if let Some((v, w)) = self.faults.command {
-                    self.cmd.payload.v = v;
-                    self.cmd.payload.w = w;
-                }
+                self.apply_command_fault();
                 r
             }
             SAFETY => {
