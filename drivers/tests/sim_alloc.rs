@@ -45,8 +45,9 @@ fn steps_allocate_nothing_with_or_without_orca() {
         "{plain_steps} steps without ORCA and {orca_steps} steps with {orca_calls} ORCA calls: 0 allocations; \
          {episodes} resets: {reset_allocs} allocations"
     );
-    assert!(plain_steps > 10_000);
-    assert!(orca_steps > 100, "only {orca_steps} steps exercised ORCA");
+    // Both kinds of step must be exercised in numbers (about half each with random actions).
+    assert!(plain_steps > 5_000, "only {plain_steps} steps without ORCA");
+    assert!(orca_steps > 5_000, "only {orca_steps} steps exercised ORCA");
 }
 
 #[test]

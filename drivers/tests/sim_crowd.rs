@@ -167,3 +167,46 @@ fn humans_far_from_the_robot_follow_their_tracks_exactly() {
     }
     assert_eq!(crowd.orca_calls(), 0);
 }
+
+/// People do not walk into the robot. A scripted driver heads for the goal at full speed through
+/// synthetic crowds; every collision it has must be the robot's doing, never a person stepping
+/// into the robot from beside or behind. (Before the robot was given to ORCA at rest as well as
+/// moving, most collisions in evaluation were people walking back to their place into a robot
+/// that had just passed them.)
+#[test]
+fn people_never_walk_into_the_robot_from_beside_or_behind() {
+    use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, WorldConfig, OBS_LEN};
+    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    let mut env = Env::new(cfg, CrowdSource::synthetic(3)).unwrap();
+    let mut obs = vec![0.0f32; OBS_LEN];
+    let (mut collisions, mut walked_in) = (0, Vec::new());
+    for seed in 0..300u64 {
+        env.reset(seed, &mut obs).unwrap();
+        while env.done().is_none() {
+            // Full speed, turning towards the goal (actions 0..5: right hard .. left hard).
+            let r = *env.robot();
+            let g = env.goal();
+            let b = (g[1] - r.y).atan2(g[0] - r.x) - r.theta;
+            let b = b.sin().atan2(b.cos());
+            let action = ((b / 0.35).round().clamp(-2.0, 2.0) + 2.0) as usize;
+            let out = env.step(action, &mut obs).unwrap();
+            if out.done == Some(DoneReason::HumanCollision) {
+                collisions += 1;
+                let r = env.robot();
+                let c = env.crowd();
+                for h in (0..c.tracks().track_count()).filter_map(|s| c.human(s)) {
+                    let d = (h.x - r.x).hypot(h.y - r.y);
+                    let bearing = (h.y - r.y).atan2(h.x - r.x) - r.theta;
+                    let bearing = bearing.sin().atan2(bearing.cos()).abs().to_degrees();
+                    let towards = -(h.vx * (h.x - r.x) + h.vy * (h.y - r.y)) / d;
+                    if d < 0.5 && bearing > 90.0 && towards > 0.2 {
+                        walked_in.push((seed, d, bearing, towards));
+                    }
+                }
+            }
+        }
+    }
+    println!("{collisions} collisions in 300 episodes, people walking in: {walked_in:?}");
+    assert!(collisions > 10, "the scripted driver should still run into people ({collisions})");
+    assert!(walked_in.is_empty(), "people walked into the robot from behind: {walked_in:?}");
+}

@@ -544,13 +544,20 @@ impl Crowd {
         }
         let mut n = 0;
         if d_robot > 1e-4 {
-            self.neighbours[n] = OrcaAgent {
-                position: Vec2::new(robot.x, robot.y),
-                velocity: Vec2::new(robot.vx, robot.vy),
-                radius: robot.radius + p.orca_margin_m,
-                avoidance_responsibility: 0.0,
-            };
-            n += 1;
+            // The robot twice: moving on at its velocity (so people anticipate it), and at rest where
+            // it now is. The robot has already made this step's move and the collision check comes
+            // before its next, so within this step it stands still; ORCA on the moving robot alone
+            // let people walking back to their place step into a robot that was driving away from
+            // them (most of the people collisions in evaluation came from behind the robot).
+            for velocity in [Vec2::new(robot.vx, robot.vy), Vec2::ZERO] {
+                self.neighbours[n] = OrcaAgent {
+                    position: Vec2::new(robot.x, robot.y),
+                    velocity,
+                    radius: robot.radius + p.orca_margin_m,
+                    avoidance_responsibility: 0.0,
+                };
+                n += 1;
+            }
         }
         let r2 = p.neighbour_radius_m * p.neighbour_radius_m;
         for (j, o) in snapshot.iter().enumerate().take(self.tracks.track_count()) {

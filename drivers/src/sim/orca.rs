@@ -25,8 +25,8 @@
 use dodgy_2d::Vec2;
 use sang_perception::MAX_PEOPLE;
 
-/// At most this many neighbours (every other person and the robot).
-pub const MAX_LINES: usize = MAX_PEOPLE + 1;
+/// At most this many neighbours (every other person, and the robot moving and at rest).
+pub const MAX_LINES: usize = MAX_PEOPLE + 2;
 
 const RVO_EPSILON: f32 = 0.00001;
 
