@@ -7,4 +7,5 @@
 pub mod policy;
 pub mod reward;
 pub mod safety;
+pub mod shield;
 pub mod stage;

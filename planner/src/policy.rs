@@ -51,6 +51,16 @@ use safetensors::{Dtype, SafeTensors};
 
 /// Rays per channel.
 pub const N_RAYS: usize = 240;
+/// Field of view of the rays, radians (240 degrees; ray `i` points at `-120 + (i + 0.5)` degrees
+/// from the heading, counter-clockwise).
+pub const RAY_FOV_RAD: f32 = 240.0 * core::f32::consts::PI / 180.0;
+/// Ray distances are divided by this in the observation, metres (1 = nothing within range).
+pub const RAY_RANGE_M: f32 = 10.0;
+
+/// Angle of ray `i` from the heading, radians (the simulator's `rays::ray_angle`).
+pub fn ray_angle(i: usize) -> f32 {
+    -0.5 * RAY_FOV_RAD + (i as f32 + 0.5) * (RAY_FOV_RAD / N_RAYS as f32)
+}
 /// Ray channels in the observation (the network reads the first 3 or 4).
 pub const OBS_CHANNELS: usize = 4;
 /// Scalar features after the rays: robot x, y; goal distance, cos, sin.

@@ -10,6 +10,10 @@
 //! does not drive forward whenever forward motion is blocked (shielded reinforcement learning's
 //! action masking, Alshiekh et al. 2018); the governor still checks whatever comes out.
 //!
+//! Before that, a policy file trained behind the clearance shield ([`crate::shield`], named in its
+//! metadata) runs behind it here too: the stage picks the most probable action that keeps the
+//! robot clear of what its observation's rays see, as in training and evaluation.
+//!
 //! The policy's 14 discrete actions are configuration: the table lives with the simulator's robot
 //! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
 //! passes it in.
@@ -19,8 +23,9 @@ use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
 use crate::safety::{self, SafetyConfig, SafetyGovernor, ScanInput};
+use crate::shield::ClearanceShield;
 
-/// Bit of [`VelocityCommand::flags`] set when the shield overrode the greedy action (the low 8 bits
+/// Bit of [`VelocityCommand::flags`] set when a shield overrode the greedy action (the low 8 bits
 /// hold the action index).
 pub const CMD_FLAG_SHIELDED: u32 = 1 << 8;
 
@@ -57,6 +62,7 @@ pub struct PolicyStage {
     net: PolicyNet,
     state: LstmState,
     actions: [(f32, f32); N_ACTIONS],
+    clearance: Option<ClearanceShield>,
     shield: Option<SafetyConfig>,
     scan: Box<ScanInput>,
     last_action: Option<usize>,
@@ -65,10 +71,11 @@ pub struct PolicyStage {
 }
 
 impl PolicyStage {
-    /// The stage with `net` and the `(v, w)` of each action index, unshielded. The LSTM state starts
-    /// at zero.
+    /// The stage with `net` and the `(v, w)` of each action index, behind the clearance shield its
+    /// file names (if any) and without the governor's shield. The LSTM state starts at zero.
     pub fn new(net: PolicyNet, actions: [(f32, f32); N_ACTIONS]) -> Self {
         Self {
+            clearance: ClearanceShield::from_metadata(net.metadata()),
             net,
             state: LstmState::default(),
             actions,
@@ -85,7 +92,11 @@ impl PolicyStage {
         self.shield = Some(governor);
         self
     }
-    /// Cycles on which the shield overrode the greedy action.
+    /// The clearance shield the policy runs behind (from its file's metadata).
+    pub fn clearance(&self) -> Option<ClearanceShield> {
+        self.clearance
+    }
+    /// Cycles on which a shield overrode the greedy action.
     pub fn shielded(&self) -> u64 {
         self.shielded
     }
@@ -152,18 +163,26 @@ impl Stage for PolicyStage {
             }
         };
         let mut flags = 0;
-        let greedy = act.action;
+        let greedy = match self.clearance {
+            Some(c) => c.choose(obs.payload.as_slice(), &act.logits, &self.actions, act.action),
+            None => act.action,
+        };
+        if greedy != act.action {
+            flags |= CMD_FLAG_SHIELDED;
+        }
         let act = match self.shield {
             Some(cfg) if load_scan(&mut self.scan, &input.scan, cycle.k) => {
                 let a = shielded_action(&cfg, &self.scan, &act.logits, &self.actions, greedy);
                 if a != greedy {
-                    self.shielded += 1;
                     flags |= CMD_FLAG_SHIELDED;
                 }
                 a
             }
             _ => greedy,
         };
+        if flags & CMD_FLAG_SHIELDED != 0 {
+            self.shielded += 1;
+        }
         let Some(&(v, w)) = self.actions.get(act) else {
             self.errors += 1;
             out.header = cycle.fault_header();

@@ -81,6 +81,11 @@ fn onboard_equals_candle() {
 #[test]
 fn observation_layout_matches_the_simulator() {
     assert_eq!(OBS_LEN, sang_drivers::sim::OBS_LEN);
+    // The clearance shield reads the rays with the planner's copy of their geometry.
+    assert_eq!(sang_planner::policy::RAY_RANGE_M, sang_drivers::sim::RAY_RANGE_M);
+    for i in 0..sang_planner::policy::N_RAYS {
+        assert!((sang_planner::policy::ray_angle(i) - sang_drivers::sim::rays::ray_angle(i)).abs() < 1e-6);
+    }
     assert_eq!(sang_planner::policy::N_RAYS, sang_drivers::sim::N_RAYS);
     assert_eq!(N_ACTIONS, sang_drivers::sim::N_ACTIONS);
     assert_eq!(sang_planner::policy::OBS_SCALARS, sang_drivers::sim::rays::OBS_ROBOT);
@@ -125,6 +130,7 @@ fn a2c_update_moves_towards_rewarded_actions() {
             (&zeros, &zeros),
             &masks,
             &acts,
+            None,
             (&rets, &rets),
             (0.5, 0.0),
         )
@@ -134,4 +140,37 @@ fn a2c_update_moves_towards_rewarded_actions() {
     let after = p3(&vars);
     println!("p(action 3): {before} -> {after}");
     assert!(after > before + 0.05, "p(action 3) {before} -> {after}");
+}
+
+/// The shield's mask enters the loss's distribution: with every action but the taken one masked,
+/// `log pi(a) = 0` and the entropy is 0, so the policy and entropy terms vanish; unmasked they do not.
+#[test]
+fn a2c_loss_uses_the_masked_distribution() {
+    use sang_tools::train::policy::{a2c_loss, vars_of, MASKED_LOGIT};
+    let arch = PolicyArch::tiny(4);
+    let dev = Device::Cpu;
+    let vars = vars_of(&arch, &init_weights(&arch, 6), &dev).unwrap();
+    let w: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+    let (steps, n) = (5usize, 2usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let obs: Vec<f32> = (0..steps * n * OBS_LEN).map(|_| rng.random::<f32>()).collect();
+    let obs = Tensor::from_slice(&obs, (steps * n, OBS_LEN), &dev).unwrap();
+    let acts = Tensor::from_slice(&vec![5u32; steps * n], steps * n, &dev).unwrap();
+    let ones = Tensor::ones(steps * n, candle_core::DType::F32, &dev).unwrap();
+    let zeros = Tensor::zeros((n, LSTM_HIDDEN), candle_core::DType::F32, &dev).unwrap();
+    let masks = Tensor::ones((steps, n), candle_core::DType::F32, &dev).unwrap();
+    let bias: Vec<f32> =
+        (0..steps * n * N_ACTIONS).map(|k| if k % N_ACTIONS == 5 { 0.0 } else { MASKED_LOGIT }).collect();
+    let bias = Tensor::from_slice(&bias, (steps * n, N_ACTIONS), &dev).unwrap();
+    // Value coefficient 0: only the policy and entropy terms.
+    let loss = |b: Option<&Tensor>| -> f32 {
+        a2c_loss(&w, &arch, 1.0, &obs, steps, (&zeros, &zeros), &masks, &acts, b, (&ones, &ones), (0.0, 0.01))
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let (masked, plain) = (loss(Some(&bias)), loss(None));
+    println!("loss masked {masked}, unmasked {plain}");
+    assert!(masked.is_finite() && masked.abs() < 1e-5, "masked loss {masked}");
+    assert!(plain > 1.0, "unmasked loss {plain} (-log(1/14) is about 2.6)");
 }

@@ -11,11 +11,12 @@ use serde_json::{json, Value};
 use crate::eval::episode_log::{self, EpisodeLog};
 use crate::eval::nav::{
     load_crowd, metric_columns, report_markdown, resolve_driver, run_episodes, summarise, welch, CrowdPart,
-    NavEvalOptions, NavSummary,
+    NavEvalOptions, NavSummary, ShieldChoice,
 };
 use crate::eval::render;
 use crate::train::policy::Setting;
 use sang_drivers::sim::CrowdRecording;
+use sang_planner::shield::ClearanceShield;
 
 #[derive(Debug, Args)]
 pub struct EvalNavArgs {
@@ -51,6 +52,17 @@ pub struct EvalNavArgs {
     /// is ahead).
     #[arg(long)]
     pub governed: bool,
+    /// Mask every action that would bring the robot's centre closer than this to what the scan
+    /// sees, metres (`sang_planner::shield`), instead of the shield the policy file was trained
+    /// behind.
+    #[arg(long, conflicts_with = "no_shield")]
+    pub shield_clearance: Option<f32>,
+    /// Evaluate the network's greedy actions unshielded, even when its file names a shield.
+    #[arg(long)]
+    pub no_shield: bool,
+    /// Periods each action is rolled out for by the shield.
+    #[arg(long, default_value_t = ClearanceShield::DEFAULT.horizon_steps)]
+    pub shield_horizon: u32,
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -126,6 +138,23 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
     if !a.episodes_from.is_empty() {
         return score_files(a);
     }
+    let shield = match (a.shield_clearance, a.no_shield) {
+        (Some(c), _) => {
+            let s = ClearanceShield {
+                clearance_m: c,
+                horizon_steps: a.shield_horizon,
+                ..ClearanceShield::DEFAULT
+            };
+            anyhow::ensure!(
+                s.is_valid(),
+                "--shield-clearance {c} / --shield-horizon {} out of range",
+                a.shield_horizon
+            );
+            ShieldChoice::On(s)
+        }
+        (None, true) => ShieldChoice::Off,
+        (None, false) => ShieldChoice::AsTrained,
+    };
     let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
     let synthetic = crowd.is_none();
     let run_one = |spec: &str| -> anyhow::Result<(String, Vec<crate::eval::nav::EpisodeRecord>)> {
@@ -135,6 +164,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             episodes: a.episodes,
             seed: a.seed,
             governed: a.governed,
+            shield,
             ..NavEvalOptions::new(kind, a.setting)
         };
         Ok((label, run_episodes(&opts, &mut driver)?))

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use sang_drivers::synthetic::CrowdConfig;
+use sang_planner::shield::ClearanceShield;
 use serde_json::json;
 
 use crate::eval::nav::{load_crowd, run_episodes, summarise, CrowdPart, Driver, NavEvalOptions};
@@ -75,6 +76,10 @@ pub struct TrainPolicyArgs {
     /// Episode limit, steps (Table 6.1: 500).
     #[arg(long, default_value_t = 500)]
     pub t_max: u32,
+    /// Reward per step in a group's o-space (Eq. 6.1's r_s; Table 6.1: -0.2), replacing the
+    /// reward's own.
+    #[arg(long, allow_hyphen_values = true)]
+    pub social: Option<f32>,
     /// Reward for touching a person (Table 6.1: -10), replacing the reward's own.
     #[arg(long, allow_hyphen_values = true)]
     pub collision_human: Option<f32>,
@@ -90,6 +95,14 @@ pub struct TrainPolicyArgs {
     /// on the robot; the held-out evaluation is then governed too.
     #[arg(long)]
     pub governed: bool,
+    /// Train behind the clearance shield (`sang_planner::shield`): every action that would bring
+    /// the robot's centre closer than this to what its scan sees, metres, is masked out of the
+    /// policy's distribution; the file's metadata names the shield and evaluation applies it.
+    #[arg(long)]
+    pub shield_clearance: Option<f32>,
+    /// Periods each action is rolled out for by that shield.
+    #[arg(long, default_value_t = ClearanceShield::DEFAULT.horizon_steps)]
+    pub shield_horizon: u32,
     /// Held-out evaluation episodes stamped into the metadata after training.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
@@ -116,6 +129,15 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         || format!("synthetic (people {}..={})", a.people_min, a.people_max),
         |c| c.name.clone(),
     );
+    let shield = a.shield_clearance.map(|c| ClearanceShield {
+        clearance_m: c,
+        horizon_steps: a.shield_horizon,
+        ..ClearanceShield::DEFAULT
+    });
+    anyhow::ensure!(
+        shield.is_none_or(|s| s.is_valid()),
+        "--shield-clearance / --shield-horizon out of range"
+    );
     let opts = PolicyTrainOptions {
         reward: a.reward,
         setting: a.setting,
@@ -131,6 +153,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
             collision_human: a.collision_human,
             personal_space: a.personal_space,
             personal_space_m: a.personal_space_m,
+            social: a.social,
         },
         updates: a.updates,
         seed: a.seed,
@@ -149,6 +172,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         curve_png: Some(with_suffix(&a.out, ".curve.png")),
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
         governed: a.governed,
+        shield,
         ..PolicyTrainOptions::default()
     };
     let trained = train_policy(&opts, !a.quiet)?;

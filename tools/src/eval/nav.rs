@@ -30,6 +30,7 @@ use sang_planner::policy::{LstmState, PolicyNet};
 use sang_planner::reward::{
     centroid, convex_hull, for_each_group, reward, signed_distance_to_hull, RewardInput, RewardParams,
 };
+use sang_planner::shield::ClearanceShield;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -186,6 +187,8 @@ pub struct NavEvalOptions {
     /// The robot drives through the onboard safety governor and the policy through its shield, as
     /// in `sang run` ([`Governed`]).
     pub governed: bool,
+    /// The clearance shield between the policy's choice and the robot.
+    pub shield: ShieldChoice,
 }
 
 impl NavEvalOptions {
@@ -199,6 +202,29 @@ impl NavEvalOptions {
             seed: 0,
             t_max_steps: 500,
             governed: false,
+            shield: ShieldChoice::AsTrained,
+        }
+    }
+}
+
+/// Which clearance shield ([`ClearanceShield`]) masks a network's actions in an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ShieldChoice {
+    /// The one the policy file was trained behind (its metadata), none when it names none.
+    AsTrained,
+    /// None: the network's greedy action as it is.
+    Off,
+    /// This one, whatever the file says.
+    On(ClearanceShield),
+}
+
+impl ShieldChoice {
+    /// The shield for `net`.
+    pub fn resolve(self, net: &PolicyNet) -> Option<ClearanceShield> {
+        match self {
+            ShieldChoice::AsTrained => ClearanceShield::from_metadata(net.metadata()),
+            ShieldChoice::Off => None,
+            ShieldChoice::On(s) => Some(s),
         }
     }
 }
@@ -390,6 +416,7 @@ pub fn run_episodes_logged(
     let mut env = eval_env(opts)?;
     let mut obs = vec![0.0f32; OBS_LEN];
     let mut governed = opts.governed.then(|| Governed::new(opts.policy, env.actions())).transpose()?;
+    let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (env.actions()[i].v, env.actions()[i].w));
     let mut rng = ChaCha8Rng::seed_from_u64(match driver {
         Driver::Random(s) => *s,
         Driver::Net(_) => 0,
@@ -407,9 +434,13 @@ pub fn run_episodes_logged(
             let action = match driver {
                 Driver::Net(net) => {
                     let out = net.act(obs, &mut state)?;
-                    match governed.as_mut() {
-                        Some(g) => g.shield(env, &out.logits, out.action),
+                    let chosen = match opts.shield.resolve(net) {
+                        Some(sh) => sh.choose(obs, &out.logits, &table, out.action),
                         None => out.action,
+                    };
+                    match governed.as_mut() {
+                        Some(g) => g.shield(env, &out.logits, chosen),
+                        None => chosen,
                     }
                 }
                 Driver::Random(_) => rng.random_range(0..N_ACTIONS),
@@ -643,11 +674,16 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
     let mut cells = Vec::new();
     let mut missing = Vec::new();
     for (cname, setting, rec) in &crowds {
-        // The governed columns drive as `sang run` does (`--governed`), after the plain ones, so the
-        // t-tests below still compare the plain policies.
-        for (spec, governed) in
-            [("random", false), ("do2019", false), ("sang", false), ("do2019", true), ("sang", true)]
-        {
+        // The governed and unshielded columns come after the plain ones (each file as it runs, behind
+        // the shield it was trained behind, if any), so the t-tests below compare the plain policies.
+        for (spec, governed, shield) in [
+            ("random", false, ShieldChoice::AsTrained),
+            ("do2019", false, ShieldChoice::AsTrained),
+            ("sang", false, ShieldChoice::AsTrained),
+            ("sang", false, ShieldChoice::Off),
+            ("do2019", true, ShieldChoice::AsTrained),
+            ("sang", true, ShieldChoice::AsTrained),
+        ] {
             let (kind, mut driver, label) = match resolve_driver(spec, rec.is_none(), seed) {
                 Ok(d) => d,
                 Err(e) => {
@@ -655,18 +691,25 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
                     continue;
                 }
             };
+            if let (ShieldChoice::Off, Driver::Net(net)) = (shield, &driver) {
+                if ClearanceShield::from_metadata(net.metadata()).is_none() {
+                    continue; // the plain column already is the unshielded network
+                }
+            }
             let opts = NavEvalOptions {
                 crowd: rec.clone(),
                 episodes,
                 seed,
                 governed,
+                shield,
                 ..NavEvalOptions::new(kind, *setting)
             };
             let eps = run_episodes(&opts, &mut driver)?;
-            let label = match (spec, governed) {
-                ("random", _) => "random".to_string(),
-                (_, false) => format!("{spec} (`{label}`)"),
-                (_, true) => format!("{spec}, governed"),
+            let label = match (spec, governed, shield) {
+                ("random", _, _) => "random".to_string(),
+                (_, false, ShieldChoice::Off) => format!("{spec}, network alone (no shield)"),
+                (_, false, _) => format!("{spec} (`{label}`)"),
+                (_, true, _) => format!("{spec}, governed"),
             };
             cells.push(ReportCell {
                 policy: label,
@@ -693,7 +736,9 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          centre to centre. O-space breaches: steps inside a group's convex hull (a pair: the disc on \
          the segment between them). Intrusions: steps with a person's centre within 0.45 m \
          (intimate) / 1.2 m (personal) of the robot's body, mean per episode, and the share of \
-         episodes with any. *Governed* columns: the same policy file, its robot driving through the \
+         episodes with any. A policy file trained behind the clearance shield (`sang_planner::shield`, \
+         named in its metadata) runs behind it, as in `sang run`; *network alone* is the same file's \
+         greedy actions without it. *Governed* columns: the same policy file, its robot driving through the \
          onboard safety governor and its actions through the shield, as in `sang run` (`sang eval nav \
          --governed`: at most 1 m/s, no reverse, the acceleration bound, slowing and stopping for \
          what the braking corridor holds).\n\n",

@@ -80,6 +80,7 @@ use sang_planner::policy::{
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 
 use crate::governed::Governed;
+use sang_planner::shield::ClearanceShield;
 
 const _: () = assert!(OBS_LEN == sang_planner::policy::OBS_LEN);
 
@@ -218,6 +219,10 @@ pub struct PolicyTrainOptions {
     pub command_line: String,
     /// Every environment's robot drives through the onboard safety governor ([`Governed`]).
     pub governed: bool,
+    /// Every environment's actions are masked by the clearance shield (sampling and the loss's
+    /// distribution alike); the file's metadata then names it, and evaluation and `sang run`
+    /// apply it.
+    pub shield: Option<ClearanceShield>,
 }
 
 impl Default for PolicyTrainOptions {
@@ -251,6 +256,7 @@ impl Default for PolicyTrainOptions {
             window: 100,
             command_line: String::new(),
             governed: false,
+            shield: None,
         }
     }
 }
@@ -261,6 +267,8 @@ pub struct RewardOverrides {
     pub collision_human: Option<f32>,
     pub personal_space: Option<f32>,
     pub personal_space_m: Option<f32>,
+    /// Eq. 6.1's `r_s` per step in a group's o-space (Table 6.1: -0.2).
+    pub social: Option<f32>,
 }
 
 impl RewardOverrides {
@@ -273,6 +281,9 @@ impl RewardOverrides {
         }
         if let Some(v) = self.personal_space_m {
             p.personal_space_m = v;
+        }
+        if let Some(v) = self.social {
+            p.social = v;
         }
         p
     }
@@ -502,7 +513,9 @@ pub fn forward_sequence(
 /// The A2C loss over one rollout: `obs [T * N, OBS_LEN]` time-major, starting LSTM state, `masks
 /// [T, N]`, taken `actions [T * N]` (u32), and `targets` = (value targets `R [T * N]`, advantages
 /// `A [T * N]`, both constants); `coefs` = (value, entropy):
-/// `-mean(log pi(a) A) + c_v mean((R - V)^2) - c_e mean(H(pi))`.
+/// `-mean(log pi(a) A) + c_v mean((R - V)^2) - c_e mean(H(pi))`. `action_bias [T * N, 14]`, when
+/// given, is added to the logits before the softmax: 0 for an allowed action, [`MASKED_LOGIT`] for
+/// one the shield masked, so `pi` is the distribution the rollout sampled from.
 #[allow(clippy::too_many_arguments)]
 pub fn a2c_loss(
     w: &[Tensor],
@@ -513,12 +526,17 @@ pub fn a2c_loss(
     state: (&Tensor, &Tensor),
     masks: &Tensor,
     actions: &Tensor,
+    action_bias: Option<&Tensor>,
     targets: (&Tensor, &Tensor),
     coefs: (f64, f64),
 ) -> candle_core::Result<Tensor> {
     let (returns, adv) = targets;
     let (logits, values, _, _) =
         forward_sequence(w, arch, scalar_gain, obs, steps, state.0, state.1, Some(masks))?;
+    let logits = match action_bias {
+        Some(b) => (logits + b)?,
+        None => logits,
+    };
     let logp = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
     let logp_a = logp.gather(&actions.unsqueeze(1)?, 1)?.squeeze(1)?;
     let policy_loss = (logp_a * adv)?.mean_all()?.neg()?;
@@ -526,6 +544,10 @@ pub fn a2c_loss(
     let entropy = (logp.exp()? * &logp)?.sum(1)?.mean_all()?.neg()?;
     (policy_loss + (value_loss * coefs.0)?)? - (entropy * coefs.1)?
 }
+
+/// The logit offset of a masked action in the loss: far below any logit, finite so that
+/// `p log p` stays 0 rather than NaN.
+pub const MASKED_LOGIT: f32 = -1e9;
 
 /// Value targets and advantages of a time-major rollout (`[T * N]` rewards, values `V(s_t)` and
 /// masks, 0 after a step that ended an episode; `next_v` = `V` of the state after the rollout):
@@ -580,7 +602,8 @@ pub struct EvalSummary {
 }
 
 /// Runs `episodes` episodes (reset seeds `VecEnv::episode_seed(seed, 0, k)`) with the greedy
-/// network, or with uniformly random actions when `net` is `None`, and scores them with `params`.
+/// network (behind the shield its metadata names, if any), or with uniformly random actions when
+/// `net` is `None`, and scores them with `params`.
 pub fn evaluate(
     net: Option<&mut PolicyNet>,
     config: &EnvConfig,
@@ -593,13 +616,21 @@ pub fn evaluate(
     let mut obs = vec![0.0f32; OBS_LEN];
     let mut rng = ChaCha8Rng::seed_from_u64(mix(seed ^ 0xE7A1));
     let mut net = net;
+    let shield = net.as_deref().and_then(|n| ClearanceShield::from_metadata(n.metadata()));
+    let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (env.actions()[i].v, env.actions()[i].w));
     let (mut succ, mut coll, mut tout, mut ret) = (0usize, 0usize, 0usize, 0.0f64);
     for k in 0..episodes {
         env.reset(VecEnv::episode_seed(seed, 0, k as u64), &mut obs)?;
         let mut state = LstmState::default();
         loop {
             let a = match net.as_deref_mut() {
-                Some(n) => n.act(&obs, &mut state)?.action,
+                Some(n) => {
+                    let out = n.act(&obs, &mut state)?;
+                    match shield {
+                        Some(sh) => sh.choose(&obs, &out.logits, &table, out.action),
+                        None => out.action,
+                    }
+                }
                 None => rng.random_range(0..N_ACTIONS),
             };
             let out = env.step(a, &mut obs)?;
@@ -693,8 +724,9 @@ fn metadata(
         put(
             "reward_overrides",
             format!(
-                "collision_human {}, personal_space {} within {} m (Table 6.1: -10, -0.2 within 0.9 m)",
-                p.collision_human, p.personal_space, p.personal_space_m
+                "collision_human {}, personal_space {} within {} m, social {} (Table 6.1: -10, -0.2 within \
+                 0.9 m, -0.2)",
+                p.collision_human, p.personal_space, p.personal_space_m, p.social
             ),
         );
     }
@@ -704,6 +736,11 @@ fn metadata(
             "governed",
             "the onboard safety governor (sang_tools::governed) between policy and robot".to_owned(),
         );
+    }
+    if let Some(sh) = o.shield {
+        for (k, v) in sh.metadata() {
+            put(&k, v);
+        }
     }
     put("crowd", o.crowd_name.clone());
     put("seed", o.seed.to_string());
@@ -832,6 +869,11 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut roll_rew = vec![0.0f32; t_len * n];
     let mut roll_mask = vec![0.0f32; t_len * n];
     let mut roll_val = vec![0.0f32; t_len * n];
+    let mut roll_bias = vec![0.0f32; if opts.shield.is_some() { t_len * n * N_ACTIONS } else { 0 }];
+    let action_table: [(f32, f32); N_ACTIONS] = {
+        let a = venv.env(0).context("no environment")?.actions();
+        core::array::from_fn(|i| (a[i].v, a[i].w))
+    };
     let mut probs = [0.0f32; N_ACTIONS];
     let stat = |recent: &VecDeque<(bool, f64)>| -> (f64, f64) {
         if recent.is_empty() {
@@ -853,16 +895,33 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
             for (e, (state, a)) in states.iter_mut().zip(actions.iter_mut()).enumerate() {
                 let out = net.act(&obs[e * OBS_LEN..(e + 1) * OBS_LEN], state)?;
                 roll_val[t * n + e] = out.value;
-                let m = out.logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let allowed = match opts.shield {
+                    Some(sh) => {
+                        let allowed = sh.allowed(&obs[e * OBS_LEN..(e + 1) * OBS_LEN], &action_table);
+                        let bias = &mut roll_bias[(t * n + e) * N_ACTIONS..(t * n + e + 1) * N_ACTIONS];
+                        for (b, &ok) in bias.iter_mut().zip(&allowed) {
+                            *b = if ok { 0.0 } else { MASKED_LOGIT };
+                        }
+                        allowed
+                    }
+                    None => [true; N_ACTIONS],
+                };
+                let m = out
+                    .logits
+                    .iter()
+                    .zip(&allowed)
+                    .filter(|x| *x.1)
+                    .fold(f32::NEG_INFINITY, |m, (&l, _)| m.max(l));
                 let mut z = 0.0;
-                for (p, &l) in probs.iter_mut().zip(&out.logits) {
-                    *p = (l - m).exp();
+                for ((p, &l), &ok) in probs.iter_mut().zip(&out.logits).zip(&allowed) {
+                    *p = if ok { (l - m).exp() } else { 0.0 };
                     z += *p;
                 }
                 let mut u = rng.random::<f32>() * z;
-                *a = N_ACTIONS - 1;
+                // The last allowed action when rounding leaves `u` past every bin.
+                *a = allowed.iter().rposition(|&ok| ok).unwrap_or(N_ACTIONS - 1);
                 for (i, &p) in probs.iter().enumerate() {
-                    if u < p {
+                    if p > 0.0 && u < p {
                         *a = i;
                         break;
                     }
@@ -923,10 +982,24 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
         let act_t = Tensor::from_slice(&roll_act, t_len * n, &dev)?;
         let ret_t = Tensor::from_slice(&returns, t_len * n, &dev)?;
         let adv_t = Tensor::from_slice(&advantages, t_len * n, &dev)?;
+        let bias_t = (!roll_bias.is_empty())
+            .then(|| Tensor::from_slice(&roll_bias, (t_len * n, N_ACTIONS), &dev))
+            .transpose()?;
         let coefs = (opts.value_coef, opts.entropy_coef);
         let targets = (&ret_t, &adv_t);
-        let loss =
-            a2c_loss(&w, &arch, opts.scalar_gain, &obs_t, t_len, (&h0, &c0), &masks, &act_t, targets, coefs)?;
+        let loss = a2c_loss(
+            &w,
+            &arch,
+            opts.scalar_gain,
+            &obs_t,
+            t_len,
+            (&h0, &c0),
+            &masks,
+            &act_t,
+            bias_t.as_ref(),
+            targets,
+            coefs,
+        )?;
         let mut grads = loss.backward()?;
         if let Some(max) = opts.max_grad_norm {
             let mut sq = 0.0f64;
