@@ -814,20 +814,14 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          2 % collisions with people, a mean minimum distance to humans of at least 0.6 m and fewer \
          o-space breaches than Do et al.; the tables above say where the shipped policies stand. \
          The policies are `PolicyArch::tiny` networks trained with A2C (t_update 20, lr 0.001) plus \
-         GAE 0.95, standardised advantages and a gain of 10 on the scalar inputs (models/README.md). \
-         The Do et al. and SALSA-trained ones use Table 6.1's rewards and gamma 0.99; they drive at \
-         close to full speed and skim people. A suspected reason: with arrival 100, a collision at \
-         -10 and gamma 0.99, a fast path that fails now and then is worth more discounted return \
-         than a slow one that never does. The shipped SANG policy for synthetic crowds acts on that: \
-         gamma 0.995 for 8000 updates (models/sang-synthetic-g995.safetensors), then 12000 more with \
-         the reward for touching a person at -50 instead of -10 (`--collision-human -50`, Eq. 6.1's \
-         structure unchanged). On 1000 CPP synthetic episodes it reaches the goal in 88.7 % against \
-         79.1 % for the previous Table 6.1 policy (collisions 11.3 % against 20.9 %, Welch p < 1e-4; \
-         PS: 93.1 % against 76.4 %), turns less per metre and breaches o-spaces less than it did \
-         (still more often than Do et al.'s on CPP crowds, as tabled above), but keeps as close to people (mean minimum distance 0.53 m against 0.52 m, centre to centre; 0.5 m is a \
-         collision): still short of the issue's 2 % collisions and 0.6 m. The SALSA-trained policies \
-         overfit the first half of SALSA-CPP \
-         (models/README.md).\n\n",
+         GAE 0.95, standardised advantages and a gain of 10 on the scalar inputs; how each file was \
+         trained, and the 1000-episode figures behind the shipped SANG file, are in models/README.md. \
+         The shipped SANG file for synthetic crowds was fine-tuned behind the clearance shield it runs \
+         behind (`sang_planner::shield`: no action that brings the robot's centre within 0.3 m of \
+         what its rays see), with a person-collision reward of -50 and an o-space reward of -3 per \
+         step instead of Table 6.1's -10 and -0.2, and gamma 0.995; the Do et al. and SALSA-trained \
+         files use Table 6.1's rewards, gamma 0.99 and no shield. 100 episodes per cell leave a few \
+         points of noise on every rate (a 95 % interval of about +-5 points at 90 %).\n\n",
     );
     if !missing.is_empty() {
         md.push_str("Not evaluated:\n\n");
