@@ -16,13 +16,15 @@
 //! body, in the robot's frame; the shield reads the same numbers as the network, so it behaves
 //! alike in training, in evaluation and in `sang run` (where the rays are cast from the perceived
 //! people). Each action `(v, w)` is rolled out as an exact unicycle for `horizon_steps` periods of
-//! `dt_s` from the robot's current pose, against those points held still. The action's clearance is the smallest distance from any rolled-out position to any
-//! return. An action is allowed when its clearance is at least `clearance_m`, or, when the robot is
-//! already closer than that (someone stepped in), at least the current clearance: the robot may
-//! then turn on the spot or move away, never closer. Turning on the spot and standing still keep
-//! the current clearance, so some action is always allowed. Reversing drives into what the
-//! forward rays cannot see, so it is allowed only when `allow_reverse` is set. The chosen action is the one
-//! with the largest logit among the allowed; the greedy action whenever it is allowed.
+//! `dt_s` from the robot's current pose, against those points held still. The action's clearance
+//! is the smallest distance from any rolled-out position to any point. An action is allowed when
+//! its clearance is at least `clearance_m`, or, when the robot is already closer than that
+//! (someone stepped in), at least the current clearance: the robot may then turn on the spot or
+//! move away, never closer. Turning on the spot and standing still keep the current clearance, so
+//! with the 14-action tables some action is always allowed (with none, the one with the most
+//! clearance is taken). Reversing drives into what the forward rays cannot see, so it is allowed
+//! only when `allow_reverse` is set. The chosen action is the one with the largest logit among the
+//! allowed: the greedy action whenever it is allowed.
 //!
 //! Points beyond `horizon_steps * dt_s * |v|_max + clearance_m` cannot matter and are skipped. The
 //! rule allocates nothing and costs at most 14 x horizon x 480 distance checks per cycle. An
@@ -57,10 +59,10 @@ pub struct ClearanceShield {
 impl ClearanceShield {
     /// Robot radius 0.25 m plus 0.05 m, one 10 Hz period ahead, no reversing: the robot's centre
     /// stays 0.3 m from every surface its rays see, 0.55 m from a person's centre (0.5 m is a
-    /// collision). Measured on synthetic CPP crowds (200 episodes, the shipped SANG file, not
-    /// trained behind it): 0.3 m and one period kept 94.5 % success with no collision; 0.35 m left
-    /// 66 % of episodes timing out, as the robot then stops short of the 0.65 m at which people
-    /// step aside; three periods ahead were as restrictive.
+    /// collision). Measured on synthetic CPP crowds (200 episodes, the SANG file shipped before the
+    /// first one trained behind the shield): 0.3 m and one period kept 94.5 % success with no
+    /// collision; 0.35 m left 66 % of episodes timing out, as the robot then stops short of the
+    /// 0.65 m at which people step aside; three periods ahead were as restrictive.
     pub const DEFAULT: Self = Self { clearance_m: 0.3, horizon_steps: 1, dt_s: 0.1, allow_reverse: false };
 
     /// Whether the parameters are usable (finite, positive, a horizon of 1 to 50 periods).
