@@ -83,6 +83,12 @@ impl ClearanceShield {
         Some(Self { clearance_m, horizon_steps, ..Self::DEFAULT }).filter(Self::is_valid)
     }
 
+    /// The shield a policy runs behind onboard and in evaluation: the one its file names, else
+    /// [`Self::DEFAULT`]. Like the governor, it is part of the stack, not of the network.
+    pub fn for_policy(meta: &BTreeMap<String, String>) -> Self {
+        Self::from_metadata(meta).unwrap_or(Self::DEFAULT)
+    }
+
     /// The metadata entries [`Self::from_metadata`] reads.
     pub fn metadata(&self) -> [(String, String); 2] {
         [

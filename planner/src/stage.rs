@@ -10,9 +10,9 @@
 //! does not drive forward whenever forward motion is blocked (shielded reinforcement learning's
 //! action masking, Alshiekh et al. 2018); the governor still checks whatever comes out.
 //!
-//! Before that, a policy file trained behind the clearance shield ([`crate::shield`], named in its
-//! metadata) runs behind it here too: the stage picks the most probable action that keeps the
-//! robot clear of what its observation's rays see, as in training and evaluation.
+//! Before that, the policy runs behind the clearance shield ([`crate::shield`]: the one its file
+//! names, else the default): the stage picks the most probable action that keeps the robot clear
+//! of what its observation's rays see, as in evaluation.
 //!
 //! The policy's 14 discrete actions are configuration: the table lives with the simulator's robot
 //! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
@@ -71,11 +71,12 @@ pub struct PolicyStage {
 }
 
 impl PolicyStage {
-    /// The stage with `net` and the `(v, w)` of each action index, behind the clearance shield its
-    /// file names (if any) and without the governor's shield. The LSTM state starts at zero.
+    /// The stage with `net` and the `(v, w)` of each action index, behind its clearance shield
+    /// ([`ClearanceShield::for_policy`]) and without the governor's shield. The LSTM state starts
+    /// at zero.
     pub fn new(net: PolicyNet, actions: [(f32, f32); N_ACTIONS]) -> Self {
         Self {
-            clearance: ClearanceShield::from_metadata(net.metadata()),
+            clearance: Some(ClearanceShield::for_policy(net.metadata())),
             net,
             state: LstmState::default(),
             actions,
@@ -92,7 +93,7 @@ impl PolicyStage {
         self.shield = Some(governor);
         self
     }
-    /// The clearance shield the policy runs behind (from its file's metadata).
+    /// The clearance shield the policy runs behind.
     pub fn clearance(&self) -> Option<ClearanceShield> {
         self.clearance
     }
@@ -319,6 +320,21 @@ mod tests {
             st.process(Cycle { k: 4, t_ns: 7 }, &input, &mut out),
             Err(StageError::BadInput("non-finite observation"))
         );
+    }
+
+    #[test]
+    fn a_policy_whose_file_names_no_shield_runs_behind_the_default_clearance_shield() {
+        let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (i as f32 * 0.1, 0.0));
+        let mut st = PolicyStage::new(net(), table);
+        assert_eq!(st.clearance(), Some(ClearanceShield::DEFAULT));
+        // Someone 0.25 m away on every ray, closer than the shield allows: only standing still
+        // (action 0, v = 0) gets no closer.
+        let mut input = PolicyInput { obs: observation(2), ..PolicyInput::default() };
+        input.obs.payload.values[crate::policy::N_RAYS..2 * crate::policy::N_RAYS].fill(0.025);
+        let mut out = Stamped::default();
+        st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
+        assert_eq!(st.last_action(), Some(0));
+        assert_eq!(out.payload.v, 0.0);
     }
 
     fn observation(k: u64) -> Stamped<Observation> {

@@ -1,10 +1,10 @@
 //! The shipped SANG policy for synthetic crowds (models/sang-synthetic.safetensors, the file `sang
 //! run` loads) loads with its provenance and keeps its measured navigation on held-out synthetic
 //! crowds. Floor = measured minus a margin: `sang eval nav --policy sang --setting cpp --episodes 50`
-//! gave success 0.98 and no collision for the file shipped now (fine-tuned behind the clearance
-//! shield it runs behind; 1000 episodes: 0.970 / 0.006). The file before it: 0.92 / 0.08 before the
-//! simulator's people stopped walking into the robot, with floors 0.75 / 0.25; the first one: 0.68 /
-//! 0.32 with floors 0.55 / 0.45, each raised with the file.
+//! gave success 0.92 and no collision for the file shipped now behind the default clearance shield
+//! (1000 episodes: 0.944 / 0.003). Before the shield and before the simulator's people stopped
+//! walking into the robot: 0.92 / 0.08, with floors 0.75 / 0.25; the first file: 0.68 / 0.32 with
+//! floors 0.55 / 0.45, each raised with what was measured.
 
 use sang_drivers::sim::PolicyKind;
 use sang_tools::eval::nav::{
@@ -25,13 +25,11 @@ fn shipped_sang_policy_carries_its_provenance() {
         "command_line",
         "eval_success_rate",
         "scalar_gain",
-        sang_planner::shield::CLEARANCE_KEY,
     ] {
         assert!(meta.contains_key(key), "metadata lacks {key}: {meta:?}");
     }
     assert_eq!(meta["policy"], "sang");
     assert_eq!(net.arch().channels, 4);
-    assert!(sang_planner::shield::ClearanceShield::from_metadata(meta).is_some());
 }
 
 #[test]
@@ -45,7 +43,7 @@ fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
         "shipped SANG: success {:.2}, collisions {:.2}; random {:.2}",
         s.success_rate, s.collision_rate, random.success_rate
     );
-    assert!(s.success_rate >= 0.88, "success {:.2} below the floor 0.88 (measured 0.98)", s.success_rate);
+    assert!(s.success_rate >= 0.82, "success {:.2} below the floor 0.82 (measured 0.92)", s.success_rate);
     assert!(
         s.collision_rate <= 0.06,
         "collisions {:.2} above the ceiling 0.06 (measured 0.00)",
@@ -57,9 +55,9 @@ fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
 /// Governed evaluation (`sang eval nav --governed`): the robot executes only what the onboard
 /// governor lets through (at most 1 m/s, no reverse, the acceleration bound), and with the governor
 /// slowing and stopping for what is ahead, people are not run into. Measured for the shipped file,
-/// 200 episodes: no collisions with people in either setting; success 7.5 % CPP, 48.5 % PS (the
-/// governor's 0.7 m corridor rarely fits between CPP's groups; the file before, trained without the
-/// clearance shield: 12 % and 66 %).
+/// 200 episodes: no collisions with people in either setting; success 12 % CPP, 66 % PS (the
+/// governor's 0.7 m corridor rarely fits between CPP's groups; `sang-synthetic-shield-ft`, trained
+/// behind the clearance shield, manages 7.5 % and 48.5 %).
 #[test]
 fn governed_evaluation_keeps_the_commands_within_the_governors_bounds_and_off_people() {
     use sang_tools::eval::nav::run_episodes_logged;

@@ -53,11 +53,11 @@ pub struct EvalNavArgs {
     #[arg(long)]
     pub governed: bool,
     /// Mask every action that would bring the robot's centre closer than this to what the scan
-    /// sees, metres (`sang_planner::shield`), instead of the shield the policy file was trained
-    /// behind.
+    /// sees, metres (`sang_planner::shield`), instead of the policy's own (its file's, else the
+    /// default 0.3 m).
     #[arg(long, conflicts_with = "no_shield")]
     pub shield_clearance: Option<f32>,
-    /// Evaluate the network's greedy actions unshielded, even when its file names a shield.
+    /// Evaluate the network's greedy actions without the clearance shield.
     #[arg(long)]
     pub no_shield: bool,
     /// Periods each action is rolled out for by the shield.
@@ -153,7 +153,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             ShieldChoice::On(s)
         }
         (None, true) => ShieldChoice::Off,
-        (None, false) => ShieldChoice::AsTrained,
+        (None, false) => ShieldChoice::Stack,
     };
     let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
     let synthetic = crowd.is_none();

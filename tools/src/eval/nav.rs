@@ -202,7 +202,7 @@ impl NavEvalOptions {
             seed: 0,
             t_max_steps: 500,
             governed: false,
-            shield: ShieldChoice::AsTrained,
+            shield: ShieldChoice::Stack,
         }
     }
 }
@@ -210,8 +210,9 @@ impl NavEvalOptions {
 /// Which clearance shield ([`ClearanceShield`]) masks a network's actions in an evaluation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ShieldChoice {
-    /// The one the policy file was trained behind (its metadata), none when it names none.
-    AsTrained,
+    /// The one the policy runs behind onboard ([`ClearanceShield::for_policy`]: its file's, else
+    /// the default).
+    Stack,
     /// None: the network's greedy action as it is.
     Off,
     /// This one, whatever the file says.
@@ -222,7 +223,7 @@ impl ShieldChoice {
     /// The shield for `net`.
     pub fn resolve(self, net: &PolicyNet) -> Option<ClearanceShield> {
         match self {
-            ShieldChoice::AsTrained => ClearanceShield::from_metadata(net.metadata()),
+            ShieldChoice::Stack => Some(ClearanceShield::for_policy(net.metadata())),
             ShieldChoice::Off => None,
             ShieldChoice::On(s) => Some(s),
         }
@@ -677,12 +678,12 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
         // The governed and unshielded columns come after the plain ones (each file as it runs, behind
         // the shield it was trained behind, if any), so the t-tests below compare the plain policies.
         for (spec, governed, shield) in [
-            ("random", false, ShieldChoice::AsTrained),
-            ("do2019", false, ShieldChoice::AsTrained),
-            ("sang", false, ShieldChoice::AsTrained),
+            ("random", false, ShieldChoice::Stack),
+            ("do2019", false, ShieldChoice::Stack),
+            ("sang", false, ShieldChoice::Stack),
             ("sang", false, ShieldChoice::Off),
-            ("do2019", true, ShieldChoice::AsTrained),
-            ("sang", true, ShieldChoice::AsTrained),
+            ("do2019", true, ShieldChoice::Stack),
+            ("sang", true, ShieldChoice::Stack),
         ] {
             let (kind, mut driver, label) = match resolve_driver(spec, rec.is_none(), seed) {
                 Ok(d) => d,
@@ -691,11 +692,6 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
                     continue;
                 }
             };
-            if let (ShieldChoice::Off, Driver::Net(net)) = (shield, &driver) {
-                if ClearanceShield::from_metadata(net.metadata()).is_none() {
-                    continue; // the plain column already is the unshielded network
-                }
-            }
             let opts = NavEvalOptions {
                 crowd: rec.clone(),
                 episodes,
@@ -736,9 +732,9 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          centre to centre. O-space breaches: steps inside a group's convex hull (a pair: the disc on \
          the segment between them). Intrusions: steps with a person's centre within 0.45 m \
          (intimate) / 1.2 m (personal) of the robot's body, mean per episode, and the share of \
-         episodes with any. A policy file trained behind the clearance shield (`sang_planner::shield`, \
-         named in its metadata) runs behind it, as in `sang run`; *network alone* is the same file's \
-         greedy actions without it. *Governed* columns: the same policy file, its robot driving through the \
+         episodes with any. Every network runs behind the clearance shield (`sang_planner::shield`: \
+         the one its file names, else the default, 0.3 m), as in `sang run`; *network alone* is the \
+         same file's greedy actions without it. *Governed* columns: the same policy file, its robot driving through the \
          onboard safety governor and its actions through the shield, as in `sang run` (`sang eval nav \
          --governed`: at most 1 m/s, no reverse, the acceleration bound, slowing and stopping for \
          what the braking corridor holds).\n\n",
@@ -816,11 +812,9 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          The policies are `PolicyArch::tiny` networks trained with A2C (t_update 20, lr 0.001) plus \
          GAE 0.95, standardised advantages and a gain of 10 on the scalar inputs; how each file was \
          trained, and the 1000-episode figures behind the shipped SANG file, are in models/README.md. \
-         The shipped SANG file for synthetic crowds was fine-tuned behind the clearance shield it runs \
-         behind (`sang_planner::shield`: no action that brings the robot's centre within 0.3 m of \
-         what its rays see), with a person-collision reward of -50 and an o-space reward of -3 per \
-         step instead of Table 6.1's -10 and -0.2, and gamma 0.995; the Do et al. and SALSA-trained \
-         files use Table 6.1's rewards, gamma 0.99 and no shield. 100 episodes per cell leave a few \
+         The shipped SANG file for synthetic crowds was trained with a person-collision reward of -50 \
+         instead of Table 6.1's -10 and gamma 0.995, without the shield; the Do et al. and \
+         SALSA-trained files use Table 6.1's rewards and gamma 0.99. 100 episodes per cell leave a few \
          points of noise on every rate (a 95 % interval of about +-5 points at 90 %).\n\n",
     );
     if !missing.is_empty() {

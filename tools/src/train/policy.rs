@@ -602,8 +602,8 @@ pub struct EvalSummary {
 }
 
 /// Runs `episodes` episodes (reset seeds `VecEnv::episode_seed(seed, 0, k)`) with the greedy
-/// network (behind the shield its metadata names, if any), or with uniformly random actions when
-/// `net` is `None`, and scores them with `params`.
+/// network (behind its clearance shield, [`ClearanceShield::for_policy`]), or with uniformly random
+/// actions when `net` is `None`, and scores them with `params`.
 pub fn evaluate(
     net: Option<&mut PolicyNet>,
     config: &EnvConfig,
@@ -616,7 +616,7 @@ pub fn evaluate(
     let mut obs = vec![0.0f32; OBS_LEN];
     let mut rng = ChaCha8Rng::seed_from_u64(mix(seed ^ 0xE7A1));
     let mut net = net;
-    let shield = net.as_deref().and_then(|n| ClearanceShield::from_metadata(n.metadata()));
+    let shield = net.as_deref().map(|n| ClearanceShield::for_policy(n.metadata()));
     let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (env.actions()[i].v, env.actions()[i].w));
     let (mut succ, mut coll, mut tout, mut ret) = (0usize, 0usize, 0usize, 0.0f64);
     for k in 0..episodes {
