@@ -62,7 +62,7 @@ pub struct PolicyStage {
     net: PolicyNet,
     state: LstmState,
     actions: [(f32, f32); N_ACTIONS],
-    clearance: Option<ClearanceShield>,
+    clearance: ClearanceShield,
     shield: Option<SafetyConfig>,
     scan: Box<ScanInput>,
     last_action: Option<usize>,
@@ -76,7 +76,7 @@ impl PolicyStage {
     /// at zero.
     pub fn new(net: PolicyNet, actions: [(f32, f32); N_ACTIONS]) -> Self {
         Self {
-            clearance: Some(ClearanceShield::for_policy(net.metadata())),
+            clearance: ClearanceShield::for_policy(net.metadata()),
             net,
             state: LstmState::default(),
             actions,
@@ -94,7 +94,7 @@ impl PolicyStage {
         self
     }
     /// The clearance shield the policy runs behind.
-    pub fn clearance(&self) -> Option<ClearanceShield> {
+    pub fn clearance(&self) -> ClearanceShield {
         self.clearance
     }
     /// Cycles on which a shield overrode the greedy action.
@@ -164,10 +164,7 @@ impl Stage for PolicyStage {
             }
         };
         let mut flags = 0;
-        let greedy = match self.clearance {
-            Some(c) => c.choose(obs.payload.as_slice(), &act.logits, &self.actions, act.action),
-            None => act.action,
-        };
+        let greedy = self.clearance.choose(obs.payload.as_slice(), &act.logits, &self.actions, act.action);
         if greedy != act.action {
             flags |= CMD_FLAG_SHIELDED;
         }
@@ -326,7 +323,7 @@ mod tests {
     fn a_policy_whose_file_names_no_shield_runs_behind_the_default_clearance_shield() {
         let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (i as f32 * 0.1, 0.0));
         let mut st = PolicyStage::new(net(), table);
-        assert_eq!(st.clearance(), Some(ClearanceShield::DEFAULT));
+        assert_eq!(st.clearance(), ClearanceShield::DEFAULT);
         // Someone 0.25 m away on every ray, closer than the shield allows: only standing still
         // (action 0, v = 0) gets no closer.
         let mut input = PolicyInput { obs: observation(2), ..PolicyInput::default() };

@@ -18,7 +18,7 @@ use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_
 use sang_planner::safety::{SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;
 
-use crate::pipeline::safety_config;
+use crate::pipeline::{actions_of, safety_config};
 
 /// The governor (and shield) of one environment.
 #[derive(Debug, Clone)]
@@ -30,10 +30,10 @@ pub struct Governed {
 
 impl Governed {
     /// The onboard configuration of `kind`'s robot ([`safety_config`]), at rest.
-    pub fn new(kind: PolicyKind, actions: &[Velocity; N_ACTIONS]) -> anyhow::Result<Self> {
+    pub fn new(kind: PolicyKind) -> anyhow::Result<Self> {
         Ok(Self {
             gov: SafetyGovernor::new(safety_config(kind)).context("safety configuration")?,
-            actions: core::array::from_fn(|i| (actions[i].v, actions[i].w)),
+            actions: actions_of(kind),
             scan: Box::new(ScanInput::empty()),
         })
     }

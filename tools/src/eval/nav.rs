@@ -18,6 +18,7 @@ use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
 use crate::governed::Governed;
+use crate::pipeline::actions_of;
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -416,8 +417,13 @@ pub fn run_episodes_logged(
     }
     let mut env = eval_env(opts)?;
     let mut obs = vec![0.0f32; OBS_LEN];
-    let mut governed = opts.governed.then(|| Governed::new(opts.policy, env.actions())).transpose()?;
-    let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (env.actions()[i].v, env.actions()[i].w));
+    let mut governed = opts.governed.then(|| Governed::new(opts.policy)).transpose()?;
+    let table = actions_of(opts.policy);
+    // Resolved once, not per step: it reads the file's metadata.
+    let shield = match driver {
+        Driver::Net(net) => opts.shield.resolve(net),
+        Driver::Random(_) => None,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(match driver {
         Driver::Random(s) => *s,
         Driver::Net(_) => 0,
@@ -435,7 +441,7 @@ pub fn run_episodes_logged(
             let action = match driver {
                 Driver::Net(net) => {
                     let out = net.act(obs, &mut state)?;
-                    let chosen = match opts.shield.resolve(net) {
+                    let chosen = match shield {
                         Some(sh) => sh.choose(obs, &out.logits, &table, out.action),
                         None => out.action,
                     };

@@ -320,7 +320,8 @@ pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
     }
 }
 
-fn actions_of(kind: PolicyKind) -> [(f32, f32); N_ACTIONS] {
+/// The `(v, w)` of each of `kind`'s 14 actions, as the planner's stages and shields take them.
+pub fn actions_of(kind: PolicyKind) -> [(f32, f32); N_ACTIONS] {
     let t = action_table(kind);
     core::array::from_fn(|i| (t[i].v, t[i].w))
 }

@@ -80,6 +80,7 @@ use sang_planner::policy::{
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 
 use crate::governed::Governed;
+use crate::pipeline::actions_of;
 use sang_planner::shield::ClearanceShield;
 
 const _: () = assert!(OBS_LEN == sang_planner::policy::OBS_LEN);
@@ -617,7 +618,7 @@ pub fn evaluate(
     let mut rng = ChaCha8Rng::seed_from_u64(mix(seed ^ 0xE7A1));
     let mut net = net;
     let shield = net.as_deref().map(|n| ClearanceShield::for_policy(n.metadata()));
-    let table: [(f32, f32); N_ACTIONS] = core::array::from_fn(|i| (env.actions()[i].v, env.actions()[i].w));
+    let table = actions_of(config.policy);
     let (mut succ, mut coll, mut tout, mut ret) = (0usize, 0usize, 0usize, 0.0f64);
     for k in 0..episodes {
         env.reset(VecEnv::episode_seed(seed, 0, k as u64), &mut obs)?;
@@ -835,8 +836,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     venv.reset_all(&mut obs)?;
     let mut states = vec![LstmState::default(); n];
     let mut governors = if opts.governed {
-        let env = venv.env(0).context("no environment")?;
-        (0..n).map(|_| Governed::new(config.policy, env.actions())).collect::<anyhow::Result<Vec<_>>>()?
+        (0..n).map(|_| Governed::new(config.policy)).collect::<anyhow::Result<Vec<_>>>()?
     } else {
         Vec::new()
     };
@@ -870,10 +870,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut roll_mask = vec![0.0f32; t_len * n];
     let mut roll_val = vec![0.0f32; t_len * n];
     let mut roll_bias = vec![0.0f32; if opts.shield.is_some() { t_len * n * N_ACTIONS } else { 0 }];
-    let action_table: [(f32, f32); N_ACTIONS] = {
-        let a = venv.env(0).context("no environment")?.actions();
-        core::array::from_fn(|i| (a[i].v, a[i].w))
-    };
+    let action_table = actions_of(config.policy);
     let mut probs = [0.0f32; N_ACTIONS];
     let stat = |recent: &VecDeque<(bool, f64)>| -> (f64, f64) {
         if recent.is_empty() {
