@@ -121,3 +121,31 @@ fn perception_is_evaluated_on_a_recorded_crowd() {
     assert!(e.group_f1_raw > 0.5, "F1 from raw sensors {}", e.group_f1_raw);
     assert!(e.group_f1_gt > 0.7, "F1 from ground truth {}", e.group_f1_gt);
 }
+
+/// Fixed latency: the orientation network runs once on its fixed batch, whatever the people in view;
+/// those beyond the batch get no estimate rather than a second run.
+#[test]
+fn the_orientation_network_estimates_at_most_one_batch() {
+    use sang_perception::people::onnx::{OrientationEstimator, ORIENT_BATCH};
+    use sang_perception::people::PixelBox;
+    let (_, _, input) = first_cycle(0);
+    let img = &input.depth.payload;
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut orient = OrientationEstimator::from_bytes(sang_tools::detect::SHIPPED_ORIENTATION).unwrap();
+    // Boxes over the middle of the image, every one with valid depth (the hall's far wall at least).
+    let items: Vec<(PixelBox, f32)> = (0..ORIENT_BATCH + 5)
+        .map(|k| {
+            let x = 20.0 + 20.0 * k as f32;
+            (PixelBox::new(x, 100.0, x + 60.0, 400.0, 0.9), 0.0)
+        })
+        .collect();
+    let mut out = vec![None; items.len()];
+    let n = orient.estimate_batch(&img.depth_mm[..w * h], w, h, &items, &mut out).unwrap();
+    assert_eq!(n, ORIENT_BATCH);
+    assert!(out[..n].iter().all(Option::is_some), "{out:?}");
+    assert!(out[n..].iter().all(Option::is_none), "{out:?}");
+    // The same box gets the same estimate in a batch of one.
+    let alone = orient.estimate(&img.depth_mm[..w * h], w, h, &items[3].0, 0.0).unwrap();
+    let (a, b) = (alone.unwrap().theta, out[3].unwrap().theta);
+    assert!(sang_perception::wrap_angle(a - b).abs() < 1e-4, "{a} vs {b}");
+}

@@ -8,9 +8,15 @@
 //!
 //! | channel | meaning | decoded as |
 //! | --- | --- | --- |
-//! | 0 | person centre in this cell, logit | `sigmoid` = score |
+//! | 0 | person centre in this cell (heatmap), logit | `sigmoid` = score |
 //! | 1, 2 | centre offset in the cell, x and y, logits | `(col + sigmoid) * cell` |
 //! | 3, 4 | box width and height, log of cell units | `exp * cell` (cell = image size / grid size) |
+//!
+//! The score map is trained as a heatmap (CenterNet, Zhou et al. 2019): 1 at a person's centre cell,
+//! falling off as a Gaussian of the box size around it, so cells near a centre are not taught that
+//! they are background. It is decoded by threshold and NMS, not by CenterNet's 3 x 3 peaks: on this
+//! 32-pixel grid people in a crowd stand less than a cell apart in the image, and the peak filter
+//! lost a third of them (`models/README.md`).
 //!
 //! The grid has a fixed size, so decoding costs the same in every scene: every cell is scored, at most
 //! [`GRID_CELLS`] candidates go through greedy NMS and at most `top_k` (<= 64) come out.
@@ -78,9 +84,12 @@ pub struct DecodeConfig {
 
 impl Default for DecodeConfig {
     fn default() -> Self {
-        Self { threshold: 0.5, nms_iou: 0.4, top_k: MAX_PEOPLE }
+        Self { threshold: DEFAULT_THRESHOLD, nms_iou: 0.4, top_k: MAX_PEOPLE }
     }
 }
+
+/// Lowest score kept by default (chosen on validation scenes, see `models/README.md`).
+pub const DEFAULT_THRESHOLD: f32 = 0.5;
 
 /// Decodes the detector's raw output grid into boxes in a `width x height` image. Non-finite cells
 /// are skipped (and counted in the return value). Allocates nothing.
@@ -131,13 +140,14 @@ pub fn decode_detections(
 /// Training targets of the detector for one image (see [`detector_targets`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectorTargets {
-    /// 1 at a person's centre cell, else 0.
+    /// The heatmap: 1 at a person's centre cell, elsewhere the largest of the people's Gaussians
+    /// (standard deviation a sixth of the box size per axis, at least half a cell).
     pub objectness: [f32; GRID_CELLS],
-    /// Weight of each cell in the objectness loss: 1, or 0 next to a centre and at ignored people.
+    /// Weight of each cell in the objectness loss: 1, or 0 around ignored people's centres.
     pub objectness_weight: [f32; GRID_CELLS],
     /// Channels 1-4 targets (offset x, offset y in [0, 1]; log width, log height), channel-major.
     pub boxes: [f32; 4 * GRID_CELLS],
-    /// 1 where `boxes` holds a target.
+    /// 1 at a person's centre cell, where `boxes` holds a target (the heatmap's positives).
     pub box_mask: [f32; GRID_CELLS],
 }
 
@@ -163,8 +173,9 @@ pub fn detector_targets(
         let gy = ((y / ch).floor() as i64).clamp(0, GRID_H as i64 - 1) as usize;
         (gx, gy)
     };
+    let valid = |b: &&PixelBox| b.is_valid() && b.area() > 0.0;
     let mut area = [0.0f32; GRID_CELLS];
-    for b in people.iter().filter(|b| b.is_valid() && b.area() > 0.0) {
+    for b in people.iter().filter(valid) {
         let (gx, gy) = cell_of(b);
         let cell = gy * GRID_W + gx;
         if b.area() <= area[cell] {
@@ -179,29 +190,31 @@ pub fn detector_targets(
         t.boxes[2 * GRID_CELLS + cell] = (b.width() / cw).max(1e-3).ln();
         t.boxes[3 * GRID_CELLS + cell] = (b.height() / ch).max(1e-3).ln();
     }
-    // Neighbours of a centre are not background (the centre may fall either side of a cell border).
-    for cell in 0..GRID_CELLS {
-        if t.objectness[cell] == 1.0 {
-            continue;
-        }
-        let (gx, gy) = ((cell % GRID_W) as i64, (cell / GRID_W) as i64);
-        let near_centre = (-1..=1).any(|dy| {
-            (-1..=1).any(|dx| {
-                let (x, y) = (gx + dx, gy + dy);
-                (0..GRID_W as i64).contains(&x)
-                    && (0..GRID_H as i64).contains(&y)
-                    && t.objectness[(y as usize) * GRID_W + x as usize] == 1.0
-            })
-        });
-        if near_centre {
-            t.objectness_weight[cell] = 0.0;
+    // The heatmap around each centre (CenterNet's Gaussian); the centres themselves stay exactly 1.
+    for b in people.iter().filter(valid) {
+        let (gx, gy) = cell_of(b);
+        let sx = (b.width() / cw / 6.0).max(0.5);
+        let sy = (b.height() / ch / 6.0).max(0.5);
+        for cell in 0..GRID_CELLS {
+            let dx = (cell % GRID_W) as f32 - gx as f32;
+            let dy = (cell / GRID_W) as f32 - gy as f32;
+            let g = (-(dx * dx) / (2.0 * sx * sx) - (dy * dy) / (2.0 * sy * sy)).exp();
+            t.objectness[cell] = t.objectness[cell].max(g);
         }
     }
+    // A mostly hidden person is neither a person nor background, around its centre.
     for b in ignored.iter().filter(|b| b.is_valid()) {
         let (gx, gy) = cell_of(b);
-        let cell = gy * GRID_W + gx;
-        if t.objectness[cell] == 0.0 {
-            t.objectness_weight[cell] = 0.0;
+        for dy in -1..=1i64 {
+            for dx in -1..=1i64 {
+                let (x, y) = (gx as i64 + dx, gy as i64 + dy);
+                if (0..GRID_W as i64).contains(&x) && (0..GRID_H as i64).contains(&y) {
+                    let cell = (y as usize) * GRID_W + x as usize;
+                    if t.box_mask[cell] == 0.0 {
+                        t.objectness_weight[cell] = 0.0;
+                    }
+                }
+            }
         }
     }
     t
@@ -275,8 +288,20 @@ mod tests {
         for g in &gt {
             assert!(d.as_slice().iter().any(|b| b.iou(g) > 0.99), "{g:?} in {:?}", d.as_slice());
         }
-        assert_eq!(t.objectness.iter().sum::<f32>(), 2.0);
-        assert_eq!(t.objectness_weight.iter().filter(|&&w| w == 0.0).count(), 16, "8 neighbours each");
+        assert_eq!(t.objectness.iter().filter(|&&v| v == 1.0).count(), 2, "one centre each");
+        assert_eq!(t.box_mask.iter().sum::<f32>(), 2.0);
+        // Around a centre the heatmap falls off but stays above 0.
+        let centre = t.box_mask.iter().position(|&m| m == 1.0).unwrap();
+        assert!((0.05..1.0).contains(&t.objectness[centre + 1]), "{}", t.objectness[centre + 1]);
+        assert!(t.objectness_weight.iter().all(|&w| w == 1.0));
+    }
+
+    #[test]
+    fn ignored_people_are_neither_people_nor_background() {
+        let hidden = PixelBox::new(300.0, 100.0, 340.0, 300.0, 1.0);
+        let t = detector_targets(&[], &[hidden], 640, 480);
+        assert_eq!(t.objectness_weight.iter().filter(|&&w| w == 0.0).count(), 9);
+        assert!(t.objectness.iter().all(|&v| v == 0.0));
     }
 
     #[test]

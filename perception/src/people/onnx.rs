@@ -7,9 +7,10 @@
 //! two stages are the exception to "no allocation per cycle": a bounded number of allocations of
 //! fixed sizes per call, which does not make the latency depend on the scene.
 //!
-//! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs on
-//! a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero), once for up to that many people, so
-//! its cost does not grow with the people in view until more than a batch are.
+//! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs
+//! once per image on a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero). People beyond the
+//! batch get no estimate (the people stage passes them on facing unknown), so the cost never grows
+//! with the people in view.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -26,7 +27,7 @@ use super::encode::{
 /// Metadata key naming what a network is (`sang-detector-v1`, `sang-orientation-v1`).
 pub const FORMAT_KEY: &str = "format";
 /// Format of the person detector.
-pub const DETECTOR_FORMAT: &str = "sang-detector-v1";
+pub const DETECTOR_FORMAT: &str = "sang-detector-v2";
 /// Format of the orientation network.
 pub const ORIENTATION_FORMAT: &str = "sang-orientation-v1";
 
@@ -159,10 +160,9 @@ impl PersonDetector {
     }
 }
 
-/// Crops the orientation network takes per run (more people take more runs): 16, above the most
-/// people placed in one frame of `sang eval perception --frames 200` (13 after the floor merge;
-/// 6.9 on average).
-pub const ORIENT_BATCH: usize = 16;
+/// Crops the orientation network takes in its one run per image: 20, above the 18 people the
+/// latency target names and the most placed in one frame of `sang eval perception --frames 200`.
+pub const ORIENT_BATCH: usize = 20;
 
 const CROP: usize = ORIENT_W * ORIENT_H;
 
@@ -218,8 +218,9 @@ impl OrientationEstimator {
         Ok(out[0])
     }
 
-    /// [`OrientationEstimator::estimate`] for every `(box, bearing)` of `items` into the same index
-    /// of `out` (at least as long), one network run per [`ORIENT_BATCH`] items.
+    /// [`OrientationEstimator::estimate`] for the first [`ORIENT_BATCH`] `(box, bearing)` of `items`
+    /// (best first) into the same index of `out` (at least as long), in one network run; the rest
+    /// get `None`. Returns how many were estimated: `min(items.len(), ORIENT_BATCH)`.
     pub fn estimate_batch(
         &mut self,
         depth_mm: &[u16],
@@ -227,11 +228,13 @@ impl OrientationEstimator {
         height: usize,
         items: &[(PixelBox, f32)],
         out: &mut [Option<OrientationEstimate>],
-    ) -> Result<(), OnnxError> {
+    ) -> Result<usize, OnnxError> {
         if out.len() < items.len() {
             return Err(OnnxError::OutputSize { got: out.len(), expected: items.len() });
         }
-        for (chunk, outs) in items.chunks(ORIENT_BATCH).zip(out.chunks_mut(ORIENT_BATCH)) {
+        let estimated = items.len().min(ORIENT_BATCH);
+        out[estimated..items.len()].fill(None);
+        for (chunk, outs) in items[..estimated].chunks(ORIENT_BATCH).zip(out.chunks_mut(ORIENT_BATCH)) {
             let mut depths = [None; ORIENT_BATCH];
             for (slot, ((b, _), d)) in self.input.iter_mut().zip(chunk.iter().zip(depths.iter_mut())) {
                 *d = orientation_input(depth_mm, width, height, b, slot);
@@ -251,7 +254,7 @@ impl OrientationEstimator {
                 });
             }
         }
-        Ok(())
+        Ok(estimated)
     }
 
     /// Raw biternion for a prepared crop (for parity tests), run in slot 0 of a zero batch.

@@ -7,7 +7,8 @@
 //! network's body orientation. The camera covers only its horizontal
 //! field of view (58 degrees by default) while the LiDAR covers 240, so outside the camera's view the
 //! model-free LiDAR leg detector ([`super::geometric`]) adds the people it finds; it cannot see which
-//! way they face, so they carry [`PersonMsg::ORIENTATION_GUESSED`] and face the robot. When the
+//! way they face, so they carry [`PersonMsg::ORIENTATION_GUESSED`] and face the robot, as do the
+//! camera's people beyond the orientation network's fixed batch (`ORIENT_BATCH`, counted). When the
 //! detector fails in a cycle, the leg detector covers the camera's view too (counted).
 //!
 //! Allocation: tract allocates its tensors per network run (see [`super::onnx`]); everything else is
@@ -58,6 +59,9 @@ pub struct PeopleCounters {
     pub unplaced: u64,
     /// Detections merged on the floor into a better detection of the same person.
     pub merged: u64,
+    /// Placed people beyond the orientation network's batch (`ORIENT_BATCH`), passed on facing the
+    /// robot and flagged [`PersonMsg::ORIENTATION_GUESSED`].
+    pub orientation_unestimated: u64,
     /// Cycles the depth image was missing, stale or unusable (the LiDAR alone served).
     pub depth_unavailable: u64,
     /// Cycles the detector or orientation network failed (the LiDAR alone served).
@@ -129,17 +133,23 @@ impl PeopleStage {
         self.counters.unplaced += placed.unplaced as u64;
         self.counters.merged += placed.merged as u64;
         let n = placed.len();
-        self.orientation
+        let estimated = self
+            .orientation
             .estimate_batch(pixels, w, h, placed.items(), &mut self.estimates[..n])
             .map_err(|_| StageError::Fault("orientation"))?;
-        for (p, est) in placed.floor().iter().zip(&self.estimates[..n]) {
-            let Some(est) = est else {
-                self.counters.unplaced += 1;
-                continue;
+        self.counters.orientation_unestimated += (n - estimated) as u64;
+        for (k, (p, est)) in placed.floor().iter().zip(&self.estimates[..n]).enumerate() {
+            let (flags, theta) = match est {
+                Some(est) => (0, est.theta),
+                // Beyond the orientation network's one batch: placed, facing unknown.
+                None if k >= estimated => (PersonMsg::ORIENTATION_GUESSED, (-p.y).atan2(-p.x)),
+                None => {
+                    self.counters.unplaced += 1;
+                    continue;
+                }
             };
             let id = out.payload.count;
-            if out.payload.push(PersonMsg { id, flags: 0, x: p.x, y: p.y, theta: est.theta, theta_head: 0.0 })
-            {
+            if out.payload.push(PersonMsg { id, flags, x: p.x, y: p.y, theta, theta_head: 0.0 }) {
                 self.counters.from_camera += 1;
             } else {
                 out.header.add_dropped(1);

@@ -86,7 +86,8 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
          detector boxes before the floor merge: precision {:.3}, recall {:.3}, {:.1} merged per frame\n\
          orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg); \
          median {:.1} deg, {:.1} % read facing the other way (error > 135 deg), the rest {:.1} deg\n\
-         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
+         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us; in thread CPU time p50 {:.0} us, \
+         p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
          placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} people placed per frame, at most {})\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
         e.frames,
@@ -108,6 +109,9 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
         e.latency_p50_us,
         e.latency_p99_us,
         e.latency_max_us,
+        e.latency_cpu_p50_us,
+        e.latency_cpu_p99_us,
+        e.latency_cpu_max_us,
         e.detect_p50_us,
         e.detect_p99_us,
         e.orient_p50_us,

@@ -10,7 +10,8 @@
 //!   within 6 m.
 //! - Orientation: mean absolute angular error (degrees) of the estimate on correctly detected
 //!   people at least 70 % visible, against their true body orientation.
-//! - Latency: detection plus orientation of every detection in a frame, per frame (hdrhistogram).
+//! - Latency: detection plus orientation of every detection in a frame, per frame (hdrhistogram),
+//!   on the wall clock and in the thread's CPU time.
 //! - Groups: the same group detector on people from raw sensors (detected box, robust depth,
 //!   metric projection, estimated orientation) and on the ground-truth people in view, scored with
 //!   the GCFF rule at T = 2/3. Undetected people are counted both ways (thesis, RICA-Y): removed from
@@ -66,10 +67,15 @@ pub struct PerceptionEvaluation {
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
+    /// The same work in this thread's CPU time: what the code costs, without the time the thread
+    /// waited while other processes ran (on a virtual machine, time the host took is still in it).
+    pub latency_cpu_p50_us: f64,
+    pub latency_cpu_p99_us: f64,
+    pub latency_cpu_max_us: f64,
     /// The detector alone (one run on the image, decoding, NMS).
     pub detect_p50_us: f64,
     pub detect_p99_us: f64,
-    /// Placement and the orientation network (one batched run per `ORIENT_BATCH` placed boxes).
+    /// Placement and the orientation network (one run on a batch of `ORIENT_BATCH` placed boxes).
     pub orient_p50_us: f64,
     pub orient_p99_us: f64,
     /// People placed per frame (detections after the floor merge), mean and largest.
@@ -82,6 +88,17 @@ pub struct PerceptionEvaluation {
     pub group_f1_raw_all: f64,
     /// Group F1@2/3 from the ground-truth people in view.
     pub group_f1_gt: f64,
+}
+
+/// CPU time this thread has used (zero if the clock cannot be read, which Linux does not do).
+fn thread_cpu_time() -> std::time::Duration {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `t` is a valid, writable timespec; the call only writes it.
+    let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
+    if !ok {
+        return std::time::Duration::ZERO;
+    }
+    std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
 }
 
 fn angle_error_deg(a: f32, b: f32) -> f64 {
@@ -136,6 +153,8 @@ pub fn evaluate_perception(
     let mut groups = AhcDetector::new(*ahc).context("invalid AHC configuration")?;
     let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram");
     let (mut latency, mut detect_lat, mut orient_lat) = (histogram()?, histogram()?, histogram()?);
+    let mut latency_cpu = histogram()?;
+    let mut thetas = [None; sang_perception::MAX_PEOPLE];
     let (mut n_dets, mut max_dets) = (0usize, 0usize);
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
     let (mut tp_boxes, mut fp_boxes, mut n_merged) = (0usize, 0usize, 0usize);
@@ -162,14 +181,16 @@ pub fn evaluate_perception(
 
         // The people stage's work, timed: detect, place each box on the floor (merging fragments),
         // one batched orientation run.
-        let start = Instant::now();
+        let (start, start_cpu) = (Instant::now(), thread_cpu_time());
         detector.detect(depth, w, h, &mut dets)?;
         let detected = start.elapsed();
         placements.place(&camera, r.pose, depth, w, h, &dets, min_separation_m);
-        let mut thetas = vec![None; placements.len()];
-        orientation.estimate_batch(depth, w, h, placements.items(), &mut thetas)?;
+        let thetas = &mut thetas[..placements.len()];
+        let estimated = orientation.estimate_batch(depth, w, h, placements.items(), thetas)?;
         let total = start.elapsed();
+        let total_cpu = thread_cpu_time().saturating_sub(start_cpu);
         latency.saturating_record(total.as_micros().max(1) as u64);
+        latency_cpu.saturating_record(total_cpu.as_micros().max(1) as u64);
         detect_lat.saturating_record(detected.as_micros().max(1) as u64);
         orient_lat.saturating_record((total - detected).as_micros().max(1) as u64);
         n_merged += placements.merged;
@@ -178,8 +199,19 @@ pub fn evaluate_perception(
         for &(b, _) in placements.items() {
             kept.push(b);
         }
-        let estimates: Vec<Option<(Vec2, f32)>> =
-            placements.floor().iter().zip(&thetas).map(|(p, e)| e.map(|e| (*p, e.theta))).collect();
+        // As the stage does: people beyond the orientation batch face the camera, unestimated.
+        let origin = camera.origin(r.pose).truncate();
+        let estimates: Vec<Option<(Vec2, f32, bool)>> = placements
+            .floor()
+            .iter()
+            .zip(thetas.iter())
+            .enumerate()
+            .map(|(k, (p, e))| match e {
+                Some(e) => Some((*p, e.theta, true)),
+                None if k >= estimated => Some((*p, (origin.y - p.y).atan2(origin.x - p.x), false)),
+                None => None,
+            })
+            .collect();
         n_dets += kept.len();
         max_dets = max_dets.max(kept.len());
         let is_false = |d: &PixelBox, m: &Option<usize>| {
@@ -192,7 +224,6 @@ pub fn evaluate_perception(
 
         // Detection scores.
         let matched = match_boxes(kept.as_slice(), &truth);
-        let origin = camera.origin(r.pose).truncate();
         n_truth += truth.len();
         for (k, &(idx, _)) in pos.iter().enumerate() {
             let person = r.people[idx];
@@ -212,8 +243,8 @@ pub fn evaluate_perception(
                     tp += 1;
                     iou_sum += f64::from(d.iou(&truth[*k]));
                     let (idx, _) = pos[*k];
-                    if let Some((p, theta)) = est {
-                        if cam.views()[idx].visible_fraction() >= 0.7 {
+                    if let Some((p, theta, estimated)) = est {
+                        if *estimated && cam.views()[idx].visible_fraction() >= 0.7 {
                             orient_errs.push(angle_error_deg(*theta, r.people[idx].theta));
                             let bearing = camera.bearing_to(r.pose, *p);
                             if let Some(e) = orientation.estimate(depth, w, h, &truth[*k], bearing)? {
@@ -226,7 +257,7 @@ pub fn evaluate_perception(
                 }
                 None => {
                     fp += usize::from(is_false(d, m));
-                    if let Some((p, theta)) = est {
+                    if let Some((p, theta, _)) = est {
                         // A false detection is a person nobody knows: an id no ground truth uses.
                         raw_people.push(Person::new(1_000_000 + raw_people.len() as u32, p.x, p.y, *theta));
                     }
@@ -308,6 +339,9 @@ pub fn evaluate_perception(
         latency_p50_us: latency.value_at_quantile(0.5) as f64,
         latency_p99_us: latency.value_at_quantile(0.99) as f64,
         latency_max_us: latency.max() as f64,
+        latency_cpu_p50_us: latency_cpu.value_at_quantile(0.5) as f64,
+        latency_cpu_p99_us: latency_cpu.value_at_quantile(0.99) as f64,
+        latency_cpu_max_us: latency_cpu.max() as f64,
         detect_p50_us: detect_lat.value_at_quantile(0.5) as f64,
         detect_p99_us: detect_lat.value_at_quantile(0.99) as f64,
         orient_p50_us: orient_lat.value_at_quantile(0.5) as f64,

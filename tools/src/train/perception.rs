@@ -12,17 +12,16 @@
 //! - orientation: positives at least 70 % visible and [`MIN_CROP_PIXELS`] pixels large give a crop
 //!   from their true box shifted by up to [`CROP_JITTER`] per edge, and (with a detector) a second
 //!   crop from the detection that matches them, since onboard the crop comes from a detected box;
-//!   of their box, jittered by up to 5 % of its size per side (detections are never exact), with the
-//!   body orientation relative to the viewing ray as target.
+//!   the target is the body orientation relative to the viewing ray.
 //!
 //! The last 10 % of frames are held out for the validation loss. `sang eval perception` scores on
 //! scenes drawn from other generator seeds.
 //!
 //! # Networks and losses
 //! Both are [`super::cnn::CnnSpec`] stacks (see [`detector_spec`], [`orientation_spec`]). Detector:
-//! binary cross-entropy on the centre-cell logits (positives weighted [`POSITIVE_WEIGHT`], cells
-//! next to a centre and ignored people weight 0), cross-entropy on the offset logits against the
-//! true fraction, squared error on the log sizes, both only at centre cells. Orientation: the
+//! CenterNet's focal loss on the score heatmap (see [`detector_loss`]; cells around ignored people's
+//! centres weight 0), cross-entropy on the offset logits against the true fraction, squared error
+//! on the log sizes, both only at centre cells. Orientation: the
 //! biternion loss `1 - cos(error)` on the normalised output (Beyer et al.'s von Mises loss at
 //! kappa = 1). Adam, seeded initialisation and shuffling.
 //!
@@ -58,10 +57,11 @@ use super::cnn::{tensors_of, CnnSpec, Layer};
 pub const MIN_PIXELS: u32 = 150;
 /// Smallest person (pixels) cropped for the orientation network.
 pub const MIN_CROP_PIXELS: u32 = 400;
-/// Weight of a positive cell in the objectness loss.
-pub const POSITIVE_WEIGHT: f32 = 4.0;
 
-/// The detector: four 3x3 convolutions with three poolings to the 20x15 grid, a 1x1 head.
+/// The detector: seven 3x3 convolutions, three poolings to the 20x15 grid, a 1x1 head. The four
+/// convolutions on the grid give each cell a receptive field of 86 input pixels, the height of a
+/// person about 3 m away: a cell must see the whole body to tell its centre from a leg or a side
+/// (with one grid convolution, 38 pixels, the cells of a person's parts fired as people).
 pub fn detector_spec() -> CnnSpec {
     use Layer::*;
     CnnSpec {
@@ -76,6 +76,12 @@ pub fn detector_spec() -> CnnSpec {
             Conv { out: 32, kernel: 3, stride: 1, pad: 1 },
             Relu,
             MaxPool2,
+            Conv { out: 32, kernel: 3, stride: 1, pad: 1 },
+            Relu,
+            Conv { out: 32, kernel: 3, stride: 1, pad: 1 },
+            Relu,
+            Conv { out: 32, kernel: 3, stride: 1, pad: 1 },
+            Relu,
             Conv { out: 32, kernel: 3, stride: 1, pad: 1 },
             Relu,
             Conv { out: DET_CHANNELS, kernel: 1, stride: 1, pad: 0 },
@@ -113,7 +119,7 @@ pub struct RenderedSet {
     pub frames: usize,
     /// `frames * DET_W * DET_H` detector inputs.
     pub det_inputs: Vec<f32>,
-    /// Per frame: objectness, objectness weight, box mask (`GRID_CELLS` each) and boxes (`4 * GRID_CELLS`).
+    /// Per frame: heatmap, its weight, box mask (`GRID_CELLS` each) and boxes (`4 * GRID_CELLS`).
     pub det_objectness: Vec<f32>,
     pub det_weight: Vec<f32>,
     pub det_mask: Vec<f32>,
@@ -353,12 +359,10 @@ pub struct TrainedNet {
     pub metadata: BTreeMap<String, String>,
 }
 
-fn bce_with_logits(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
-    // max(x, 0) - x y + log(1 + exp(-|x|)), stable for any x.
-    (x.relu()? - (x * y)?)? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?
-}
-
-/// The detector's loss on a batch: network output `[n, 5, 15, 20]` against the targets.
+/// The detector's loss on a batch: network output `[n, 5, 15, 20]` against the targets. The score
+/// map's is CenterNet's penalty-reduced focal loss (alpha 2, beta 4): at centres
+/// `-(1 - p)^2 log p`, elsewhere `-(1 - y)^4 p^2 log(1 - p)` (cells near a centre, where the heatmap
+/// `y` is high, are barely pushed down), summed and divided by the number of centres.
 pub fn detector_loss(
     out: &Tensor,
     objectness: &Tensor,
@@ -369,16 +373,24 @@ pub fn detector_loss(
     let n = out.dim(0)?;
     let out = out.reshape((n, DET_CHANNELS, GRID_CELLS))?;
     let logit = out.narrow(1, 0, 1)?.squeeze(1)?;
-    let w = (weight * ((objectness * f64::from(POSITIVE_WEIGHT - 1.0))? + 1.0)?)?;
-    let obj = (bce_with_logits(&logit, objectness)? * &w)?.sum_all()?
-        / (w.sum_all()?.to_scalar::<f32>()? as f64).max(1.0);
     let positives = (mask.sum_all()?.to_scalar::<f32>()? as f64).max(1.0);
+    let p = candle_nn::ops::sigmoid(&logit)?;
+    // -log p = softplus(-x), -log(1 - p) = softplus(x).
+    let softplus =
+        |x: &Tensor| -> candle_core::Result<Tensor> { x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()? };
+    let at_centre = ((p.neg()? + 1.0)?.sqr()? * softplus(&logit.neg()?)?)?.broadcast_mul(mask)?;
+    let reduce = (objectness.neg()? + 1.0)?.sqr()?.sqr()?;
+    let background = ((reduce * p.sqr()?)? * softplus(&logit)?)?
+        .broadcast_mul(&(mask.neg()? + 1.0)?)?
+        .broadcast_mul(weight)?;
+    let obj = ((at_centre.sum_all()? + background.sum_all()?)? / positives)?;
     let boxes = boxes.reshape((n, 4, GRID_CELLS))?;
     let m = mask.unsqueeze(1)?;
-    let off =
-        bce_with_logits(&out.narrow(1, 1, 2)?, &boxes.narrow(1, 0, 2)?)?.broadcast_mul(&m)?.sum_all()?;
+    let off = (softplus(&out.narrow(1, 1, 2)?)? - (out.narrow(1, 1, 2)? * boxes.narrow(1, 0, 2)?)?)?
+        .broadcast_mul(&m)?
+        .sum_all()?;
     let size = (out.narrow(1, 3, 2)? - boxes.narrow(1, 2, 2)?)?.sqr()?.broadcast_mul(&m)?.sum_all()?;
-    obj? + ((off + size)? / positives)?
+    obj + ((off + size)? / positives)?
 }
 
 /// The biternion loss `mean(1 - cos(error))` of outputs `[n, 2]` against unit targets `[n, 2]`.
@@ -586,7 +598,7 @@ pub fn train_detector(
     let (vars, train_loss, val_loss) = fit(&spec, o, &train, &val, progress, "detector", &loss)?;
     let extra = [
         ("input", format!("depth / {} m, nearest resample to {DET_W}x{DET_H}, 0 = no return", sang_perception::people::encode::DEPTH_SCALE_M)),
-        ("output", format!("[1, 5, {GRID_H}, {GRID_W}] raw: centre logit, offset logits x y, log width, log height in cells")),
+        ("output", format!("[1, 5, {GRID_H}, {GRID_W}] raw: centre heatmap logit, offset logits x y, log width, log height in cells")),
         ("positives", set.positives.to_string()),
         ("ignored", set.ignored.to_string()),
         ("final_train_loss", format!("{:.5}", train_loss.last().copied().unwrap_or(f64::NAN))),
