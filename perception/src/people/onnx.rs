@@ -234,25 +234,27 @@ impl OrientationEstimator {
         }
         let estimated = items.len().min(ORIENT_BATCH);
         out[estimated..items.len()].fill(None);
-        for (chunk, outs) in items[..estimated].chunks(ORIENT_BATCH).zip(out.chunks_mut(ORIENT_BATCH)) {
-            let mut depths = [None; ORIENT_BATCH];
-            for (slot, ((b, _), d)) in self.input.iter_mut().zip(chunk.iter().zip(depths.iter_mut())) {
-                *d = orientation_input(depth_mm, width, height, b, slot);
-                if d.is_none() {
-                    slot.fill(0.0);
-                }
-            }
-            // Unused slots: zeros, so every run does the same work on the same kind of input.
-            for slot in &mut self.input[chunk.len()..] {
+        if estimated == 0 {
+            return Ok(0);
+        }
+        let (batch, outs) = (&items[..estimated], &mut out[..estimated]);
+        let mut depths = [None; ORIENT_BATCH];
+        for (slot, ((b, _), d)) in self.input.iter_mut().zip(batch.iter().zip(depths.iter_mut())) {
+            *d = orientation_input(depth_mm, width, height, b, slot);
+            if d.is_none() {
                 slot.fill(0.0);
             }
-            self.net.run(self.input.as_flattened(), &mut self.raw)?;
-            for (k, ((_, bearing), o)) in chunk.iter().zip(outs.iter_mut()).enumerate() {
-                *o = depths[k].and_then(|box_depth_m| {
-                    orientation_from_biternion(self.raw[2 * k], self.raw[2 * k + 1], *bearing)
-                        .map(|theta| OrientationEstimate { theta, box_depth_m })
-                });
-            }
+        }
+        // Unused slots: zeros, so every run does the same work on the same kind of input.
+        for slot in &mut self.input[estimated..] {
+            slot.fill(0.0);
+        }
+        self.net.run(self.input.as_flattened(), &mut self.raw)?;
+        for (k, ((_, bearing), o)) in batch.iter().zip(outs.iter_mut()).enumerate() {
+            *o = depths[k].and_then(|box_depth_m| {
+                orientation_from_biternion(self.raw[2 * k], self.raw[2 * k + 1], *bearing)
+                    .map(|theta| OrientationEstimate { theta, box_depth_m })
+            });
         }
         Ok(estimated)
     }

@@ -46,6 +46,11 @@ impl PeopleInput {
     }
 }
 
+/// The orientation given to a person at `p` whose facing is unknown: towards `viewer` (the robot).
+pub fn facing_towards(p: Vec2, viewer: Vec2) -> f32 {
+    (viewer.y - p.y).atan2(viewer.x - p.x)
+}
+
 /// Counters of the people stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PeopleCounters {
@@ -142,7 +147,7 @@ impl PeopleStage {
             let (flags, theta) = match est {
                 Some(est) => (0, est.theta),
                 // Beyond the orientation network's one batch: placed, facing unknown.
-                None if k >= estimated => (PersonMsg::ORIENTATION_GUESSED, (-p.y).atan2(-p.x)),
+                None if k >= estimated => (PersonMsg::ORIENTATION_GUESSED, facing_towards(*p, Vec2::ZERO)),
                 None => {
                     self.counters.unplaced += 1;
                     continue;
@@ -168,7 +173,7 @@ impl PeopleStage {
             if !everywhere && self.in_camera_view(p) {
                 continue;
             }
-            let facing_robot = (-p.y).atan2(-p.x);
+            let facing_robot = facing_towards(p, Vec2::ZERO);
             let id = out.payload.count;
             let m = PersonMsg {
                 id,

@@ -681,8 +681,8 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
     let mut cells = Vec::new();
     let mut missing = Vec::new();
     for (cname, setting, rec) in &crowds {
-        // The governed and unshielded columns come after the plain ones (each file as it runs, behind
-        // the shield it was trained behind, if any), so the t-tests below compare the plain policies.
+        // The governed and unshielded columns come after the plain ones (each network behind its
+        // clearance shield, as it runs onboard), so the t-tests below compare the plain policies.
         for (spec, governed, shield) in [
             ("random", false, ShieldChoice::Stack),
             ("do2019", false, ShieldChoice::Stack),

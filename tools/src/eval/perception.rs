@@ -29,6 +29,7 @@ use sang_drivers::sim::CrowdRecording;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 use sang_perception::people::place::Placements;
+use sang_perception::people::stage::facing_towards;
 use sang_perception::people::{Detections, PixelBox};
 use sang_perception::{wrap_angle, Frame, Grouping, Person};
 
@@ -199,8 +200,8 @@ pub fn evaluate_perception(
         for &(b, _) in placements.items() {
             kept.push(b);
         }
-        // As the stage does: people beyond the orientation batch face the camera, unestimated.
-        let origin = camera.origin(r.pose).truncate();
+        // As the stage does: people beyond the orientation batch face the robot, unestimated.
+        let robot = Vec2::new(r.pose.x, r.pose.y);
         let estimates: Vec<Option<(Vec2, f32, bool)>> = placements
             .floor()
             .iter()
@@ -208,7 +209,7 @@ pub fn evaluate_perception(
             .enumerate()
             .map(|(k, (p, e))| match e {
                 Some(e) => Some((*p, e.theta, true)),
-                None if k >= estimated => Some((*p, (origin.y - p.y).atan2(origin.x - p.x), false)),
+                None if k >= estimated => Some((*p, facing_towards(*p, robot), false)),
                 None => None,
             })
             .collect();
@@ -224,6 +225,7 @@ pub fn evaluate_perception(
 
         // Detection scores.
         let matched = match_boxes(kept.as_slice(), &truth);
+        let origin = camera.origin(r.pose).truncate();
         n_truth += truth.len();
         for (k, &(idx, _)) in pos.iter().enumerate() {
             let person = r.people[idx];
