@@ -160,7 +160,7 @@ fn bench_latency_reports_the_design_fields() {
         only_on_its_cpu(stage, x);
     }
     let nodes = pinning["multiprocess"].as_object().unwrap();
-    assert_eq!(nodes.len(), sang_tools::cli::node_cmd::NODE_STAGES.len());
+    assert_eq!(nodes.len(), gt_nodes());
     for (node, x) in nodes {
         only_on_its_cpu(node, x);
     }
@@ -190,6 +190,38 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
     let r = sang(&["replay", rec.to_str().unwrap(), "--verify", "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(last_json(&r)["digest"], a["digest"]);
+}
+
+#[test]
+fn multiprocess_lockstep_with_camera_people_gives_the_in_process_digest() {
+    // Camera people are the default: the sim node renders the depth image, the people node runs the
+    // shipped detector and orientation networks on it and publishes the people the groups node reads.
+    let d = dir("mp-camera");
+    let p = policy(&d);
+    let p = p.to_str().unwrap();
+    let args = ["--policy", p, "--seed", "3", "--duration", "1.5", "--json"];
+    let inproc = sang(&[&["run", "--quiet"][..], &args[..]].concat());
+    assert!(inproc.status.success(), "{}", String::from_utf8_lossy(&inproc.stderr));
+    let rec = d.join("mp-camera.mcap");
+    let mp = sang(&[&["run", "--multiprocess", "--record", rec.to_str().unwrap()][..], &args[..]].concat());
+    assert!(mp.status.success(), "{}", String::from_utf8_lossy(&mp.stderr));
+    let (a, b) = (last_json(&inproc), last_json(&mp));
+    assert_eq!(a["cycles"], 15);
+    assert_eq!(a["messages"], b["messages"]);
+    assert_eq!(a["digest"], b["digest"], "multi-process and in-process publish the same bytes");
+    // The recording holds the depth images and the people found in them, and replays bit for bit.
+    let r = sang(&["replay", rec.to_str().unwrap(), "--verify", "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(last_json(&r)["digest"], a["digest"]);
+    // Real time is refused with camera people, with the reason.
+    let rt = sang(&[&["run", "--multiprocess", "--realtime"][..], &args[..]].concat());
+    assert!(!rt.status.success());
+    assert!(String::from_utf8_lossy(&rt.stderr).contains("--people ground-truth"));
+}
+
+/// The nodes of a multi-process run with ground-truth people.
+fn gt_nodes() -> usize {
+    sang_tools::cli::node_cmd::node_stages(sang_tools::pipeline::PeopleSource::GroundTruth).len()
 }
 
 /// Children of `pid`, from /proc.
@@ -227,16 +259,12 @@ fn an_interrupted_multiprocess_run_stops_its_nodes() {
     let mut kids = Vec::new();
     for _ in 0..600 {
         kids = children_of(pid);
-        if kids.len() == sang_tools::cli::node_cmd::NODE_STAGES.len() {
+        if kids.len() == gt_nodes() {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    assert_eq!(
-        kids.len(),
-        sang_tools::cli::node_cmd::NODE_STAGES.len(),
-        "every node started (seven with the watchdog)"
-    );
+    assert_eq!(kids.len(), gt_nodes(), "every node started (seven with the watchdog)");
     std::thread::sleep(std::time::Duration::from_millis(500));
     assert!(Command::new("kill").args(["-INT", &pid.to_string()]).status().unwrap().success());
     let out = launcher.wait_with_output().unwrap();

@@ -1,6 +1,7 @@
 //! Multi-process stack: `sang node <stage>` runs one stage of the cycle as its own process, talking
-//! over iceoryx2 shared memory; `sang run --multiprocess` launches the seven nodes, drives cycles with
-//! the clock topic and checks that the run publishes exactly what the in-process one does.
+//! over iceoryx2 shared memory; `sang run --multiprocess` launches the nodes (seven; eight with camera
+//! people, whose people node finds them in the sim's depth image), drives cycles with the clock topic
+//! and checks that the run publishes exactly what the in-process one does.
 //!
 //! Lockstep: the launcher publishes `ClockTick` k; each node waits for the tick and for its inputs of
 //! cycle k (the sim's plant motion and the observation's odometry of cycle k-1), runs its stage, and
@@ -18,7 +19,7 @@
 //! notifies it after publishing, and a waiting process sleeps in the listener until a notification
 //! or its deadline, never sleep-polling. Deadlines are bounded: a stage at depth d of the cycle
 //! ([`STAGE_DEPTH`]) waits for its inputs at most `d` input units after it saw the tick
-//! ([`LOCKSTEP_INPUT_UNIT`], [`REALTIME_INPUT_UNIT`]), and for each input at most one unit past
+//! ([`input_unit`]), and for each input at most one unit past
 //! its producer's depth ([`input_budget`]), so a dead or hung producer costs its
 //! consumers a few cycles' worth of waiting, not a hang. An input that did not come is left at its
 //! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
@@ -47,7 +48,7 @@ use sang_drivers::stage::{BaseInput, CandumpSink, DriveRig, MasterBase};
 use sang_runtime::executor::{Digest, MessageSink};
 use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber, IpcWake, Woken};
 use sang_runtime::message::{
-    BaseState, ClockTick, EpisodeStatus, Groups, Header, LidarScan, Observation, Payload, People,
+    BaseState, ClockTick, DepthImage, EpisodeStatus, Groups, Header, LidarScan, Observation, Payload, People,
     PlantMotion, SafeCommand, Stamped, VelocityCommand, WatchdogStatus, CYCLE_NS,
 };
 use sang_runtime::stage::Cycle;
@@ -56,24 +57,42 @@ use sang_runtime::topics::{self, idx};
 use crate::pipeline::faults::{inject_into, inject_into_drive, FaultKind, OVERRUN};
 use crate::pipeline::foxglove::RunRecorder;
 use crate::pipeline::replay::ReplaySource;
-use crate::pipeline::{
-    self, stage_idx, GroupsMethod, PeopleSource, Stack, PUBLISH_ORDER, STAGE_INPUTS, STAGE_OUTPUTS,
-};
+use crate::pipeline::{self, stage_idx, stage_outputs, GroupsMethod, PeopleSource, Stack, STAGE_INPUTS};
 
 /// Stage names `sang node` accepts, by [`crate::pipeline::stage_idx`].
-pub const NODE_STAGES: [&str; 7] = ["sim", "groups", "observe", "policy", "safety", "base", "watchdog"];
+pub const NODE_STAGES: [&str; 8] =
+    ["sim", "groups", "observe", "policy", "safety", "base", "watchdog", "people"];
 
-/// Depth of each stage in the cycle (by [`stage_idx`]): how many input units after the tick its
-/// inputs may take. Each consumer gets one unit more than its latest producer, so when a producer
-/// gives up waiting and publishes on stale inputs, its consumers still see that output.
-pub const STAGE_DEPTH: [u32; 7] = [1, 2, 3, 4, 5, 7, 6];
+/// The nodes of a run whose people come from `people`, in [`NODE_STAGES`] order: the people node
+/// runs only when there are camera people to find.
+pub fn node_stages(people: PeopleSource) -> &'static [&'static str] {
+    match people {
+        PeopleSource::Camera => &NODE_STAGES,
+        PeopleSource::GroundTruth => &NODE_STAGES[..stage_idx::PEOPLE],
+    }
+}
+
+/// Depth of each stage in the cycle (by [`stage_idx`]) with ground-truth people: how many input
+/// units after the tick its inputs may take. Each consumer gets one unit more than its latest
+/// producer, so when a producer gives up waiting and publishes on stale inputs, its consumers still
+/// see that output. With camera people, see [`stage_depth`].
+pub const STAGE_DEPTH: [u32; 8] = [1, 2, 3, 4, 5, 7, 6, 2];
+
+/// [`STAGE_DEPTH`] for a run whose people come from `people`: with camera people the people node
+/// sits between the sim and the groups, so every stage after it is one unit deeper.
+pub fn stage_depth(stage: usize, people: PeopleSource) -> u32 {
+    let after_people =
+        people == PeopleSource::Camera && stage != stage_idx::SOURCE && stage != stage_idx::PEOPLE;
+    STAGE_DEPTH[stage] + u32::from(after_people)
+}
+
 /// Input units after the tick a node at `depth` waits for this cycle's message on topic `t`: one
 /// past its producer's depth, and never past its own. Waiting for a silent producer until its own
 /// deadline instead, the watchdog (depth 6) would publish 72 ms into a real-time cycle and leave the
 /// base (84 ms) 12 ms to get its status: under load the base then missed it and stopped a cycle late.
-fn input_budget(t: usize, depth: u32) -> u32 {
-    let producer = (0..STAGE_DEPTH.len()).find(|&s| STAGE_OUTPUTS[s].contains(&t));
-    producer.map_or(depth, |s| (STAGE_DEPTH[s] + 1).min(depth))
+fn input_budget(t: usize, depth: u32, people: PeopleSource) -> u32 {
+    let producer = (0..node_stages(people).len()).find(|&s| stage_outputs(s, people).contains(&t));
+    producer.map_or(depth, |s| (stage_depth(s, people) + 1).min(depth))
 }
 
 /// The input unit of a lockstep run (generous: simulated time does not pass while a node waits, and
@@ -82,6 +101,19 @@ pub const LOCKSTEP_INPUT_UNIT: Duration = Duration::from_millis(100);
 /// The input unit of a real-time run: the base, deepest at 7 units, gives up 84 ms into the 100 ms
 /// cycle.
 pub const REALTIME_INPUT_UNIT: Duration = Duration::from_millis(12);
+/// The input unit of a lockstep run with camera people: the sim renders a 640x480 depth image each
+/// cycle, about 40 ms on this machine idle and several times that with the run's eight other
+/// processes and a loaded machine beside it; 100 ms units then made nodes miss their inputs.
+pub const LOCKSTEP_CAMERA_INPUT_UNIT: Duration = Duration::from_millis(500);
+
+/// The input unit of a run (see the module documentation).
+pub fn input_unit(realtime: bool, people: PeopleSource) -> Duration {
+    match (realtime, people) {
+        (true, _) => REALTIME_INPUT_UNIT,
+        (false, PeopleSource::GroundTruth) => LOCKSTEP_INPUT_UNIT,
+        (false, PeopleSource::Camera) => LOCKSTEP_CAMERA_INPUT_UNIT,
+    }
+}
 
 /// How long a node waits for a clock tick between checks that its launcher is alive.
 const TICK_CHECK: Duration = Duration::from_millis(100);
@@ -91,7 +123,7 @@ const CLOCK_SILENCE: Duration = Duration::from_secs(30);
 
 #[derive(Debug, Args)]
 pub struct NodeArgs {
-    /// The stage: sim, groups, observe, policy, safety, base or watchdog.
+    /// The stage: sim, people, groups, observe, policy, safety, base or watchdog (or drives).
     pub stage: String,
     /// Prefix of the run's iceoryx2 service names (the launcher picks one per run).
     #[arg(long)]
@@ -102,6 +134,10 @@ pub struct NodeArgs {
     pub seed: u64,
     #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
     pub groups: GroupsMethod,
+    /// Where the people come from (ignored with `recording`, which says): with `camera` the sim
+    /// renders the depth image and the people node finds the people in it.
+    #[arg(long, value_enum, default_value_t = PeopleSource::GroundTruth)]
+    pub people: PeopleSource,
     /// Policy weights (the same file for every node).
     #[arg(long)]
     pub policy: PathBuf,
@@ -175,6 +211,7 @@ fn publisher(node: &IpcNode, prefix: &str, t: usize) -> anyhow::Result<Box<dyn A
     let n = service(prefix, t);
     Ok(match t {
         idx::SCAN => Box::new(node.publisher::<LidarScan>(&n)?),
+        idx::DEPTH => Box::new(node.publisher::<DepthImage>(&n)?),
         idx::PEOPLE => Box::new(node.publisher::<People>(&n)?),
         idx::EPISODE => Box::new(node.publisher::<EpisodeStatus>(&n)?),
         idx::GROUPS => Box::new(node.publisher::<Groups>(&n)?),
@@ -192,6 +229,7 @@ fn subscriber(node: &IpcNode, prefix: &str, t: usize) -> anyhow::Result<Box<dyn 
     let n = service(prefix, t);
     Ok(match t {
         idx::SCAN => Box::new(node.subscriber::<LidarScan>(&n)?),
+        idx::DEPTH => Box::new(node.subscriber::<DepthImage>(&n)?),
         idx::PEOPLE => Box::new(node.subscriber::<People>(&n)?),
         idx::EPISODE => Box::new(node.subscriber::<EpisodeStatus>(&n)?),
         idx::GROUPS => Box::new(node.subscriber::<Groups>(&n)?),
@@ -283,8 +321,12 @@ fn install_fault_signal() -> anyhow::Result<()> {
 /// The node that runs the simulated drives behind the shared-memory CAN bus (with `--can-bus`).
 pub const DRIVES_NODE: &str = "drives";
 const DRIVES_ID: usize = NODE_STAGES.len();
-/// Depth of the drives node: after the base.
+/// Depth of the drives node with ground-truth people: after the base (one more with camera people).
 const DRIVES_DEPTH: u32 = 8;
+
+fn drives_depth(people: PeopleSource) -> u32 {
+    DRIVES_DEPTH + u32::from(people == PeopleSource::Camera)
+}
 /// The base's inputs when its drives are behind the shared-memory bus: also the drives' motion of the
 /// previous cycle, so the master reads the bus only after the drives have run their period.
 const MASTER_INPUTS: &[(usize, bool)] =
@@ -315,11 +357,11 @@ enum Runner {
 }
 
 impl Runner {
-    fn tables(&self) -> (&'static [(usize, bool)], &'static [usize], u32) {
+    fn tables(&self, people: PeopleSource) -> (&'static [(usize, bool)], &'static [usize], u32) {
         match self {
-            Self::Stack(id) => (STAGE_INPUTS[*id], STAGE_OUTPUTS[*id], STAGE_DEPTH[*id]),
-            Self::Master(_) => (MASTER_INPUTS, MASTER_OUTPUTS, STAGE_DEPTH[stage_idx::BASE]),
-            Self::Drives(_) => (DRIVES_INPUTS, DRIVES_OUTPUTS, DRIVES_DEPTH),
+            Self::Stack(id) => (STAGE_INPUTS[*id], stage_outputs(*id, people), stage_depth(*id, people)),
+            Self::Master(_) => (MASTER_INPUTS, MASTER_OUTPUTS, stage_depth(stage_idx::BASE, people)),
+            Self::Drives(_) => (DRIVES_INPUTS, DRIVES_OUTPUTS, drives_depth(people)),
         }
     }
 
@@ -419,7 +461,7 @@ fn build_stack(a: &NodeArgs) -> anyhow::Result<Box<Stack>> {
         }
         None => {
             let scenario = pipeline::scenario(&a.scenario)?;
-            Ok(Stack::simulated(&scenario, a.seed, &policy, a.groups, PeopleSource::GroundTruth)?.0)
+            Ok(Stack::simulated(&scenario, a.seed, &policy, a.groups, a.people)?.0)
         }
     }
 }
@@ -478,7 +520,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             Runner::Stack(id)
         }
     };
-    let (input_table, output_table, depth) = runner.tables();
+    let people = stack.people_source();
+    if id == stage_idx::PEOPLE && people != PeopleSource::Camera {
+        bail!("the people node runs with camera people only (--people camera, or a recording of them)");
+    }
+    let (input_table, output_table, depth) = runner.tables(people);
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
     let side = (a.seed % 2) as usize;
@@ -498,7 +544,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     // The clock subscriber comes last: the launcher starts ticking once every node has one, by which
     // time every other port of every node exists.
     let clock = node.subscriber::<ClockTick>(&format!("{}/{}", a.prefix, topics::CLOCK))?;
-    let unit = if a.realtime { REALTIME_INPUT_UNIT } else { LOCKSTEP_INPUT_UNIT };
+    let unit = input_unit(a.realtime, people);
     let budget = unit * depth;
     let mut buf = Vec::with_capacity(8192);
     let mut tick = Stamped::<ClockTick>::default();
@@ -551,7 +597,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             }
             let want = if *prev { k - 1 } else { k };
             let name = topics::ALL[*t].name;
-            let deadline = if *prev { deadline } else { last_tick + unit * input_budget(*t, depth) };
+            let deadline = if *prev { deadline } else { last_tick + unit * input_budget(*t, depth, people) };
             // Waits in steps that end where the base's command lapses, to send that stop on time.
             let mut older_seen = false;
             let input = loop {
@@ -654,14 +700,15 @@ impl Children {
     }
 }
 
-/// The process ids of a run's nodes, by [`NODE_STAGES`] order (for fault injection).
+/// The process ids of a run's nodes, by [`NODE_STAGES`] order (for fault injection); 0 for a node
+/// the run does not have.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct NodePids(pub [u32; 7]);
+pub struct NodePids(pub [u32; NODE_STAGES.len()]);
 
 impl NodePids {
-    /// The pid of `stage` (a [`NODE_STAGES`] name).
+    /// The pid of `stage` (a [`NODE_STAGES`] name), if the run has that node.
     pub fn of(&self, stage: &str) -> Option<u32> {
-        NODE_STAGES.iter().position(|s| *s == stage).map(|i| self.0[i])
+        NODE_STAGES.iter().position(|s| *s == stage).map(|i| self.0[i]).filter(|&p| p != 0)
     }
 }
 
@@ -674,6 +721,8 @@ pub struct MultiprocessConfig<'a> {
     pub seed: u64,
     /// Group detector (ignored with `recording`).
     pub groups: GroupsMethod,
+    /// Where the people come from (ignored with `recording`).
+    pub people: PeopleSource,
     /// Policy weights.
     pub policy: &'a Path,
     /// Most cycles to run.
@@ -699,7 +748,7 @@ pub struct MultiprocessConfig<'a> {
 }
 
 impl<'a> MultiprocessConfig<'a> {
-    /// A lockstep simulated run, nothing recorded.
+    /// A lockstep simulated run with ground-truth people, nothing recorded.
     pub fn new(
         scenario: &'a str,
         seed: u64,
@@ -711,6 +760,7 @@ impl<'a> MultiprocessConfig<'a> {
             scenario,
             seed,
             groups,
+            people: PeopleSource::GroundTruth,
             policy,
             max_cycles,
             record: None,
@@ -779,7 +829,7 @@ fn done_name(d: u32) -> Option<&'static str> {
     }
 }
 
-/// Launches the seven nodes and runs up to `max_cycles` lockstep cycles.
+/// Launches the nodes and runs up to `max_cycles` lockstep cycles.
 pub fn run_multiprocess(
     scenario: &str,
     seed: u64,
@@ -836,7 +886,7 @@ pub fn signal(pid: u32, sig: libc::c_int) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Launches the seven nodes and runs `cfg`. `before_cycle(k, release, pids)` is called before cycle
+/// Launches the nodes and runs `cfg`. `before_cycle(k, release, pids)` is called before cycle
 /// `k` is released (at `release`, in real time): the fault bench injects from there; `false` ends
 /// the run. `sink` sees every message of every complete cycle (the real-time replay checks them).
 pub fn run_multiprocess_with(
@@ -853,16 +903,17 @@ pub fn run_multiprocess_with(
         Some(path) => pipeline::replay::load(path)?.info,
         None => {
             let scenario = pipeline::scenario(cfg.scenario)?;
-            Stack::simulated(&scenario, cfg.seed, &loaded, cfg.groups, PeopleSource::GroundTruth)?.1
+            Stack::simulated(&scenario, cfg.seed, &loaded, cfg.groups, cfg.people)?.1
         }
     };
-    if info.people != PeopleSource::GroundTruth {
+    if info.people == PeopleSource::Camera && cfg.realtime {
         bail!(
-            "the multi-process stack has no people-stage node yet: it runs and replays ground-truth people \
-             only (this recording has {} people; record with --people ground-truth)",
-            info.people.name()
+            "a real-time multi-process run takes ground-truth people (run or record with --people ground-truth): the simulated \
+             camera's rendering (about 40 ms a frame) and the people node do not fit the real-time input \
+             budget of {REALTIME_INPUT_UNIT:?} a stage; lockstep runs and the in-process run have camera people"
         );
     }
+    let publish_order = info.people.publish_order();
     let mut recorder = match cfg.record {
         Some(path) => Some(RunRecorder::create(path, &info)?),
         None => None,
@@ -881,10 +932,13 @@ pub fn run_multiprocess_with(
         Vec::new()
     };
     let mut pinned = Vec::new();
-    for (i, &name) in NODE_STAGES.iter().chain(drives).enumerate() {
+    let nodes = node_stages(info.people);
+    for (i, &name) in nodes.iter().chain(drives).enumerate() {
+        let id = if name == DRIVES_NODE { DRIVES_ID } else { i };
         let mut cmd = Command::new(&exe);
         cmd.args(["node", name, "--prefix", &prefix, "--scenario", cfg.scenario])
             .args(["--seed", &cfg.seed.to_string(), "--groups", cfg.groups.name()])
+            .args(["--people", info.people.name()])
             .arg("--policy")
             .arg(policy);
         if cfg.realtime {
@@ -899,7 +953,7 @@ pub fn run_multiprocess_with(
         if cfg.ipc_can && (name == "base" || name == DRIVES_NODE) {
             cmd.args(["--can-bus", &bus]);
         }
-        if let Some(f) = cfg.on_sigusr1.filter(|&f| fault_node(f, cfg.ipc_can) == i) {
+        if let Some(f) = cfg.on_sigusr1.filter(|&f| fault_node(f, cfg.ipc_can) == id) {
             cmd.args(["--on-sigusr1", f.name()]);
         }
         if let Some(&cpu) = allowed.get(i % allowed.len().max(1)) {
@@ -914,15 +968,15 @@ pub fn run_multiprocess_with(
         children.0.push((name, child));
     }
     let n_nodes = children.0.len();
-    let mut pids = [0; 7];
-    for (p, (_, c)) in pids.iter_mut().zip(&children.0) {
+    let mut pids = [0; NODE_STAGES.len()];
+    for (p, (_, c)) in pids.iter_mut().zip(&children.0[..nodes.len()]) {
         *p = c.id();
     }
     let pids = NodePids(pids);
     let node = IpcNode::new(&format!("{prefix}-launcher"))?;
     let wake = node.wake(&wake_service(&prefix))?;
     let clock = node.publisher::<ClockTick>(&format!("{prefix}/{}", topics::CLOCK))?;
-    let subs: Vec<(usize, Box<dyn AnySub>)> = PUBLISH_ORDER
+    let subs: Vec<(usize, Box<dyn AnySub>)> = publish_order
         .iter()
         .map(|&t| Ok((t, subscriber(&node, &prefix, t)?)))
         .collect::<anyhow::Result<_>>()?;
@@ -958,11 +1012,11 @@ pub fn run_multiprocess_with(
         }
     }
     let mut digest = Digest::default();
-    let mut bufs: Vec<Vec<u8>> = PUBLISH_ORDER.iter().map(|_| Vec::with_capacity(8192)).collect();
+    let mut bufs: Vec<Vec<u8>> = publish_order.iter().map(|_| Vec::with_capacity(8192)).collect();
     let period = Duration::from_nanos(CYCLE_NS);
-    // Lockstep: the deepest node (the drives, when there) gives up after 8 units, the launcher one
-    // unit later.
-    let lockstep_budget = LOCKSTEP_INPUT_UNIT * (DRIVES_DEPTH + 1);
+    // Lockstep: the deepest node (the drives, when there) gives up after its depth in units, the
+    // launcher one unit later.
+    let lockstep_budget = input_unit(false, info.people) * (drives_depth(info.people) + 1);
     let epoch = Instant::now() + Duration::from_millis(20);
     let waiter = Waiter { node: &node, wake: &wake, strict: !cfg.realtime };
     'run: for k in 0..cfg.max_cycles {
@@ -1035,7 +1089,7 @@ pub fn run_multiprocess_with(
                 }
             }
         }
-        let ep = &bufs[PUBLISH_ORDER.iter().position(|&t| t == idx::EPISODE).unwrap_or(0)];
+        let ep = &bufs[publish_order.iter().position(|&t| t == idx::EPISODE).unwrap_or(0)];
         let done = Stamped::<EpisodeStatus>::from_bytes(ep).map(|m| m.payload.done).unwrap_or(0);
         if let Some(d) = done_name(done) {
             report.done = Some(d);
@@ -1092,16 +1146,27 @@ mod tests {
 
     #[test]
     fn a_node_waits_for_an_input_one_unit_past_its_producer_and_never_past_its_own_deadline() {
-        let depth = |stage: usize| STAGE_DEPTH[stage];
+        let gt = PeopleSource::GroundTruth;
+        let depth = |stage: usize| stage_depth(stage, gt);
         // The watchdog (6) gives up on a silent groups node (2) at 3 units, on safety (5) at 6.
-        assert_eq!(input_budget(idx::GROUPS, depth(stage_idx::WATCHDOG)), 3);
-        assert_eq!(input_budget(idx::SAFE_CMD, depth(stage_idx::WATCHDOG)), 6);
+        assert_eq!(input_budget(idx::GROUPS, depth(stage_idx::WATCHDOG), gt), 3);
+        assert_eq!(input_budget(idx::SAFE_CMD, depth(stage_idx::WATCHDOG), gt), 6);
         // The base (7) waits for the watchdog's status to the end of its own budget.
-        assert_eq!(input_budget(idx::WATCHDOG, depth(stage_idx::BASE)), 7);
+        assert_eq!(input_budget(idx::WATCHDOG, depth(stage_idx::BASE), gt), 7);
+        // With camera people the groups node (3) waits for the people node (2), not the sim.
+        let cam = PeopleSource::Camera;
+        assert_eq!(input_budget(idx::PEOPLE, stage_depth(stage_idx::GROUPS, cam), cam), 3);
+        assert_eq!(input_budget(idx::DEPTH, stage_depth(stage_idx::PEOPLE, cam), cam), 2);
         // Each consumer is one unit deeper than its latest producer, so that input keeps its budget.
-        for (stage, inputs) in STAGE_INPUTS.iter().enumerate().take(STAGE_DEPTH.len()) {
-            let latest = inputs.iter().filter(|(_, prev)| !prev).map(|&(t, _)| input_budget(t, depth(stage)));
-            assert!(latest.max().is_none_or(|b| b == depth(stage)), "stage {}", NODE_STAGES[stage]);
+        for people in [gt, cam] {
+            for (stage, name) in node_stages(people).iter().enumerate() {
+                let d = stage_depth(stage, people);
+                let latest = STAGE_INPUTS[stage]
+                    .iter()
+                    .filter(|(_, prev)| !prev)
+                    .map(|&(t, _)| input_budget(t, d, people));
+                assert!(latest.max().is_none_or(|b| b == d), "stage {name}, {} people", people.name());
+            }
         }
     }
 }

@@ -358,12 +358,6 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     if !(args.duration.is_finite() && args.duration >= 0.0) {
         anyhow::bail!("--duration must be a finite number of seconds >= 0, got {}", args.duration);
     }
-    if args.people != PeopleSource::GroundTruth {
-        anyhow::bail!(
-            "--multiprocess has no people-stage node yet: add --people ground-truth (the in-process run \
-             has the camera people)"
-        );
-    }
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let t0 = std::time::Instant::now();
     let mut cfg = super::node_cmd::MultiprocessConfig::new(
@@ -373,6 +367,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
         &path,
         (args.duration * 10.0).round() as u64,
     );
+    cfg.people = args.people;
     cfg.record = args.record.as_deref();
     cfg.realtime = args.realtime;
     cfg.ipc_can = args.ipc_can;

@@ -808,7 +808,18 @@ pub const CAMERA_PUBLISH_ORDER: [usize; 11] = [
     idx::PLANT_MOTION,
 ];
 
-/// The topics each stage publishes (by [`stage_idx`]), for running one stage per process.
+/// The topics stage `stage` publishes when the run's people come from `people`: the source's depend
+/// on it ([`PeopleSource::input_topics`]), the other stages' are [`STAGE_OUTPUTS`].
+pub fn stage_outputs(stage: usize, people: PeopleSource) -> &'static [usize] {
+    if stage == stage_idx::SOURCE {
+        people.input_topics()
+    } else {
+        STAGE_OUTPUTS[stage]
+    }
+}
+
+/// The topics each stage publishes (by [`stage_idx`]) with ground-truth people, for running one
+/// stage per process (see [`stage_outputs`]).
 pub const STAGE_OUTPUTS: [&[usize]; N_STAGES] = [
     &[idx::SCAN, idx::PEOPLE, idx::EPISODE],
     &[idx::GROUPS],
@@ -862,13 +873,19 @@ impl Stack {
                     Source::Replay(r) => r.process(cycle, &(), &mut self.sim),
                 };
                 self.apply_sensor_dropout();
-                if self.people_stage.is_none() {
+                if self.people_stage.is_some() {
+                    self.prepare_people_input(self.faults.sensor_dropout);
+                } else {
                     self.people = self.sim.people;
                 }
                 r
             }
             PEOPLE => match &mut self.people_stage {
-                Some(p) => p.process(cycle, &self.people_in, &mut self.people),
+                Some(p) => {
+                    // The scan came in on its own topic (the depth image went straight to the input).
+                    self.people_in.scan = self.sim.scan;
+                    p.process(cycle, &self.people_in, &mut self.people)
+                }
                 None => Err(StageError::Unavailable("no people stage with ground-truth people")),
             },
             GROUPS => self.groups.process(cycle, &self.people, &mut self.groups_msg),
