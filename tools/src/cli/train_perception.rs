@@ -32,6 +32,11 @@ pub struct TrainPerceptionArgs {
     pub batch: Option<usize>,
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Train the last this many epochs at a tenth of `--lr`, so that the network settles instead of
+    /// ending wherever Adam's noise at the full rate left it (the rate is a function of the epoch,
+    /// so a resumed run keeps the schedule).
+    #[arg(long, default_value_t = 0)]
+    pub lr_drop_last: usize,
     /// Seeds the synthetic crowds, the renderer's noise, the initialisation and the batch order.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -63,6 +68,7 @@ pub fn run(net: PerceptionNet, a: &TrainPerceptionArgs) -> anyhow::Result<()> {
         epochs: a.epochs,
         batch,
         learning_rate: a.lr,
+        lr_drop_last: a.lr_drop_last,
         seed: a.seed,
         command: std::env::args().collect::<Vec<_>>().join(" "),
         checkpoint: Some(crate::cli::train_policy_args::with_suffix(&a.out, ".ckpt")),

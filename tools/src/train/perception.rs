@@ -23,7 +23,8 @@
 //! centres weight 0), cross-entropy on the offset logits against the true fraction, squared error
 //! on the log sizes, both only at centre cells. Orientation: the
 //! biternion loss `1 - cos(error)` on the normalised output (Beyer et al.'s von Mises loss at
-//! kappa = 1). Adam, seeded initialisation and shuffling.
+//! kappa = 1). Adam at a constant rate, or a tenth of it for the last `lr_drop_last` epochs;
+//! seeded initialisation and shuffling.
 //!
 //! # Checkpoints and resume
 //! After every epoch the network so far is written to the checkpoint file as a normal ONNX model
@@ -341,6 +342,8 @@ pub struct PerceptionTrainOptions {
     pub epochs: usize,
     pub batch: usize,
     pub learning_rate: f64,
+    /// The last this many epochs train at a tenth of `learning_rate`.
+    pub lr_drop_last: usize,
     pub seed: u64,
     /// The command line, for the metadata.
     pub command: String,
@@ -418,9 +421,13 @@ fn metadata(
     m.insert(
         "training".to_owned(),
         format!(
-            "candle 0.11 CPU, Adam lr {} betas 0.9/0.999, batch {}, {} epochs; synthetic crowds (drivers::synthetic, \
+            "candle 0.11 CPU, Adam lr {} betas 0.9/0.999{}, batch {}, {} epochs; synthetic crowds (drivers::synthetic, \
              generator seed {}) rendered by drivers::sensors with its default camera, last 10 % of frames held out",
-            o.learning_rate, o.batch, o.epochs, o.seed
+            o.learning_rate,
+            if o.lr_drop_last > 0 { format!(" (the last {} epochs at a tenth of it)", o.lr_drop_last) } else { String::new() },
+            o.batch,
+            o.epochs,
+            o.seed
         ),
     );
     for (k, v) in extra {
@@ -542,7 +549,8 @@ fn fit(
     let batches = train.len().div_ceil(o.batch);
     let done = train_curve.len().min(o.epochs);
     let bar = progress_bar((batches * (o.epochs - done)) as u64, what, progress);
-    for _ in done..o.epochs {
+    for epoch in done..o.epochs {
+        opt.set_learning_rate(epoch_learning_rate(o, epoch));
         order.shuffle(&mut rng);
         let mut sum = 0.0;
         for chunk in order.chunks(o.batch) {
@@ -566,6 +574,16 @@ fn fit(
     }
     bar.finish_and_clear();
     Ok((vars, train_curve, val_curve))
+}
+
+/// The learning rate of epoch `epoch` (from 0): `learning_rate`, a tenth of it for the last
+/// `lr_drop_last` epochs.
+fn epoch_learning_rate(o: &PerceptionTrainOptions, epoch: usize) -> f64 {
+    if epoch + o.lr_drop_last >= o.epochs {
+        o.learning_rate / 10.0
+    } else {
+        o.learning_rate
+    }
 }
 
 fn split_frames(frames: usize) -> usize {
@@ -658,4 +676,29 @@ pub fn write_net(net: &TrainedNet, out: &Path) -> anyhow::Result<()> {
     let val: Vec<f64> = net.val_loss.iter().copied().filter(|v| v.is_finite()).collect();
     super::plot::write_loss_png(&[net.train_loss.clone(), val], &png)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_last_epochs_train_at_a_tenth_of_the_rate() {
+        let o = PerceptionTrainOptions {
+            frames: 10,
+            epochs: 5,
+            batch: 1,
+            learning_rate: 1e-3,
+            lr_drop_last: 2,
+            seed: 0,
+            command: String::new(),
+            checkpoint: None,
+            resume: false,
+        };
+        let lrs: Vec<f64> = (0..5).map(|e| epoch_learning_rate(&o, e)).collect();
+        let want = [1e-3, 1e-3, 1e-3, 1e-4, 1e-4];
+        assert!(lrs.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{lrs:?}");
+        let constant = PerceptionTrainOptions { lr_drop_last: 0, ..o };
+        assert!((0..5).all(|e| epoch_learning_rate(&constant, e) == 1e-3));
+    }
 }
