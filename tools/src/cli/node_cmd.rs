@@ -7,8 +7,9 @@
 //! cycle k (the sim's plant motion and the observation's odometry of cycle k-1), runs its stage, and
 //! publishes its outputs; the launcher collects every topic's cycle-k message, folds them into the
 //! digest in the in-process publish order, and only then ticks k+1. A tick with period 0 ends the
-//! run. Every node builds the same configuration (scenario, seed, policy, groups; or the recording's,
-//! in replay) and runs only its own stage, so the stages are the same code as in-process.
+//! run. Every node builds the same configuration (scenario, seed, policy, groups, people; or the
+//! recording's, in replay) and runs only its own stage, so the stages are the same code as
+//! in-process.
 //!
 //! Real time (`realtime`): the launcher ticks by the wall clock at 10 Hz whatever the nodes do, and
 //! collects each cycle until the next release; a cycle not complete by then is counted, not waited
