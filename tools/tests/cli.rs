@@ -180,3 +180,21 @@ fn repeated_runs_resume_from_a_checkpoint() {
     let other = sang(&["eval", "groups", "--dataset", "synthetic:6:30", "--runs", "3", "--checkpoint", c]);
     assert!(!other.status.success());
 }
+
+#[test]
+fn bench_perception_times_the_most_crowded_scenes() {
+    let out = ok(&["bench", "perception", "--scenes", "4", "--keep", "2", "--runs", "6", "--json"]);
+    let v = last_json(&out);
+    assert_eq!(v["runs"], 6);
+    assert_eq!(v["scenes"], 2);
+    assert_eq!(v["scenes_rendered"], 4);
+    assert!(v["people_in_view_min"].as_u64().unwrap() <= v["people_in_view_max"].as_u64().unwrap());
+    for k in ["p50_us", "p99_us", "max_us", "cpu_p50_us", "cpu_p99_us", "p99_over_p50"] {
+        assert!(v[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {}", v[k]);
+    }
+    assert!(v["p50_us"].as_f64() <= v["p99_us"].as_f64());
+    // Zero runs is a clear error, not a division by zero.
+    let bad = sang(&["bench", "perception", "--runs", "0"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("at least 1"));
+}

@@ -26,6 +26,8 @@ pub enum BenchCommand {
     Latency(LatencyArgs),
     /// Time from each injected fault to both drives commanded to zero (simulated time).
     Faults(super::faults_cmd::FaultsArgs),
+    /// The people stage's detection and orientation per frame, on pre-rendered crowded scenes.
+    Perception(super::eval_perception::PerceptionBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -237,6 +239,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Latency(a) => latency(a),
         BenchCommand::Faults(a) => super::faults_cmd::faults(a),
+        BenchCommand::Perception(a) => super::eval_perception::bench(a),
     }
 }
 

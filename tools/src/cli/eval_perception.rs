@@ -127,3 +127,67 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// `sang bench perception`: the people stage's detection, placement and orientation per frame,
+/// timed on the most crowded of many held-out scenes rendered beforehand.
+#[derive(Debug, Args)]
+pub struct PerceptionBenchArgs {
+    /// Held-out synthetic scenes to render (generator seeds from 1,000,000).
+    #[arg(long, default_value_t = 400)]
+    pub scenes: usize,
+    /// The most crowded scenes kept and timed, round-robin.
+    #[arg(long, default_value_t = 20)]
+    pub keep: usize,
+    /// Timed runs.
+    #[arg(long, default_value_t = 2000)]
+    pub runs: usize,
+    /// Detector ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
+    /// Orientation ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub orientation: Option<PathBuf>,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn bench(a: &PerceptionBenchArgs) -> anyhow::Result<()> {
+    let mut detector = PersonDetector::from_bytes(&read_or(&a.detector, SHIPPED_DETECTOR)?)
+        .context("loading the detector")?;
+    let mut orientation = OrientationEstimator::from_bytes(&read_or(&a.orientation, SHIPPED_ORIENTATION)?)
+        .context("loading the orientation network")?;
+    let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let b = crate::eval::perception::bench_people_latency(
+        &mut detector,
+        &mut orientation,
+        a.scenes,
+        a.keep,
+        a.runs,
+        1_000_000,
+        progress,
+    )?;
+    println!(
+        "people stage (detect, place, one orientation run) on the {} most crowded of {} held-out scenes \
+         ({}-{} people in view; {:.1} placed per run, at most {}), {} runs",
+        b.scenes,
+        b.scenes_rendered,
+        b.people_in_view_min,
+        b.people_in_view_max,
+        b.people_placed_mean,
+        b.people_placed_max,
+        b.runs
+    );
+    println!(
+        "wall clock: p50 {:.0} us, p99 {:.0} us, max {:.0} us, p99/p50 {:.2}",
+        b.p50_us, b.p99_us, b.max_us, b.p99_over_p50
+    );
+    println!(
+        "thread CPU time: p50 {:.0} us, p99 {:.0} us, max {:.0} us, p99/p50 {:.2}",
+        b.cpu_p50_us, b.cpu_p99_us, b.cpu_max_us, b.cpu_p99_over_p50
+    );
+    if a.json {
+        println!("{}", serde_json::to_string(&b)?);
+    }
+    Ok(())
+}

@@ -356,3 +356,97 @@ pub fn evaluate_perception(
         group_f1_gt: evaluate(&pairs_gt).f1_t23,
     })
 }
+
+/// What `sang bench perception` measured: the people stage's per-frame work (detect, place,
+/// one orientation run) on scenes rendered beforehand, so that rendering neither runs between
+/// the timed sections nor leaves the caches cold for them.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeopleLatencyBench {
+    /// Distinct scenes timed (the most crowded of `scenes_rendered`).
+    pub scenes: usize,
+    pub scenes_rendered: usize,
+    /// People with a visible pixel in the timed scenes: fewest, most.
+    pub people_in_view_min: usize,
+    pub people_in_view_max: usize,
+    /// People placed (and so given to the orientation network) per run: mean, most.
+    pub people_placed_mean: f64,
+    pub people_placed_max: usize,
+    pub runs: usize,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    /// The same in the thread's CPU time.
+    pub cpu_p50_us: f64,
+    pub cpu_p99_us: f64,
+    pub cpu_max_us: f64,
+    /// p99 / p50, wall clock and CPU time (the fixed-latency target: at most 1.2).
+    pub p99_over_p50: f64,
+    pub cpu_p99_over_p50: f64,
+}
+
+/// Renders `render` held-out synthetic scenes (generator seed `seed`), keeps the `keep` with the
+/// most people in view, and times the people stage's work on them `runs` times round-robin.
+pub fn bench_people_latency(
+    detector: &mut PersonDetector,
+    orientation: &mut OrientationEstimator,
+    render: usize,
+    keep: usize,
+    runs: usize,
+    seed: u64,
+    progress: bool,
+) -> anyhow::Result<PeopleLatencyBench> {
+    ensure!(render >= 1 && keep >= 1 && runs >= 1, "--scenes, --keep and --runs must be at least 1");
+    let camera = DepthCameraConfig::default().camera;
+    let (w, h) = (camera.width, camera.height);
+    // (people in view, depth image, robot pose) of every rendered scene.
+    let mut scenes = Vec::with_capacity(render);
+    render_scenes(render, seed, DepthCameraConfig::default(), |r| {
+        let in_view = r.camera.views().iter().filter(|v| v.visible_fraction() > 0.0).count();
+        scenes.push((in_view, r.camera.depth_mm().to_vec(), r.pose));
+        Ok(())
+    })?;
+    scenes.sort_by_key(|s| std::cmp::Reverse(s.0));
+    scenes.truncate(keep);
+    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram");
+    let (mut wall, mut cpu) = (histogram()?, histogram()?);
+    let mut dets = Detections::default();
+    let mut placements = Placements::default();
+    let mut thetas = [None; sang_perception::MAX_PEOPLE];
+    let (mut placed_sum, mut placed_max) = (0usize, 0usize);
+    let bar =
+        if progress { indicatif::ProgressBar::new(runs as u64) } else { indicatif::ProgressBar::hidden() };
+    let separation = sang_perception::people::place::MIN_PERSON_SEPARATION_M;
+    for k in 0..runs {
+        let (_, depth, pose) = &scenes[k % scenes.len()];
+        let (start, start_cpu) = (Instant::now(), thread_cpu_time());
+        detector.detect(depth, w, h, &mut dets)?;
+        placements.place(&camera, *pose, depth, w, h, &dets, separation);
+        let out = &mut thetas[..placements.len()];
+        orientation.estimate_batch(depth, w, h, placements.items(), out)?;
+        let (t, t_cpu) = (start.elapsed(), thread_cpu_time().saturating_sub(start_cpu));
+        wall.saturating_record(t.as_micros().max(1) as u64);
+        cpu.saturating_record(t_cpu.as_micros().max(1) as u64);
+        placed_sum += placements.len();
+        placed_max = placed_max.max(placements.len());
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let q = |h: &Histogram<u64>, x: f64| h.value_at_quantile(x) as f64;
+    Ok(PeopleLatencyBench {
+        scenes: scenes.len(),
+        scenes_rendered: render,
+        people_in_view_min: scenes.last().map_or(0, |s| s.0),
+        people_in_view_max: scenes.first().map_or(0, |s| s.0),
+        people_placed_mean: placed_sum as f64 / runs as f64,
+        people_placed_max: placed_max,
+        runs,
+        p50_us: q(&wall, 0.5),
+        p99_us: q(&wall, 0.99),
+        max_us: wall.max() as f64,
+        cpu_p50_us: q(&cpu, 0.5),
+        cpu_p99_us: q(&cpu, 0.99),
+        cpu_max_us: cpu.max() as f64,
+        p99_over_p50: q(&wall, 0.99) / q(&wall, 0.5).max(1.0),
+        cpu_p99_over_p50: q(&cpu, 0.99) / q(&cpu, 0.5).max(1.0),
+    })
+}
