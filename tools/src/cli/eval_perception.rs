@@ -31,12 +31,8 @@ pub struct EvalPerceptionArgs {
     /// are taken evenly spaced over it.
     #[arg(long, default_value = "synthetic")]
     pub crowd: String,
-    /// Detector ONNX file (default: the shipped one).
-    #[arg(long)]
-    pub detector: Option<PathBuf>,
-    /// Orientation ONNX file (default: the shipped one).
-    #[arg(long)]
-    pub orientation: Option<PathBuf>,
+    #[command(flatten)]
+    pub networks: NetworkFiles,
     /// Lowest detector score kept (default: the detector's decoding default).
     #[arg(long)]
     pub threshold: Option<f32>,
@@ -46,6 +42,28 @@ pub struct EvalPerceptionArgs {
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The detector and orientation networks `sang eval perception` and `sang bench perception` run.
+#[derive(Debug, Args)]
+pub struct NetworkFiles {
+    /// Detector ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub detector: Option<PathBuf>,
+    /// Orientation ONNX file (default: the shipped one).
+    #[arg(long)]
+    pub orientation: Option<PathBuf>,
+}
+
+impl NetworkFiles {
+    /// Loads both networks (the shipped ones where no file is given).
+    pub fn load(&self) -> anyhow::Result<(PersonDetector, OrientationEstimator)> {
+        let detector = PersonDetector::from_bytes(&read_or(&self.detector, SHIPPED_DETECTOR)?)
+            .context("loading the detector")?;
+        let orientation = OrientationEstimator::from_bytes(&read_or(&self.orientation, SHIPPED_ORIENTATION)?)
+            .context("loading the orientation network")?;
+        Ok((detector, orientation))
+    }
 }
 
 fn read_or(
@@ -60,10 +78,7 @@ fn read_or(
 
 pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.frames > 0, "--frames must be at least 1");
-    let mut detector = PersonDetector::from_bytes(&read_or(&a.detector, SHIPPED_DETECTOR)?)
-        .context("loading the detector")?;
-    let mut orientation = OrientationEstimator::from_bytes(&read_or(&a.orientation, SHIPPED_ORIENTATION)?)
-        .context("loading the orientation network")?;
+    let (mut detector, mut orientation) = a.networks.load()?;
     if let Some(t) = a.threshold {
         anyhow::ensure!((0.0..=1.0).contains(&t), "--threshold must lie in [0, 1], got {t}");
         detector.decode.threshold = t;
@@ -141,22 +156,15 @@ pub struct PerceptionBenchArgs {
     /// Timed runs.
     #[arg(long, default_value_t = 2000)]
     pub runs: usize,
-    /// Detector ONNX file (default: the shipped one).
-    #[arg(long)]
-    pub detector: Option<PathBuf>,
-    /// Orientation ONNX file (default: the shipped one).
-    #[arg(long)]
-    pub orientation: Option<PathBuf>,
+    #[command(flatten)]
+    pub networks: NetworkFiles,
     /// Print one JSON object as the last line.
     #[arg(long)]
     pub json: bool,
 }
 
 pub fn bench(a: &PerceptionBenchArgs) -> anyhow::Result<()> {
-    let mut detector = PersonDetector::from_bytes(&read_or(&a.detector, SHIPPED_DETECTOR)?)
-        .context("loading the detector")?;
-    let mut orientation = OrientationEstimator::from_bytes(&read_or(&a.orientation, SHIPPED_ORIENTATION)?)
-        .context("loading the orientation network")?;
+    let (mut detector, mut orientation) = a.networks.load()?;
     let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let b = crate::eval::perception::bench_people_latency(
         &mut detector,
@@ -164,7 +172,7 @@ pub fn bench(a: &PerceptionBenchArgs) -> anyhow::Result<()> {
         a.scenes,
         a.keep,
         a.runs,
-        1_000_000,
+        EVAL_SEED,
         progress,
     )?;
     println!(
