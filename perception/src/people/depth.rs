@@ -84,6 +84,66 @@ pub fn box_depth(depth_mm: &[u16], width: usize, height: usize, b: &PixelBox) ->
     Some(f32::from(*kth) / 1000.0)
 }
 
+/// Half-width of the depth band around a box's robust depth whose pixels count as the person's, m.
+pub const PERSON_DEPTH_BAND_M: f32 = 0.4;
+/// How far beyond each side of a box [`person_columns`] looks, as a fraction of the box width.
+pub const PERSON_COLUMNS_REACH: f32 = 0.3;
+/// The upper share of a box (head, shoulders, torso, arms) whose columns [`person_columns`] counts:
+/// the legs part and the floor at the feet lies at the person's depth.
+pub const PERSON_COLUMNS_TOP: f32 = 0.6;
+/// A column belongs to the person while it holds at least this share of the peak column's pixels.
+pub const PERSON_COLUMNS_FRACTION: f32 = 0.1;
+/// Columns and rows [`person_columns`] samples, so its cost is bounded whatever the box size.
+const COLUMN_SAMPLES: usize = 64;
+const ROW_SAMPLES: usize = 48;
+
+/// Box `b` narrowed or widened to the columns of the person it holds, rows unchanged.
+///
+/// A detector box is often shifted sideways or too wide (part of a neighbour, background), and the
+/// orientation network reads a body's width and outline in its crop. The person is the run of
+/// columns, around the fullest column of the box's middle half, whose upper-body pixels lie within
+/// [`PERSON_DEPTH_BAND_M`] of `d_box` (its robust depth); the run ends where a column holds less than
+/// [`PERSON_COLUMNS_FRACTION`] of the fullest one. `b` itself when no pixel of its middle lies in
+/// the band. Allocates nothing; at most 64 x 48 pixels are read.
+pub fn person_columns(depth_mm: &[u16], width: usize, height: usize, b: &PixelBox, d_box: f32) -> PixelBox {
+    if !b.is_valid() || !d_box.is_finite() || depth_mm.len() < width * height {
+        return *b;
+    }
+    let (w, h) = (b.width(), b.height());
+    let (xa, xb) =
+        ((b.x0 - PERSON_COLUMNS_REACH * w).max(0.0), (b.x1 + PERSON_COLUMNS_REACH * w).min(width as f32));
+    let (ya, yb) = (b.y0.max(0.0), (b.y0 + PERSON_COLUMNS_TOP * h).min(height as f32));
+    if xb - xa < 2.0 || yb - ya < 1.0 {
+        return *b;
+    }
+    let step = (xb - xa) / COLUMN_SAMPLES as f32;
+    let mut count = [0u32; COLUMN_SAMPLES];
+    for (i, c) in count.iter_mut().enumerate() {
+        let u = ((xa + (i as f32 + 0.5) * step) as usize).min(width - 1);
+        for j in 0..ROW_SAMPLES {
+            let v = ((ya + (j as f32 + 0.5) * (yb - ya) / ROW_SAMPLES as f32) as usize).min(height - 1);
+            let d = depth_mm[v * width + u];
+            *c += u32::from(d > 0 && (f32::from(d) / 1000.0 - d_box).abs() < PERSON_DEPTH_BAND_M);
+        }
+    }
+    let column = |x: f32| (((x - xa) / step).max(0.0) as usize).min(COLUMN_SAMPLES - 1);
+    let (ca, cb) = (column(b.x0 + 0.25 * w), column(b.x1 - 0.25 * w));
+    // The fullest column of the middle half, the leftmost of equals (deterministic).
+    let peak = (ca..=cb.max(ca)).fold(ca, |best, i| if count[i] > count[best] { i } else { best });
+    if count[peak] == 0 {
+        return *b;
+    }
+    let least = ((PERSON_COLUMNS_FRACTION * count[peak] as f32).ceil() as u32).max(1);
+    let (mut left, mut right) = (peak, peak);
+    while left > 0 && count[left - 1] >= least {
+        left -= 1;
+    }
+    while right + 1 < COLUMN_SAMPLES && count[right + 1] >= least {
+        right += 1;
+    }
+    PixelBox::new(xa + left as f32 * step, b.y0, xa + (right + 1) as f32 * step, b.y1, b.score)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -100,6 +160,39 @@ mod tests {
         let img = [4000u16; 9];
         let d2 = thesis_weighted_depth(&img, 3, 3, &PixelBox::new(0.0, 0.0, 3.0, 3.0, 1.0)).unwrap();
         assert!((d2 - 2.0 * d).abs() < 1e-6);
+    }
+
+    #[test]
+    fn person_columns_finds_the_person_a_shifted_or_wide_box_holds() {
+        // 100x60: a wall at 6 m, person A at 3 m in columns 20..40, person B at 4.5 m in 60..80.
+        let (w, h) = (100, 60);
+        let mut img = vec![6000u16; w * h];
+        for v in 5..55 {
+            for u in 20..40 {
+                img[v * w + u] = 3000;
+            }
+            for u in 60..80 {
+                img[v * w + u] = 4500;
+            }
+        }
+        let near = |a: f32, b: f32| (a - b).abs() <= 1.0;
+        for b in [PixelBox::new(25.0, 5.0, 55.0, 55.0, 0.9), PixelBox::new(10.0, 5.0, 50.0, 55.0, 0.9)] {
+            let d = box_depth(&img, w, h, &b).unwrap();
+            assert_eq!(d, 3.0);
+            let r = person_columns(&img, w, h, &b, d);
+            assert!(near(r.x0, 20.0) && near(r.x1, 40.0), "{b:?} -> {r:?}");
+            assert_eq!((r.y0, r.y1, r.score), (b.y0, b.y1, b.score));
+        }
+        // B stands at another depth: a box over A and B keeps to the person at the box's depth.
+        let both = PixelBox::new(30.0, 5.0, 70.0, 55.0, 0.9);
+        let r = person_columns(&img, w, h, &both, 4.5);
+        assert!(near(r.x0, 60.0) && near(r.x1, 80.0), "{r:?}");
+        // Nothing in the band, or an invalid box: the box itself.
+        let b = PixelBox::new(25.0, 5.0, 55.0, 55.0, 0.9);
+        assert_eq!(person_columns(&img, w, h, &b, 9.0), b);
+        let bad = PixelBox::new(f32::NAN, 0.0, 1.0, 1.0, 1.0);
+        assert!(person_columns(&img, w, h, &bad, 3.0).x0.is_nan());
+        assert_eq!(person_columns(&img[..10], w, h, &b, 3.0), b);
     }
 
     #[test]

@@ -22,13 +22,14 @@
 //! [`GRID_CELLS`] candidates go through greedy NMS and at most `top_k` (<= 64) come out.
 //!
 //! # Orientation
-//! Input: the box's depth resampled to [`ORIENT_W`] x [`ORIENT_H`], relative to the box's robust depth
+//! Input: the box, its columns first fitted to the person at its robust depth
+//! ([`super::depth::person_columns`]), resampled to [`ORIENT_W`] x [`ORIENT_H`] relative to that depth
 //! and scaled, `clamp((d - d_box) / 0.5 m, -1, 1)`, no return or background = 1. Output: a biternion
 //! `(cos, sin)` of the body orientation *relative to the viewing ray* (0 = facing away from the
 //! camera, as the ray points), which is what the image shows (Deep-orientation, Lewandowski et al.).
 
 use super::boxes::{nms_in_place, Detections, PixelBox};
-use super::depth::box_depth;
+use super::depth::{box_depth, person_columns};
 use crate::scene::MAX_PEOPLE;
 
 /// Detector input width and height, pixels.
@@ -220,8 +221,9 @@ pub fn detector_targets(
     t
 }
 
-/// Resamples box `b` of a depth image into the orientation input; returns the box depth (m) it is
-/// relative to, or `None` (and `out` untouched) when the box has no valid depth.
+/// Resamples box `b` of a depth image, its columns fitted to the person ([`person_columns`]), into
+/// the orientation input; returns the box depth (m) it is relative to, or `None` (and `out`
+/// untouched) when the box has no valid depth.
 pub fn orientation_input(
     depth_mm: &[u16],
     width: usize,
@@ -230,6 +232,7 @@ pub fn orientation_input(
     out: &mut [f32; ORIENT_W * ORIENT_H],
 ) -> Option<f32> {
     let d_box = box_depth(depth_mm, width, height, b)?;
+    let b = &person_columns(depth_mm, width, height, b, d_box);
     let (x0, y0) = (b.x0.max(0.0), b.y0.max(0.0));
     let (bw, bh) = ((b.x1.min(width as f32) - x0).max(1.0), (b.y1.min(height as f32) - y0).max(1.0));
     for j in 0..ORIENT_H {

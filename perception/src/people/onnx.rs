@@ -24,12 +24,13 @@ use super::encode::{
     DET_CHANNELS, DET_H, DET_W, GRID_CELLS, ORIENT_H, ORIENT_W,
 };
 
-/// Metadata key naming what a network is (`sang-detector-v1`, `sang-orientation-v1`).
+/// Metadata key naming what a network is (`sang-detector-v2`, `sang-orientation-v2`).
 pub const FORMAT_KEY: &str = "format";
 /// Format of the person detector.
 pub const DETECTOR_FORMAT: &str = "sang-detector-v2";
-/// Format of the orientation network.
-pub const ORIENTATION_FORMAT: &str = "sang-orientation-v1";
+/// Format of the orientation network (v2: crops with their columns fitted to the person,
+/// [`super::depth::person_columns`]).
+pub const ORIENTATION_FORMAT: &str = "sang-orientation-v2";
 
 /// A network could not be loaded or run.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

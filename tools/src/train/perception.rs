@@ -653,7 +653,7 @@ pub fn train_orientation(
     let extra = [
         (
             "input",
-            format!("{ORIENT_W}x{ORIENT_H} crop, clamp((depth - box depth) / 0.5 m, -1, 1), no return = 1"),
+            format!("{ORIENT_W}x{ORIENT_H} crop of the box, its columns fitted to the person at the box depth (sang_perception::people::depth::person_columns), clamp((depth - box depth) / 0.5 m, -1, 1), no return = 1"),
         ),
         (
             "output",
