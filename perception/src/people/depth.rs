@@ -89,7 +89,7 @@ pub const PERSON_DEPTH_BAND_M: f32 = 0.4;
 /// How far beyond each side of a box [`person_columns`] looks, as a fraction of the box width.
 pub const PERSON_COLUMNS_REACH: f32 = 0.3;
 /// The upper share of a box (head, shoulders, torso, arms) whose columns [`person_columns`] counts:
-/// the legs part and the floor at the feet lies at the person's depth.
+/// the legs part, and the floor at the feet lies at the person's depth.
 pub const PERSON_COLUMNS_TOP: f32 = 0.6;
 /// A column belongs to the person while it holds at least this share of the peak column's pixels.
 pub const PERSON_COLUMNS_FRACTION: f32 = 0.1;
