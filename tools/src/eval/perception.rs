@@ -21,14 +21,15 @@
 use glam::Vec2;
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{ensure, Context};
 use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::CrowdRecording;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
-use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+use sang_perception::people::onnx::{OrientationEstimate, OrientationEstimator, PersonDetector};
 use sang_perception::people::place::Placements;
+use sang_perception::people::project::{CameraModel, Pose2};
 use sang_perception::people::stage::facing_towards;
 use sang_perception::people::{Detections, PixelBox};
 use sang_perception::{wrap_angle, Frame, Grouping, Person};
@@ -102,6 +103,55 @@ fn thread_cpu_time() -> std::time::Duration {
     std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
 }
 
+/// A latency histogram, 1 us to 60 s.
+fn latency_histogram() -> anyhow::Result<Histogram<u64>> {
+    Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram")
+}
+
+fn record_us(h: &mut Histogram<u64>, d: Duration) {
+    h.saturating_record(d.as_micros().max(1) as u64);
+}
+
+/// How long one frame of the people stage's work took.
+struct PeopleWorkTime {
+    /// Detection alone, wall clock.
+    detect: Duration,
+    /// Detection, placement and the orientation run: wall clock and this thread's CPU time.
+    total: Duration,
+    total_cpu: Duration,
+    /// Placed people the orientation network estimated (at most its batch).
+    estimated: usize,
+}
+
+/// The people stage's per-frame work, timed: detect, place each box on the floor (merging
+/// fragments within `separation` m), one batched orientation run into `thetas[..placements.len()]`.
+#[allow(clippy::too_many_arguments)]
+fn timed_people_work(
+    detector: &mut PersonDetector,
+    orientation: &mut OrientationEstimator,
+    camera: &CameraModel,
+    pose: Pose2,
+    depth: &[u16],
+    separation: f32,
+    dets: &mut Detections,
+    placements: &mut Placements,
+    thetas: &mut [Option<OrientationEstimate>],
+) -> anyhow::Result<PeopleWorkTime> {
+    let (w, h) = (camera.width, camera.height);
+    let (start, start_cpu) = (Instant::now(), thread_cpu_time());
+    detector.detect(depth, w, h, dets)?;
+    let detect = start.elapsed();
+    placements.place(camera, pose, depth, w, h, dets, separation);
+    let estimated =
+        orientation.estimate_batch(depth, w, h, placements.items(), &mut thetas[..placements.len()])?;
+    Ok(PeopleWorkTime {
+        detect,
+        total: start.elapsed(),
+        total_cpu: thread_cpu_time().saturating_sub(start_cpu),
+        estimated,
+    })
+}
+
 fn angle_error_deg(a: f32, b: f32) -> f64 {
     f64::from(wrap_angle(a - b).abs()).to_degrees()
 }
@@ -152,9 +202,9 @@ pub fn evaluate_perception(
     let camera_cfg = DepthCameraConfig::default();
     let camera = camera_cfg.camera;
     let mut groups = AhcDetector::new(*ahc).context("invalid AHC configuration")?;
-    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram");
-    let (mut latency, mut detect_lat, mut orient_lat) = (histogram()?, histogram()?, histogram()?);
-    let mut latency_cpu = histogram()?;
+    let (mut latency, mut detect_lat, mut orient_lat) =
+        (latency_histogram()?, latency_histogram()?, latency_histogram()?);
+    let mut latency_cpu = latency_histogram()?;
     let mut thetas = [None; sang_perception::MAX_PEOPLE];
     let (mut n_dets, mut max_dets) = (0usize, 0usize);
     let (mut tp, mut fp, mut n_truth, mut iou_sum) = (0usize, 0usize, 0usize, 0.0f64);
@@ -180,20 +230,22 @@ pub fn evaluate_perception(
         let ignored: Vec<PixelBox> = ign.iter().map(|(_, b)| *b).collect();
         people_seen += truth.len();
 
-        // The people stage's work, timed: detect, place each box on the floor (merging fragments),
-        // one batched orientation run.
-        let (start, start_cpu) = (Instant::now(), thread_cpu_time());
-        detector.detect(depth, w, h, &mut dets)?;
-        let detected = start.elapsed();
-        placements.place(&camera, r.pose, depth, w, h, &dets, min_separation_m);
-        let thetas = &mut thetas[..placements.len()];
-        let estimated = orientation.estimate_batch(depth, w, h, placements.items(), thetas)?;
-        let total = start.elapsed();
-        let total_cpu = thread_cpu_time().saturating_sub(start_cpu);
-        latency.saturating_record(total.as_micros().max(1) as u64);
-        latency_cpu.saturating_record(total_cpu.as_micros().max(1) as u64);
-        detect_lat.saturating_record(detected.as_micros().max(1) as u64);
-        orient_lat.saturating_record((total - detected).as_micros().max(1) as u64);
+        let t = timed_people_work(
+            detector,
+            orientation,
+            &camera,
+            r.pose,
+            depth,
+            min_separation_m,
+            &mut dets,
+            &mut placements,
+            &mut thetas,
+        )?;
+        record_us(&mut latency, t.total);
+        record_us(&mut latency_cpu, t.total_cpu);
+        record_us(&mut detect_lat, t.detect);
+        record_us(&mut orient_lat, t.total - t.detect);
+        let (estimated, thetas) = (t.estimated, &thetas[..placements.len()]);
         n_merged += placements.merged;
         // The stage's people: placed boxes (best first) with floor point and orientation.
         kept.clear();
@@ -397,7 +449,6 @@ pub fn bench_people_latency(
 ) -> anyhow::Result<PeopleLatencyBench> {
     ensure!(render >= 1 && keep >= 1 && runs >= 1, "--scenes, --keep and --runs must be at least 1");
     let camera = DepthCameraConfig::default().camera;
-    let (w, h) = (camera.width, camera.height);
     // (people in view, depth image, robot pose) of every rendered scene.
     let mut scenes = Vec::with_capacity(render);
     render_scenes(render, seed, DepthCameraConfig::default(), |r| {
@@ -407,8 +458,7 @@ pub fn bench_people_latency(
     })?;
     scenes.sort_by_key(|s| std::cmp::Reverse(s.0));
     scenes.truncate(keep);
-    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram");
-    let (mut wall, mut cpu) = (histogram()?, histogram()?);
+    let (mut wall, mut cpu) = (latency_histogram()?, latency_histogram()?);
     let mut dets = Detections::default();
     let mut placements = Placements::default();
     let mut thetas = [None; sang_perception::MAX_PEOPLE];
@@ -418,14 +468,19 @@ pub fn bench_people_latency(
     let separation = sang_perception::people::place::MIN_PERSON_SEPARATION_M;
     for k in 0..runs {
         let (_, depth, pose) = &scenes[k % scenes.len()];
-        let (start, start_cpu) = (Instant::now(), thread_cpu_time());
-        detector.detect(depth, w, h, &mut dets)?;
-        placements.place(&camera, *pose, depth, w, h, &dets, separation);
-        let out = &mut thetas[..placements.len()];
-        orientation.estimate_batch(depth, w, h, placements.items(), out)?;
-        let (t, t_cpu) = (start.elapsed(), thread_cpu_time().saturating_sub(start_cpu));
-        wall.saturating_record(t.as_micros().max(1) as u64);
-        cpu.saturating_record(t_cpu.as_micros().max(1) as u64);
+        let t = timed_people_work(
+            detector,
+            orientation,
+            &camera,
+            *pose,
+            depth,
+            separation,
+            &mut dets,
+            &mut placements,
+            &mut thetas,
+        )?;
+        record_us(&mut wall, t.total);
+        record_us(&mut cpu, t.total_cpu);
         placed_sum += placements.len();
         placed_max = placed_max.max(placements.len());
         bar.inc(1);
