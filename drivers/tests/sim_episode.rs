@@ -4,6 +4,7 @@ use sang_drivers::sim::{
     CrowdParams, CrowdRecording, CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RecordedFrame,
     RobotState, SimError, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
 };
+use sang_drivers::synthetic::{CrowdConfig, CrowdGenerator};
 use sang_perception::{Frame, Grouping, Person};
 
 /// Drives a fixed pseudo-random action sequence (a function of the step only).
@@ -164,22 +165,23 @@ fn humans_step_aside_for_a_slow_robot() {
     assert!(env.crowd().orca_calls() > 0);
 }
 
-#[test]
-fn vec_env_equals_n_single_envs() {
+/// Steps a `VecEnv` of `n` over `sources` and, beside it, `n` single environments, environment `i`
+/// on `sources[i % len]` reset with the `VecEnv`'s seeds: every outcome and observation must agree.
+fn assert_vec_env_equals_single_envs(sources: &[CrowdSource], n: usize, steps: u32) {
     let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-    let n = 4;
-    let mut venv = VecEnv::new(cfg, CrowdSource::synthetic(11), n, 42).unwrap();
+    let mut venv = VecEnv::mixed(cfg, sources, n, 42).unwrap();
     let mut obs = vec![0.0; n * OBS_LEN];
     let mut out = vec![StepOutcome { done: None, info: *venv.env(0).unwrap().info() }; n];
     venv.reset_all(&mut obs).unwrap();
-    let mut singles: Vec<Env> = (0..n).map(|_| Env::new(cfg, CrowdSource::synthetic(11)).unwrap()).collect();
+    let mut singles: Vec<Env> =
+        (0..n).map(|i| Env::new(cfg, sources[i % sources.len()].clone()).unwrap()).collect();
     let mut sobs = vec![vec![0.0; OBS_LEN]; n];
     let mut episodes = vec![0u64; n];
     for (i, e) in singles.iter_mut().enumerate() {
         e.reset(VecEnv::episode_seed(42, i, 0), &mut sobs[i]).unwrap();
     }
     let mut resets = 0;
-    for k in 0..800u32 {
+    for k in 0..steps {
         let actions: Vec<usize> = (0..n).map(|i| action(k + 31 * i as u32)).collect();
         venv.step(&actions, &mut obs, &mut out).unwrap();
         for i in 0..n {
@@ -197,8 +199,85 @@ fn vec_env_equals_n_single_envs() {
             assert_eq!(venv.episode(i), episodes[i]);
         }
     }
-    assert!(resets > 0, "no episode ended in 800 steps");
+    assert!(resets > 0, "no episode ended in {steps} steps");
     assert!(venv.step(&[0; 3], &mut obs, &mut out).is_err());
+}
+
+#[test]
+fn vec_env_equals_n_single_envs() {
+    assert_vec_env_equals_single_envs(&[CrowdSource::synthetic(11)], 4, 800);
+}
+
+/// A standing synthetic reception as a recording (groups of two and more).
+fn reception() -> CrowdRecording {
+    let scene = CrowdGenerator::new(CrowdConfig::default(), 3).unwrap().scene(5);
+    CrowdRecording::from_scene(&scene)
+}
+
+#[test]
+fn mixed_vec_env_runs_environment_i_on_source_i_mod_len() {
+    let rec = reception();
+    let sources: Vec<CrowdSource> =
+        [rec.clone(), rec.mirrored(false, true)].iter().map(|r| CrowdSource::recording(r).unwrap()).collect();
+    assert_vec_env_equals_single_envs(&sources, 4, 600);
+    // Environments 0 and 2 hold the recording, 1 and 3 its image.
+    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    let venv = VecEnv::mixed(cfg, &sources, 4, 1).unwrap();
+    let ys = |i: usize| -> Vec<f32> {
+        let t = venv.env(i).unwrap().crowd().tracks();
+        let b = t.bbox();
+        vec![b[1], b[3]]
+    };
+    assert_eq!(ys(0), ys(2));
+    assert_eq!(ys(1), ys(3));
+    assert_eq!(ys(1), vec![-ys(0)[1], -ys(0)[0]]);
+    assert!(VecEnv::mixed(cfg, &[], 4, 1).is_err());
+}
+
+#[test]
+fn mirrored_recordings_reflect_people_and_keep_their_groups() {
+    let rec = reception();
+    let people = rec.frames[0].people.people();
+    assert!(rec.frames[0].grouping.group_count() < people.len(), "the scene should hold a group");
+    let close = |a: f32, b: f32| (a - b).abs() < 1e-5;
+    let same_heading = |a: f32, b: f32| close(a.cos(), b.cos()) && close(a.sin(), b.sin());
+    for (fx, fy) in [(true, false), (false, true), (true, true)] {
+        let m = rec.mirrored(fx, fy);
+        assert_eq!(m.frames.len(), rec.frames.len());
+        let f = &m.frames[0];
+        assert_eq!(f.t, rec.frames[0].t);
+        assert_eq!(f.grouping, rec.frames[0].grouping);
+        assert_eq!(f.people.len(), people.len());
+        let (sx, sy) = (if fx { -1.0 } else { 1.0 }, if fy { -1.0 } else { 1.0 });
+        for (q, p) in f.people.people().iter().zip(people) {
+            assert_eq!(q.id, p.id);
+            assert!(close(q.x, sx * p.x) && close(q.y, sy * p.y), "{fx} {fy}: {q:?} from {p:?}");
+            // A heading's unit vector reflects with the positions: someone facing their partner
+            // still faces them.
+            assert!(
+                same_heading(q.theta, (sy * p.theta.sin()).atan2(sx * p.theta.cos())),
+                "{q:?} from {p:?}"
+            );
+            assert!(q.theta > -core::f32::consts::PI - 1e-6 && q.theta <= core::f32::consts::PI + 1e-6);
+        }
+        if fx && fy {
+            for (q, p) in f.people.people().iter().zip(people) {
+                assert!(
+                    same_heading(q.theta, p.theta + core::f32::consts::PI),
+                    "half turn: {q:?} from {p:?}"
+                );
+            }
+        }
+        // Mirroring twice gives the recording back.
+        let back = m.mirrored(fx, fy);
+        for (q, p) in back.frames[0].people.people().iter().zip(people) {
+            assert!(close(q.x, p.x) && close(q.y, p.y) && same_heading(q.theta, p.theta));
+        }
+    }
+    let same = rec.mirrored(false, false);
+    for (q, p) in same.frames[0].people.people().iter().zip(people) {
+        assert!(q.x == p.x && q.y == p.y && same_heading(q.theta, p.theta));
+    }
 }
 
 #[test]

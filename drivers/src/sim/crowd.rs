@@ -79,6 +79,40 @@ impl CrowdRecording {
         let frames = self.frames.iter().filter(|f| f.t >= t0 && f.t < t1).copied().collect();
         Self { name: format!("{}[{t0}..{t1})", self.name), frames }
     }
+
+    /// The recording's mirror image: every position and orientation reflected across the line
+    /// `x = 0` (`flip_x`) and/or `y = 0` (`flip_y`); both is the half turn. Groups, times and ids
+    /// are kept, so an F-formation stays one. The hall is built around the crowd
+    /// ([`World::around`]), so where the mirror line lies does not matter. Training uses the
+    /// images as more arrangements of the same people (`sang train policy --mirror-crowd`).
+    pub fn mirrored(&self, flip_x: bool, flip_y: bool) -> Self {
+        let (sx, sy) = (if flip_x { -1.0f32 } else { 1.0 }, if flip_y { -1.0f32 } else { 1.0 });
+        // A heading (cos, sin) reflects to (sx cos, sy sin).
+        let turn = |a: f32| wrap_angle((sy * a.sin()).atan2(sx * a.cos()));
+        let mut frames = self.frames.clone();
+        for f in &mut frames {
+            let src = f.people;
+            f.people.clear();
+            for p in src.people() {
+                let q = Person {
+                    x: sx * p.x,
+                    y: sy * p.y,
+                    theta: turn(p.theta),
+                    theta_head: turn(p.theta_head),
+                    ..*p
+                };
+                // Same count as the source frame, so the capacity holds.
+                let _ = f.people.push(q);
+            }
+        }
+        let tag = match (flip_x, flip_y) {
+            (false, false) => "",
+            (true, false) => " mirrored in x",
+            (false, true) => " mirrored in y",
+            (true, true) => " turned half way",
+        };
+        Self { name: format!("{}{tag}", self.name), frames }
+    }
 }
 
 /// One key frame over track slots.

@@ -103,6 +103,10 @@ pub struct TrainPolicyArgs {
     /// Periods each action is rolled out for by that shield.
     #[arg(long, default_value_t = ClearanceShield::DEFAULT.horizon_steps)]
     pub shield_horizon: u32,
+    /// Train on the recorded crowd and its three mirror images (reflected in x, in y, in both), a
+    /// quarter of the environments each: four arrangements of the same groups instead of one.
+    #[arg(long)]
+    pub mirror_crowd: bool,
     /// Held-out evaluation episodes stamped into the metadata after training.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
@@ -173,6 +177,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         command_line: std::env::args().collect::<Vec<_>>().join(" "),
         governed: a.governed,
         shield,
+        mirror_crowd: a.mirror_crowd,
         ..PolicyTrainOptions::default()
     };
     let trained = train_policy(&opts, !a.quiet)?;

@@ -224,6 +224,11 @@ pub struct PolicyTrainOptions {
     /// distribution alike); the file's metadata then names it, and evaluation and `sang run`
     /// apply it.
     pub shield: Option<ClearanceShield>,
+    /// Train on a recorded crowd's mirror images too ([`CrowdRecording::mirrored`]): four
+    /// arrangements of its groups where a single recording's half gives the policy one, which it
+    /// otherwise learns by heart (routes that work on the first half of SALSA-CPP and time out
+    /// on the second).
+    pub mirror_crowd: bool,
 }
 
 impl Default for PolicyTrainOptions {
@@ -258,6 +263,7 @@ impl Default for PolicyTrainOptions {
             command_line: String::new(),
             governed: false,
             shield: None,
+            mirror_crowd: false,
         }
     }
 }
@@ -307,11 +313,29 @@ impl PolicyTrainOptions {
         c
     }
 
-    pub fn crowd_source(&self) -> anyhow::Result<CrowdSource> {
-        Ok(match &self.crowd {
-            Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
-            None => CrowdSource::Synthetic { config: self.synthetic.clone(), generator_seed: self.seed },
-        })
+    /// The crowds the environments run on: the recording (and, with `mirror_crowd`, its three
+    /// mirror images, a quarter of the environments each), else synthetic crowds.
+    pub fn crowd_sources(&self) -> anyhow::Result<Vec<CrowdSource>> {
+        let images: &[(bool, bool)] = if self.mirror_crowd {
+            &[(false, false), (true, false), (false, true), (true, true)]
+        } else {
+            &[(false, false)]
+        };
+        match &self.crowd {
+            Some(rec) => images
+                .iter()
+                .map(|&(fx, fy)| {
+                    CrowdSource::recording(&rec.mirrored(fx, fy)).context("preparing the crowd recording")
+                })
+                .collect(),
+            None => {
+                anyhow::ensure!(
+                    !self.mirror_crowd,
+                    "mirroring applies to a recorded crowd, not to synthetic crowds"
+                );
+                Ok(vec![CrowdSource::Synthetic { config: self.synthetic.clone(), generator_seed: self.seed }])
+            }
+        }
     }
 
     fn arch(&self) -> PolicyArch {
@@ -744,6 +768,13 @@ fn metadata(
         }
     }
     put("crowd", o.crowd_name.clone());
+    if o.mirror_crowd {
+        put(
+            "crowd_augmentation",
+            "the recording and its mirror images in x, in y and in both, a quarter of the environments each"
+                .to_owned(),
+        );
+    }
     put("seed", o.seed.to_string());
     put("env_steps", env_steps.to_string());
     put("updates", updates.to_string());
@@ -830,7 +861,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut net = PolicyNet::new(arch, weights, gain_meta())?;
 
     let run_seed = mix(opts.seed ^ mix(updates));
-    let mut venv = VecEnv::new(config, opts.crowd_source()?, n, run_seed)?;
+    let mut venv = VecEnv::mixed(config, &opts.crowd_sources()?, n, run_seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(mix(run_seed ^ 0xAC7));
     let mut obs = vec![0.0f32; n * OBS_LEN];
     venv.reset_all(&mut obs)?;
