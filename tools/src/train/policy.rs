@@ -768,6 +768,9 @@ fn metadata(
         }
     }
     put("crowd", o.crowd_name.clone());
+    if let Some(l) = super::growl::licence_note(&o.crowd_name) {
+        put("licence", l.to_owned());
+    }
     if o.mirror_crowd {
         put(
             "crowd_augmentation",
