@@ -818,11 +818,24 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          The policies are `PolicyArch::tiny` networks trained with A2C (t_update 20, lr 0.001) plus \
          GAE 0.95, standardised advantages and a gain of 10 on the scalar inputs; how each file was \
          trained, and the 1000-episode figures behind the shipped SANG file, are in models/README.md. \
-         The shipped SANG file for synthetic crowds was trained with a person-collision reward of -50 \
-         instead of Table 6.1's -10 and gamma 0.995, without the shield; the Do et al. and \
-         SALSA-trained files use Table 6.1's rewards and gamma 0.99. 100 episodes per cell leave a few \
-         points of noise on every rate (a 95 % interval of about +-5 points at 90 %).\n\n",
+         100 episodes per cell leave a few points of noise on every rate (a 95 % interval of about \
+         +-5 points at 90 %).\n\n\
+         How the files evaluated were trained, from their metadata (their last training run; the runs \
+         they resumed from are in models/README.md):\n\n",
     );
+    for synthetic in [true, false] {
+        for kind in [PolicyKind::Do2019, PolicyKind::Sang] {
+            let path = shipped_policy(kind, synthetic);
+            if let Ok(net) = PolicyNet::from_file(&path) {
+                md.push_str(&format!(
+                    "- `models/{}`: {}\n",
+                    file_name(&path),
+                    training_recipe(net.metadata())
+                ));
+            }
+        }
+    }
+    md.push('\n');
     if !missing.is_empty() {
         md.push_str("Not evaluated:\n\n");
         for m in &missing {
@@ -831,6 +844,36 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
         md.push('\n');
     }
     Ok(md)
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+}
+
+/// One line on how a policy file was trained: crowd, augmentation, reward terms changed from
+/// Table 6.1, discount, shield and updates, as its metadata records them.
+pub fn training_recipe(meta: &std::collections::BTreeMap<String, String>) -> String {
+    let get = |k: &str| meta.get(k).map(String::as_str);
+    let mut parts = vec![format!("trained on {}", get("crowd").unwrap_or("an unrecorded crowd"))];
+    if let Some(a) = get("crowd_augmentation") {
+        parts.push(a.to_owned());
+    }
+    parts.push(match get("reward_overrides") {
+        Some(o) => format!("rewards {o}"),
+        None => "Table 6.1 rewards".to_owned(),
+    });
+    // The discount sits in the `training` summary ("..., gamma 0.995, ...").
+    if let Some(g) = get("training").and_then(|t| t.split(", ").find_map(|f| f.strip_prefix("gamma "))) {
+        parts.push(format!("gamma {g}"));
+    }
+    parts.push(match get(sang_planner::shield::CLEARANCE_KEY) {
+        Some(c) => format!("behind the clearance shield ({c} m)"),
+        None => "without the shield".to_owned(),
+    });
+    if let Some(u) = get("updates") {
+        parts.push(format!("{u} updates in all"));
+    }
+    parts.join("; ")
 }
 
 /// Runs evaluation episode `k` of `opts` (the same episode [`run_episodes`] runs as its `k`-th:
@@ -849,6 +892,30 @@ pub fn trace_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn training_recipe_reads_the_metadata() {
+        let meta: std::collections::BTreeMap<String, String> = [
+            ("crowd", "salsa-cpp (first-half)"),
+            ("crowd_augmentation", "mirror images"),
+            ("reward_overrides", "collision_human -50"),
+            ("training", "A2C (candle 0.11 CPU): envs 16, t_update 20, gamma 0.995, GAE lambda 0.95"),
+            ("shield_clearance_m", "0.3"),
+            ("updates", "32000"),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect();
+        assert_eq!(
+            training_recipe(&meta),
+            "trained on salsa-cpp (first-half); mirror images; rewards collision_human -50; gamma 0.995; \
+             behind the clearance shield (0.3 m); 32000 updates in all"
+        );
+        assert_eq!(
+            training_recipe(&Default::default()),
+            "trained on an unrecorded crowd; Table 6.1 rewards; without the shield"
+        );
+    }
 
     #[test]
     fn welch_matches_scipy() {
