@@ -79,3 +79,63 @@ fn governed_evaluation_keeps_the_commands_within_the_governors_bounds_and_off_pe
         assert!((b[1] - a[1]).abs() <= cfg.alpha_max * cfg.dt + 1e-5, "w {} -> {}", a[1], b[1]);
     }
 }
+
+/// The thesis-protocol files (`models/*-salsa-cpp.safetensors`, trained on the first half of
+/// SALSA-CPP) carry the dataset's licence note and say how they were trained.
+#[test]
+fn shipped_salsa_policies_carry_the_licence_note_and_their_recipe() {
+    for kind in [PolicyKind::Sang, PolicyKind::Do2019] {
+        let path = shipped_policy(kind, false);
+        let net = sang_planner::policy::PolicyNet::from_file(&path).unwrap();
+        let meta = net.metadata();
+        assert_eq!(meta["policy"], kind.name(), "{}", path.display());
+        assert!(
+            meta.get("licence").is_some_and(|l| l.contains("CC BY-NC-SA 3.0")),
+            "{} lacks the SALSA licence: {meta:?}",
+            path.display()
+        );
+        assert!(meta["crowd"].contains("salsa-cpp") && meta["crowd"].contains("first-half"), "{meta:?}");
+        for key in
+            ["command_line", "git_commit", "crowd_augmentation", "shield_clearance_m", "eval_success_rate"]
+        {
+            assert!(meta.contains_key(key), "{} lacks {key}: {meta:?}", path.display());
+        }
+    }
+}
+
+/// The SALSA-trained SANG file on the held-out second half of SALSA-CPP, behind its shield, as
+/// `docs/nav_results.md` evaluates it. Floors = measured minus a margin (50 episodes, evaluation
+/// seed 0: see the constants); runs where the data is (CI), skips elsewhere.
+#[test]
+fn shipped_salsa_sang_policy_keeps_its_measured_result_on_the_held_out_half() {
+    use sang_tools::eval::nav::{load_crowd, CrowdPart};
+    if !sang_tools::data::shared_data_available() {
+        eprintln!("skipping: ../shared/datasets is absent (set SANG_DATA to check the SALSA-trained policy)");
+        return;
+    }
+    // `sang eval nav --policy sang --setting cpp --crowd salsa-cpp --episodes 50` (release build).
+    const MEASURED_SUCCESS: f64 = 0.94;
+    const MEASURED_MIN_DIST_M: f64 = 0.628;
+    let crowd = load_crowd("salsa-cpp", CrowdPart::SecondHalf).unwrap();
+    assert!(crowd.is_some());
+    let (kind, mut driver, _) = resolve_driver("sang", false, 0).unwrap();
+    let opts = NavEvalOptions { crowd, episodes: 50, seed: 0, ..NavEvalOptions::new(kind, Setting::Cpp) };
+    let s = summarise(&run_episodes(&opts, &mut driver).unwrap());
+    println!(
+        "SALSA-CPP second half: success {:.2}, people collisions {:.2}, min distance {:.3} m",
+        s.success_rate, s.human_collision_rate, s.min_dist_humans_m
+    );
+    let floor = MEASURED_SUCCESS - 0.1;
+    assert!(
+        s.success_rate >= floor,
+        "success {:.2} below {floor:.2} (measured {MEASURED_SUCCESS})",
+        s.success_rate
+    );
+    assert!(s.human_collision_rate <= 0.06, "people collisions {:.2}", s.human_collision_rate);
+    let dist_floor = MEASURED_MIN_DIST_M - 0.05;
+    assert!(
+        s.min_dist_humans_m >= dist_floor,
+        "mean minimum distance {:.3} m below {dist_floor:.3} (measured {MEASURED_MIN_DIST_M})",
+        s.min_dist_humans_m
+    );
+}
