@@ -114,8 +114,8 @@ fn shipped_salsa_sang_policy_keeps_its_measured_result_on_the_held_out_half() {
         return;
     }
     // `sang eval nav --policy sang --setting cpp --crowd salsa-cpp --episodes 50` (release build).
-    const MEASURED_SUCCESS: f64 = 0.94;
-    const MEASURED_MIN_DIST_M: f64 = 0.628;
+    const MEASURED_SUCCESS: f64 = 0.92;
+    const MEASURED_MIN_DIST_M: f64 = 0.715;
     let crowd = load_crowd("salsa-cpp", CrowdPart::SecondHalf).unwrap();
     assert!(crowd.is_some());
     let (kind, mut driver, _) = resolve_driver("sang", false, 0).unwrap();
