@@ -274,10 +274,7 @@ fn mirrored_recordings_reflect_people_and_keep_their_groups() {
             assert!(close(q.x, p.x) && close(q.y, p.y) && same_heading(q.theta, p.theta));
         }
     }
-    let same = rec.mirrored(false, false);
-    for (q, p) in same.frames[0].people.people().iter().zip(people) {
-        assert!(q.x == p.x && q.y == p.y && same_heading(q.theta, p.theta));
-    }
+    assert_eq!(rec.mirrored(false, false), rec, "no flip is the recording itself");
 }
 
 #[test]

@@ -86,6 +86,10 @@ impl CrowdRecording {
     /// ([`World::around`]), so where the mirror line lies does not matter. Training uses the
     /// images as more arrangements of the same people (`sang train policy --mirror-crowd`).
     pub fn mirrored(&self, flip_x: bool, flip_y: bool) -> Self {
+        if !(flip_x || flip_y) {
+            // Exactly the recording: the reflection below would round some headings by an ulp.
+            return self.clone();
+        }
         let (sx, sy) = (if flip_x { -1.0f32 } else { 1.0 }, if flip_y { -1.0f32 } else { 1.0 });
         // A heading (cos, sin) reflects to (sx cos, sy sin).
         let turn = |a: f32| wrap_angle((sy * a.sin()).atan2(sx * a.cos()));
@@ -106,10 +110,9 @@ impl CrowdRecording {
             }
         }
         let tag = match (flip_x, flip_y) {
-            (false, false) => "",
             (true, false) => " mirrored in x",
             (false, true) => " mirrored in y",
-            (true, true) => " turned half way",
+            _ => " turned half way",
         };
         Self { name: format!("{}{tag}", self.name), frames }
     }
