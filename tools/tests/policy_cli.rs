@@ -87,3 +87,22 @@ fn eval_nav_rejects_a_missing_policy_file_with_a_message() {
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("loading policy"));
 }
+
+#[test]
+fn mirror_crowd_is_refused_for_synthetic_crowds_with_a_clear_error() {
+    let out = std::env::temp_dir().join(format!("sang-mirror-{}.safetensors", std::process::id()));
+    let r = sang(&[
+        "train",
+        "policy",
+        "--mirror-crowd",
+        "--updates",
+        "1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!r.status.success(), "mirroring synthetic crowds should be refused");
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("mirroring applies to a recorded crowd"), "{err}");
+    assert!(!out.exists(), "no weights written on a refused run");
+}
