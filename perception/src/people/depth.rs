@@ -117,11 +117,14 @@ pub fn person_columns(depth_mm: &[u16], width: usize, height: usize, b: &PixelBo
         return *b;
     }
     let step = (xb - xa) / COLUMN_SAMPLES as f32;
+    let mut rows = [0usize; ROW_SAMPLES];
+    for (j, v) in rows.iter_mut().enumerate() {
+        *v = ((ya + (j as f32 + 0.5) * (yb - ya) / ROW_SAMPLES as f32) as usize).min(height - 1);
+    }
     let mut count = [0u32; COLUMN_SAMPLES];
     for (i, c) in count.iter_mut().enumerate() {
         let u = ((xa + (i as f32 + 0.5) * step) as usize).min(width - 1);
-        for j in 0..ROW_SAMPLES {
-            let v = ((ya + (j as f32 + 0.5) * (yb - ya) / ROW_SAMPLES as f32) as usize).min(height - 1);
+        for &v in &rows {
             let d = depth_mm[v * width + u];
             *c += u32::from(d > 0 && (f32::from(d) / 1000.0 - d_box).abs() < PERSON_DEPTH_BAND_M);
         }

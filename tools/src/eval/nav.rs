@@ -827,11 +827,7 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
         for kind in [PolicyKind::Do2019, PolicyKind::Sang] {
             let path = shipped_policy(kind, synthetic);
             if let Ok(net) = PolicyNet::from_file(&path) {
-                md.push_str(&format!(
-                    "- `models/{}`: {}\n",
-                    file_name(&path),
-                    training_recipe(net.metadata())
-                ));
+                md.push_str(&format!("- `{}`: {}\n", path.display(), training_recipe(net.metadata())));
             }
         }
     }
@@ -844,10 +840,6 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
         md.push('\n');
     }
     Ok(md)
-}
-
-fn file_name(path: &Path) -> String {
-    path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned())
 }
 
 /// One line on how a policy file was trained: crowd, augmentation, reward terms changed from
