@@ -377,6 +377,19 @@ impl Env {
         m
     }
 
+    /// The widest free passage from the robot to the goal with the crowd frozen as it stands now
+    /// ([`super::passage`]), on the evaluation grid.
+    pub fn passage_clearance(&self) -> Result<f32, SimError> {
+        super::passage::passage_clearance(
+            &self.world,
+            self.crowd.people().people(),
+            [self.robot.x, self.robot.y],
+            self.goal,
+            self.limits.radius,
+            super::passage::PASSAGE_CELL_M,
+        )
+    }
+
     /// Executes action `action` (an index into [`Env::actions`]).
     pub fn step(&mut self, action: usize, obs: &mut [f32]) -> Result<StepOutcome, SimError> {
         let cmd = *self.actions.get(action).ok_or(SimError::InvalidAction { action })?;

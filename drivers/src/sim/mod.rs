@@ -12,6 +12,7 @@
 //! | [`orca`] | ORCA velocities without allocation (`dodgy_2d`'s, bit for bit) |
 //! | [`robot`] | unicycle kinematics, per-policy limits and the two 14-action tables |
 //! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
+//! | [`passage`] | the widest free passage a frozen crowd leaves between start and goal (evaluation) |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
 //! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
 //!
@@ -44,6 +45,7 @@
 pub mod crowd;
 pub mod episode;
 pub mod orca;
+pub mod passage;
 pub mod rays;
 pub mod robot;
 pub mod vec_env;
@@ -53,6 +55,7 @@ pub use crowd::{
     Crowd, CrowdParams, CrowdRecording, CrowdTracks, Human, HumanMode, RecordedFrame, TrackSample,
 };
 pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome};
+pub use passage::{passage_clearance, PASSAGE_CELL_M};
 pub use rays::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
 pub use robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
 pub use vec_env::VecEnv;

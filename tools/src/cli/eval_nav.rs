@@ -11,7 +11,7 @@ use serde_json::{json, Value};
 use crate::eval::episode_log::{self, EpisodeLog};
 use crate::eval::nav::{
     load_crowd, metric_columns, report_markdown, resolve_driver, run_episodes, summarise, welch, CrowdPart,
-    NavEvalOptions, NavSummary, ShieldChoice,
+    NavEvalOptions, NavSummary, ShieldChoice, ROOMY_PASSAGE_M,
 };
 use crate::eval::render;
 use crate::train::policy::Setting;
@@ -90,6 +90,14 @@ fn print_summary(label: &str, on: &str, s: &NavSummary) {
         100.0 * s.intimate_intrusion_rate,
         s.personal_intrusions,
         100.0 * s.personal_intrusion_rate
+    );
+    println!(
+        "free passage at the start {:.2} m, under {r} m in {:.0} % of episodes; min dist humans where it is \
+         >= {r} m: {:.2} m",
+        s.passage_clearance_m,
+        100.0 * s.narrow_passage_rate,
+        s.min_dist_humans_roomy_m,
+        r = ROOMY_PASSAGE_M
     );
 }
 

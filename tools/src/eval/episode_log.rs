@@ -36,7 +36,9 @@ use std::io::{BufRead, Write};
 use std::path::Path;
 
 use anyhow::{bail, ensure, Context};
-use sang_drivers::sim::{DoneReason, Env, PolicyKind, RobotState, StepInfo, Velocity};
+use sang_drivers::sim::{
+    passage_clearance, DoneReason, Env, PolicyKind, RobotState, StepInfo, Velocity, World, PASSAGE_CELL_M,
+};
 use sang_perception::{Grouping, Person, MAX_PEOPLE};
 use serde::{Deserialize, Serialize};
 
@@ -253,10 +255,23 @@ pub fn score_log(log: &EpisodeLog) -> anyhow::Result<Option<EpisodeRecord>> {
         .find(|d| d.name() == outcome);
     let kind = log.header.robot_kind()?;
     let first = log.steps.first().context("episode without steps")?;
+    let [x_min, y_min, x_max, y_max] = log.header.world;
+    let world = World::new(x_min, y_min, x_max, y_max, log.header.world);
+    let at_start: Vec<Person> =
+        first.people.iter().map(|&(id, x, y, theta, _)| Person::new(id, x, y, theta)).collect();
+    let passage = passage_clearance(
+        &world,
+        &at_start,
+        [first.robot[0], first.robot[1]],
+        log.header.goal,
+        log.header.robot_radius,
+        PASSAGE_CELL_M,
+    )?;
     let mut scorer = EpisodeScorer::new(
         log.header.seed,
         kind,
         RobotState::new(first.robot[0], first.robot[1], first.robot[2]),
+        passage,
     );
     let mut people: Vec<Person> = Vec::with_capacity(MAX_PEOPLE);
     let mut labels: Vec<usize> = Vec::with_capacity(MAX_PEOPLE);

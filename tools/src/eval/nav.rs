@@ -103,6 +103,9 @@ pub fn load_crowd(spec: &str, part: CrowdPart) -> anyhow::Result<Option<CrowdRec
 pub const INTIMATE_M: f32 = 0.45;
 /// Hall's personal zone, metres (person's centre to the robot's body).
 pub const PERSONAL_M: f32 = 1.2;
+/// The issue's distance target: a scene whose free passage ([`sang_drivers::sim::passage`]) is
+/// narrower than this cannot be crossed at this distance from everyone without people moving.
+pub const ROOMY_PASSAGE_M: f64 = 0.6;
 
 /// What drives the robot.
 #[derive(Debug)]
@@ -125,6 +128,10 @@ pub struct EpisodeRecord {
     pub min_dist_humans_m: f64,
     /// Smallest robot-to-centroid distance over the groups of two or more (NaN without groups).
     pub min_dist_group_centroids_m: f64,
+    /// The widest free passage from start to goal in the crowd as it stood at the start
+    /// ([`sang_drivers::sim::passage`]): a property of the scene, not of the driver (NaN with
+    /// nobody there).
+    pub passage_clearance_m: f64,
     /// Steps inside some group's o-space (see [`in_ospace`]).
     pub ospace_breaches: u32,
     /// Steps with someone's centre within [`INTIMATE_M`] of the robot's body.
@@ -258,8 +265,9 @@ pub struct EpisodeScorer {
 }
 
 impl EpisodeScorer {
-    /// A new episode `seed` of the `kind` robot, starting at `start`.
-    pub fn new(seed: u64, kind: PolicyKind, start: RobotState) -> Self {
+    /// A new episode `seed` of the `kind` robot, starting at `start` with `passage_clearance_m`
+    /// of free passage ([`EpisodeRecord::passage_clearance_m`]).
+    pub fn new(seed: u64, kind: PolicyKind, start: RobotState, passage_clearance_m: f32) -> Self {
         let params = match kind {
             PolicyKind::Sang => RewardParams::sang(),
             PolicyKind::Do2019 => RewardParams::do2019(),
@@ -272,6 +280,7 @@ impl EpisodeScorer {
             angle_turned_rad: 0.0,
             min_dist_humans_m: f64::INFINITY,
             min_dist_group_centroids_m: f64::INFINITY,
+            passage_clearance_m: f64::from(passage_clearance_m),
             ospace_breaches: 0,
             intimate_intrusions: 0,
             personal_intrusions: 0,
@@ -340,6 +349,9 @@ impl EpisodeScorer {
         if !rec.min_dist_group_centroids_m.is_finite() {
             rec.min_dist_group_centroids_m = f64::NAN;
         }
+        if !rec.passage_clearance_m.is_finite() {
+            rec.passage_clearance_m = f64::NAN;
+        }
         rec
     }
 }
@@ -354,7 +366,8 @@ pub fn drive_episode(
     mut control: impl FnMut(&Env, &[f32]) -> anyhow::Result<Option<Command>>,
     mut log: Option<&mut EpisodeLog>,
 ) -> anyhow::Result<EpisodeRecord> {
-    let mut scorer = EpisodeScorer::new(env.seed(), env.config().policy, *env.robot());
+    let passage = env.passage_clearance().context("measuring the episode's free passage")?;
+    let mut scorer = EpisodeScorer::new(env.seed(), env.config().policy, *env.robot(), passage);
     if let Some(l) = log.as_deref_mut() {
         l.steps.push(StepLog::capture(env, env.info(), Velocity::default(), None, None));
     }
@@ -522,6 +535,14 @@ pub struct NavSummary {
     pub intimate_intrusion_rate: f64,
     pub personal_intrusion_rate: f64,
     pub mean_return: f64,
+    /// Mean over episodes of the scene's free passage ([`EpisodeRecord::passage_clearance_m`]).
+    pub passage_clearance_m: f64,
+    /// Fraction of episodes whose passage is narrower than [`ROOMY_PASSAGE_M`].
+    pub narrow_passage_rate: f64,
+    /// [`NavSummary::min_dist_humans_m`] over the episodes whose passage is at least
+    /// [`ROOMY_PASSAGE_M`] (or with nobody there): how close the robot comes where the crowd leaves
+    /// it room.
+    pub min_dist_humans_roomy_m: f64,
 }
 
 pub fn summarise(eps: &[EpisodeRecord]) -> NavSummary {
@@ -545,6 +566,13 @@ pub fn summarise(eps: &[EpisodeRecord]) -> NavSummary {
         intimate_intrusion_rate: frac(&|e| e.intimate_intrusions > 0),
         personal_intrusion_rate: frac(&|e| e.personal_intrusions > 0),
         mean_return: mean(eps.iter().map(|e| e.episode_return)),
+        passage_clearance_m: mean(eps.iter().map(|e| e.passage_clearance_m)),
+        narrow_passage_rate: frac(&|e| e.passage_clearance_m < ROOMY_PASSAGE_M),
+        min_dist_humans_roomy_m: mean(
+            eps.iter()
+                .filter(|e| e.passage_clearance_m >= ROOMY_PASSAGE_M || e.passage_clearance_m.is_nan())
+                .map(|e| e.min_dist_humans_m),
+        ),
     }
 }
 
@@ -735,8 +763,11 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          says \"distance travelled divided by the angle turned\", but its Table 6.2 marks the metric \
          \"lower is better\" and its discussion reads low values as turning less per distance, which \
          only the inverse ratio gives. Minimum distances: mean over episodes of the episode's minimum, \
-         centre to centre. O-space breaches: steps inside a group's convex hull (a pair: the disc on \
-         the segment between them). Intrusions: steps with a person's centre within 0.45 m \
+         centre to centre. Free passage: the distance from everyone that the widest start-to-goal \
+         path keeps in the crowd as it stands at the start (`sang_drivers::sim::passage`), the same \
+         for every policy; where it is under 0.6 m no robot keeps 0.6 m without people stepping \
+         aside (a moving recorded crowd may open or close gaps later). O-space breaches: steps \
+         inside a group's convex hull (a pair: the disc on the segment between them). Intrusions: steps with a person's centre within 0.45 m \
          (intimate) / 1.2 m (personal) of the robot's body, mean per episode, and the share of \
          episodes with any. Every network runs behind the clearance shield (`sang_planner::shield`: \
          the one its file names, else the default, 0.3 m), as in `sang run`; *network alone* is the \
@@ -761,7 +792,7 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
             md.push_str(" --- |");
         }
         md.push('\n');
-        let rows: [(&str, RowFn); 13] = [
+        let rows: [(&str, RowFn); 15] = [
             ("success rate ↑", |s| format!("{:.1} %", 100.0 * s.success_rate)),
             ("collision rate (people + walls) ↓", |s| format!("{:.1} %", 100.0 * s.collision_rate)),
             ("human collision rate ↓", |s| format!("{:.1} %", 100.0 * s.human_collision_rate)),
@@ -770,6 +801,12 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
             ("path length, m", |s| fmt(s.path_length_m, 2)),
             ("smoothness, rad/m ↓", |s| fmt(s.smoothness, 2)),
             ("min. distance to humans, m ↑", |s| fmt(s.min_dist_humans_m, 2)),
+            ("min. distance to humans where the scene's passage is >= 0.6 m, m ↑", |s| {
+                fmt(s.min_dist_humans_roomy_m, 2)
+            }),
+            ("free passage at the start, m (the scene's) / episodes under 0.6 m", |s| {
+                format!("{} / {:.0} %", fmt(s.passage_clearance_m, 2), 100.0 * s.narrow_passage_rate)
+            }),
             ("min. distance to group centroids, m ↑", |s| fmt(s.min_dist_group_centroids_m, 2)),
             ("o-space breaches, steps ↓", |s| fmt(s.ospace_breaches, 2)),
             ("intimate (0.45 m) intrusions, steps / episodes", |s| {
