@@ -165,16 +165,16 @@ fn humans_step_aside_for_a_slow_robot() {
     assert!(env.crowd().orca_calls() > 0);
 }
 
-/// Steps a `VecEnv` of `n` over `sources` and, beside it, `n` single environments, environment `i`
-/// on `sources[i % len]` reset with the `VecEnv`'s seeds: every outcome and observation must agree.
-fn assert_vec_env_equals_single_envs(sources: &[CrowdSource], n: usize, steps: u32) {
-    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-    let mut venv = VecEnv::mixed(cfg, sources, n, 42).unwrap();
+/// Steps a `VecEnv` of `n` over `kinds` and, beside it, `n` single environments, environment `i`
+/// on `kinds[i % len]` reset with the `VecEnv`'s seeds: every outcome and observation must agree.
+fn assert_vec_env_equals_single_envs(kinds: &[(EnvConfig, CrowdSource)], n: usize, steps: u32) {
+    let mut venv = VecEnv::mixed(kinds, n, 42).unwrap();
     let mut obs = vec![0.0; n * OBS_LEN];
     let mut out = vec![StepOutcome { done: None, info: *venv.env(0).unwrap().info() }; n];
     venv.reset_all(&mut obs).unwrap();
-    let mut singles: Vec<Env> =
-        (0..n).map(|i| Env::new(cfg, sources[i % sources.len()].clone()).unwrap()).collect();
+    let mut singles: Vec<Env> = (0..n)
+        .map(|i| Env::new(kinds[i % kinds.len()].0, kinds[i % kinds.len()].1.clone()).unwrap())
+        .collect();
     let mut sobs = vec![vec![0.0; OBS_LEN]; n];
     let mut episodes = vec![0u64; n];
     for (i, e) in singles.iter_mut().enumerate() {
@@ -205,7 +205,21 @@ fn assert_vec_env_equals_single_envs(sources: &[CrowdSource], n: usize, steps: u
 
 #[test]
 fn vec_env_equals_n_single_envs() {
-    assert_vec_env_equals_single_envs(&[CrowdSource::synthetic(11)], 4, 800);
+    let cpp = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    assert_vec_env_equals_single_envs(&[(cpp, CrowdSource::synthetic(11))], 4, 800);
+}
+
+#[test]
+fn mixed_vec_env_runs_both_settings_side_by_side() {
+    let cpp = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    let ps = EnvConfig::new(PolicyKind::Sang, WorldConfig::ps());
+    let kinds = [(cpp, CrowdSource::synthetic(11)), (ps, CrowdSource::synthetic(11))];
+    assert_vec_env_equals_single_envs(&kinds, 4, 600);
+    let venv = VecEnv::mixed(&kinds, 4, 1).unwrap();
+    // Same crowds, so the PS hall is the CPP hall with 1.2 m more on each side.
+    let depth = |i: usize| venv.env(i).unwrap().world().depth();
+    assert_eq!(depth(0), depth(2));
+    assert!((depth(1) - depth(0) - 2.4).abs() < 1e-4, "{} vs {}", depth(1), depth(0));
 }
 
 /// A standing synthetic reception as a recording (groups of two and more).
@@ -219,10 +233,11 @@ fn mixed_vec_env_runs_environment_i_on_source_i_mod_len() {
     let rec = reception();
     let sources: Vec<CrowdSource> =
         [rec.clone(), rec.mirrored(false, true)].iter().map(|r| CrowdSource::recording(r).unwrap()).collect();
-    assert_vec_env_equals_single_envs(&sources, 4, 600);
-    // Environments 0 and 2 hold the recording, 1 and 3 its image.
     let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-    let venv = VecEnv::mixed(cfg, &sources, 4, 1).unwrap();
+    let kinds: Vec<(EnvConfig, CrowdSource)> = sources.iter().map(|s| (cfg, s.clone())).collect();
+    assert_vec_env_equals_single_envs(&kinds, 4, 600);
+    // Environments 0 and 2 hold the recording, 1 and 3 its image.
+    let venv = VecEnv::mixed(&kinds, 4, 1).unwrap();
     let ys = |i: usize| -> Vec<f32> {
         let t = venv.env(i).unwrap().crowd().tracks();
         let b = t.bbox();
@@ -231,7 +246,7 @@ fn mixed_vec_env_runs_environment_i_on_source_i_mod_len() {
     assert_eq!(ys(0), ys(2));
     assert_eq!(ys(1), ys(3));
     assert_eq!(ys(1), vec![-ys(0)[1], -ys(0)[0]]);
-    assert!(VecEnv::mixed(cfg, &[], 4, 1).is_err());
+    assert!(VecEnv::mixed(&[], 4, 1).is_err());
 }
 
 #[test]

@@ -34,23 +34,19 @@ impl VecEnv {
     /// `n` environments on `source` (a recording is shared, synthetic crowds are drawn per
     /// environment and episode).
     pub fn new(config: EnvConfig, source: CrowdSource, n: usize, base_seed: u64) -> Result<Self, SimError> {
-        Self::mixed(config, &[source], n, base_seed)
+        Self::mixed(&[(config, source)], n, base_seed)
     }
 
-    /// `n` environments over several sources: environment `i` on `sources[i % sources.len()]`
-    /// (e.g. a recording and its mirror images). Seeds are as [`VecEnv::new`]'s.
-    pub fn mixed(
-        config: EnvConfig,
-        sources: &[CrowdSource],
-        n: usize,
-        base_seed: u64,
-    ) -> Result<Self, SimError> {
-        if n == 0 || sources.is_empty() {
+    /// `n` environments over several configurations and sources: environment `i` on
+    /// `kinds[i % kinds.len()]` (e.g. a recording and its mirror images, or both settings). Seeds
+    /// are as [`VecEnv::new`]'s.
+    pub fn mixed(kinds: &[(EnvConfig, CrowdSource)], n: usize, base_seed: u64) -> Result<Self, SimError> {
+        if n == 0 || kinds.is_empty() {
             return Err(SimError::Config(
                 "a VecEnv needs at least one environment and one crowd source".into(),
             ));
         }
-        let firsts = sources.iter().map(|s| Env::new(config, s.clone())).collect::<Result<Vec<_>, _>>()?;
+        let firsts = kinds.iter().map(|(c, s)| Env::new(*c, s.clone())).collect::<Result<Vec<_>, _>>()?;
         // Clones share a recording's tracks; a synthetic source's tracks are copied on first write.
         let envs = (0..n).map(|i| firsts[i % firsts.len()].clone()).collect();
         Ok(Self { envs, episodes: vec![0; n], base_seed })

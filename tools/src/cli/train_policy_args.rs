@@ -107,6 +107,10 @@ pub struct TrainPolicyArgs {
     /// quarter of the environments each: four arrangements of the same groups instead of one.
     #[arg(long)]
     pub mirror_crowd: bool,
+    /// Train half the environments in each setting (CPP and PS halls around the same crowds);
+    /// `--setting` then names the one the held-out evaluation after training runs on.
+    #[arg(long)]
+    pub both_settings: bool,
     /// Held-out evaluation episodes stamped into the metadata after training.
     #[arg(long, default_value_t = 200)]
     pub eval_episodes: usize,
@@ -178,6 +182,7 @@ pub fn run(a: &TrainPolicyArgs) -> anyhow::Result<()> {
         governed: a.governed,
         shield,
         mirror_crowd: a.mirror_crowd,
+        both_settings: a.both_settings,
         ..PolicyTrainOptions::default()
     };
     let trained = train_policy(&opts, !a.quiet)?;

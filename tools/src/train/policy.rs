@@ -229,6 +229,9 @@ pub struct PolicyTrainOptions {
     /// otherwise learns by heart (routes that work on the first half of SALSA-CPP and time out
     /// on the second).
     pub mirror_crowd: bool,
+    /// Train half the environments in each of the two settings (CPP and PS halls around the same
+    /// crowds) instead of only in `setting`, which the held-out evaluation after training keeps.
+    pub both_settings: bool,
 }
 
 impl Default for PolicyTrainOptions {
@@ -264,6 +267,7 @@ impl Default for PolicyTrainOptions {
             governed: false,
             shield: None,
             mirror_crowd: false,
+            both_settings: false,
         }
     }
 }
@@ -308,9 +312,27 @@ impl PolicyTrainOptions {
 
     /// The simulator configuration trained (and evaluated) on.
     pub fn env_config(&self) -> EnvConfig {
-        let mut c = EnvConfig::new(self.reward.policy(), self.setting.world());
+        self.env_config_in(self.setting)
+    }
+
+    fn env_config_in(&self, setting: Setting) -> EnvConfig {
+        let mut c = EnvConfig::new(self.reward.policy(), setting.world());
         c.t_max_steps = self.t_max_steps;
         c
+    }
+
+    /// Every kind of environment trained on, environment `i` on kind `i % len`: each setting
+    /// trained (see [`PolicyTrainOptions::both_settings`]) with each crowd source.
+    pub fn environments(&self) -> anyhow::Result<Vec<(EnvConfig, CrowdSource)>> {
+        let settings: &[Setting] =
+            if self.both_settings { &[Setting::Cpp, Setting::Ps] } else { &[self.setting] };
+        let sources = self.crowd_sources()?;
+        let mut kinds = Vec::with_capacity(settings.len() * sources.len());
+        for &setting in settings {
+            let config = self.env_config_in(setting);
+            kinds.extend(sources.iter().map(|s| (config, s.clone())));
+        }
+        Ok(kinds)
     }
 
     /// The crowds the environments run on: the recording (and, with `mirror_crowd`, its three
@@ -755,7 +777,14 @@ fn metadata(
             ),
         );
     }
-    put("setting", o.setting.name().to_owned());
+    put(
+        "setting",
+        if o.both_settings {
+            format!("cpp and ps, half the environments each (evaluated on {})", o.setting.name())
+        } else {
+            o.setting.name().to_owned()
+        },
+    );
     if o.governed {
         put(
             "governed",
@@ -864,7 +893,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut net = PolicyNet::new(arch, weights, gain_meta())?;
 
     let run_seed = mix(opts.seed ^ mix(updates));
-    let mut venv = VecEnv::mixed(config, &opts.crowd_sources()?, n, run_seed)?;
+    let mut venv = VecEnv::mixed(&opts.environments()?, n, run_seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(mix(run_seed ^ 0xAC7));
     let mut obs = vec![0.0f32; n * OBS_LEN];
     venv.reset_all(&mut obs)?;
@@ -1139,5 +1168,22 @@ mod tests {
         assert!(
             !metadata(&PolicyTrainOptions::default(), "abc", 1, 320, 0.5).contains_key("reward_overrides")
         );
+    }
+
+    #[test]
+    fn both_settings_trains_every_source_in_each_hall_and_says_so() {
+        let one = PolicyTrainOptions { setting: Setting::Ps, ..PolicyTrainOptions::default() };
+        let kinds = one.environments().unwrap();
+        assert_eq!(kinds.len(), 1);
+        assert_eq!(kinds[0].0.world, WorldConfig::ps());
+        let both = PolicyTrainOptions { both_settings: true, ..one };
+        let kinds = both.environments().unwrap();
+        let worlds: Vec<WorldConfig> = kinds.iter().map(|k| k.0.world).collect();
+        assert_eq!(worlds, [WorldConfig::cpp(), WorldConfig::ps()]);
+        assert!(kinds.iter().all(|k| k.0.t_max_steps == both.t_max_steps));
+        // The held-out evaluation stays on `setting`.
+        assert_eq!(both.env_config().world, WorldConfig::ps());
+        let meta = metadata(&both, "abc", 1, 320, 0.5);
+        assert_eq!(meta["setting"], "cpp and ps, half the environments each (evaluated on ps)");
     }
 }
