@@ -173,7 +173,10 @@ fn assert_vec_env_equals_single_envs(kinds: &[(EnvConfig, CrowdSource)], n: usiz
     let mut out = vec![StepOutcome { done: None, info: *venv.env(0).unwrap().info() }; n];
     venv.reset_all(&mut obs).unwrap();
     let mut singles: Vec<Env> = (0..n)
-        .map(|i| Env::new(kinds[i % kinds.len()].0, kinds[i % kinds.len()].1.clone()).unwrap())
+        .map(|i| {
+            let (config, source) = &kinds[i % kinds.len()];
+            Env::new(*config, source.clone()).unwrap()
+        })
         .collect();
     let mut sobs = vec![vec![0.0; OBS_LEN]; n];
     let mut episodes = vec![0u64; n];

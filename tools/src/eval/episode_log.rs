@@ -157,6 +157,16 @@ impl StepLog {
     pub fn xy(&self) -> [f32; 2] {
         [self.robot[0], self.robot[1]]
     }
+
+    /// This step's people and their group labels, into `people` and `labels` (cleared first).
+    fn people_into(&self, people: &mut Vec<Person>, labels: &mut Vec<usize>) {
+        people.clear();
+        labels.clear();
+        for &(id, x, y, theta, g) in &self.people {
+            people.push(Person::new(id, x, y, theta));
+            labels.push(usize::from(g));
+        }
+    }
 }
 
 /// One episode: its header and its steps (`steps[0]` is the reset).
@@ -255,14 +265,15 @@ pub fn score_log(log: &EpisodeLog) -> anyhow::Result<Option<EpisodeRecord>> {
         .find(|d| d.name() == outcome);
     let kind = log.header.robot_kind()?;
     let first = log.steps.first().context("episode without steps")?;
+    let mut people: Vec<Person> = Vec::with_capacity(MAX_PEOPLE);
+    let mut labels: Vec<usize> = Vec::with_capacity(MAX_PEOPLE);
+    first.people_into(&mut people, &mut labels);
     let [x_min, y_min, x_max, y_max] = log.header.world;
     let world = World::new(x_min, y_min, x_max, y_max, log.header.world);
-    let at_start: Vec<Person> =
-        first.people.iter().map(|&(id, x, y, theta, _)| Person::new(id, x, y, theta)).collect();
     let passage = passage_clearance(
         &world,
-        &at_start,
-        [first.robot[0], first.robot[1]],
+        &people,
+        first.xy(),
         log.header.goal,
         log.header.robot_radius,
         PASSAGE_CELL_M,
@@ -273,16 +284,9 @@ pub fn score_log(log: &EpisodeLog) -> anyhow::Result<Option<EpisodeRecord>> {
         RobotState::new(first.robot[0], first.robot[1], first.robot[2]),
         passage,
     );
-    let mut people: Vec<Person> = Vec::with_capacity(MAX_PEOPLE);
-    let mut labels: Vec<usize> = Vec::with_capacity(MAX_PEOPLE);
     let last = log.steps.len() - 1;
     for (k, s) in log.steps.iter().enumerate().skip(1) {
-        people.clear();
-        labels.clear();
-        for &(id, x, y, theta, g) in &s.people {
-            people.push(Person::new(id, x, y, theta));
-            labels.push(usize::from(g));
-        }
+        s.people_into(&mut people, &mut labels);
         let grouping = Grouping::from_labels(&labels).context("grouping capacity")?;
         let mut robot = RobotState::new(s.robot[0], s.robot[1], s.robot[2]);
         robot.v = s.cmd[0];

@@ -143,6 +143,10 @@ pub struct EpisodeRecord {
 }
 
 impl EpisodeRecord {
+    /// The scene left a passage of at least [`ROOMY_PASSAGE_M`] (or nobody was there).
+    pub fn has_room(&self) -> bool {
+        self.passage_clearance_m >= ROOMY_PASSAGE_M || self.passage_clearance_m.is_nan()
+    }
     pub fn success(&self) -> bool {
         self.outcome == DoneReason::Goal.name()
     }
@@ -567,12 +571,8 @@ pub fn summarise(eps: &[EpisodeRecord]) -> NavSummary {
         personal_intrusion_rate: frac(&|e| e.personal_intrusions > 0),
         mean_return: mean(eps.iter().map(|e| e.episode_return)),
         passage_clearance_m: mean(eps.iter().map(|e| e.passage_clearance_m)),
-        narrow_passage_rate: frac(&|e| e.passage_clearance_m < ROOMY_PASSAGE_M),
-        min_dist_humans_roomy_m: mean(
-            eps.iter()
-                .filter(|e| e.passage_clearance_m >= ROOMY_PASSAGE_M || e.passage_clearance_m.is_nan())
-                .map(|e| e.min_dist_humans_m),
-        ),
+        narrow_passage_rate: frac(&|e| !e.has_room()),
+        min_dist_humans_roomy_m: mean(eps.iter().filter(|e| e.has_room()).map(|e| e.min_dist_humans_m)),
     }
 }
 
