@@ -3,12 +3,13 @@
 //! -> [`SafeCommand`] through the [`SafetyGovernor`]). Both are built once and allocate nothing per
 //! cycle.
 //!
-//! The shield exists because a policy trained without the governor can deadlock under it: facing a
-//! person inside the governor's corridor at rest, a greedy policy that asks to drive straight on gets
-//! (0, 0) every cycle, sees the same observation, and asks again until the episode times out. With
-//! the governor's configuration as its shield, the policy stage picks the most probable action that
-//! does not drive forward whenever forward motion is blocked (shielded reinforcement learning's
-//! action masking, Alshiekh et al. 2018); the governor still checks whatever comes out.
+//! The governor's shield exists because a policy can deadlock under the governor: facing a person
+//! its protective field touches, a greedy policy that asks to drive on along that arc gets no
+//! forward speed every cycle, sees the same observation, and asks again until the episode times
+//! out. With the governor's configuration as its shield, the policy stage picks the most probable
+//! action whose arc the field leaves some forward speed (or that turns on the spot) whenever the
+//! greedy one has none (shielded reinforcement learning's action masking, Alshiekh et al. 2018);
+//! the governor still checks whatever comes out.
 //!
 //! Before that, the policy runs behind the clearance shield ([`crate::shield`]: the one its file
 //! names, else the default): the stage picks the most probable action that keeps the robot clear
@@ -22,7 +23,7 @@ use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, Veloci
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
-use crate::safety::{self, SafetyConfig, SafetyGovernor, ScanInput};
+use crate::safety::{self, ProtectiveField, SafetyConfig, SafetyGovernor, ScanInput};
 use crate::shield::ClearanceShield;
 
 /// Bit of [`VelocityCommand::flags`] set when a shield overrode the greedy action (the low 8 bits
@@ -63,7 +64,7 @@ pub struct PolicyStage {
     state: LstmState,
     actions: [(f32, f32); N_ACTIONS],
     clearance: ClearanceShield,
-    shield: Option<SafetyConfig>,
+    shield: Option<ProtectiveField>,
     scan: Box<ScanInput>,
     last_action: Option<usize>,
     shielded: u64,
@@ -87,10 +88,10 @@ impl PolicyStage {
             errors: 0,
         }
     }
-    /// Shields the policy with the governor's geometry: when the scan shows the corridor at rest
-    /// blocked, only actions with `v <= 0` are chosen from.
+    /// Shields the policy with the governor's protective field: an action the field leaves no
+    /// forward speed is not chosen while another is left ([`shielded_action`]).
     pub fn with_shield(mut self, governor: SafetyConfig) -> Self {
-        self.shield = Some(governor);
+        self.shield = Some(ProtectiveField::new(governor));
         self
     }
     /// The clearance shield the policy runs behind.
@@ -168,9 +169,10 @@ impl Stage for PolicyStage {
         if greedy != act.action {
             flags |= CMD_FLAG_SHIELDED;
         }
-        let act = match self.shield {
-            Some(cfg) if load_scan(&mut self.scan, &input.scan, cycle.k) => {
-                let a = shielded_action(&cfg, &self.scan, &act.logits, &self.actions, greedy);
+        let act = match self.shield.as_mut() {
+            Some(field) if load_scan(&mut self.scan, &input.scan, cycle.k) => {
+                field.load(&self.scan);
+                let a = shielded_action(field, &act.logits, &self.actions, greedy);
                 if a != greedy {
                     flags |= CMD_FLAG_SHIELDED;
                 }
@@ -194,25 +196,21 @@ impl Stage for PolicyStage {
     }
 }
 
-/// The shield: `greedy`, unless `scan` shows the governor's corridor at rest blocked and `greedy`
-/// drives forward; then the action with the largest logit among those that do not (`v <= 0`), or
-/// `greedy` still when the table has none.
+/// The governor's shield: `greedy`, unless the governor's protective field (loaded with this
+/// cycle's scan) leaves it no forward speed; then the action with the largest logit among those
+/// it leaves some (or that do not drive forward), or `greedy` still when there is none.
 pub fn shielded_action(
-    governor: &SafetyConfig,
-    scan: &ScanInput,
+    field: &ProtectiveField,
     logits: &[f32; N_ACTIONS],
     actions: &[(f32, f32); N_ACTIONS],
     greedy: usize,
 ) -> usize {
-    if actions.get(greedy).is_none_or(|a| a.0 <= 0.0) {
-        return greedy;
-    }
-    let blocked = governor.nearest_ahead(scan).0.is_some_and(|x| governor.speed_for_free_distance(x) <= 0.0);
-    if !blocked {
+    let blocked = |a: usize| actions.get(a).is_none_or(|&(v, w)| field.blocks(v, w));
+    if !blocked(greedy) {
         return greedy;
     }
     (0..N_ACTIONS)
-        .filter(|&a| actions[a].0 <= 0.0)
+        .filter(|&a| !blocked(a))
         .fold(None, |best: Option<usize>, a| match best {
             Some(b) if logits[b] >= logits[a] => Some(b),
             _ => Some(a),
@@ -373,21 +371,22 @@ mod tests {
         let input = PolicyInput { obs: observation(0), scan: scan(0, 5.0) };
         st.process(Cycle { k: 0, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(out.payload.flags, greedy as u32);
-        // Something inside the corridor at rest (0.6 m): the best action that does not drive forward.
+        // Something within the field's margin all round (0.25 m from the centre): every forward
+        // arc is blocked; the best action that does not drive forward.
         st.reset();
-        let input = PolicyInput { obs: observation(1), scan: scan(1, 0.5) };
+        let input = PolicyInput { obs: observation(1), scan: scan(1, 0.25) };
         st.process(Cycle { k: 1, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(out.payload.flags, CMD_FLAG_SHIELDED | best as u32);
         assert_eq!((out.payload.v, out.payload.w), table[best]);
         assert_eq!(st.shielded(), 1);
-        // Near, but outside the corridor at rest: the governor will only slow it; no override.
+        // Near, but some forward speed fits: the governor will only slow it; no override.
         st.reset();
         let input = PolicyInput { obs: observation(2), scan: scan(2, 0.9) };
         st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(out.payload.flags, greedy as u32);
         // No fresh scan: no shield (the governor stops without a scan anyway).
         st.reset();
-        let input = PolicyInput { obs: observation(3), scan: scan(2, 0.5) };
+        let input = PolicyInput { obs: observation(3), scan: scan(2, 0.25) };
         st.process(Cycle { k: 3, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(out.payload.flags, greedy as u32);
     }
@@ -408,6 +407,7 @@ mod tests {
         input.scan.payload.angle_increment = 0.01;
         st.process(Cycle { k: 1, t_ns: 0 }, &input, &mut out).unwrap();
         assert_eq!(out.payload.flags & (FLAG_NO_COMMAND | FLAG_NO_SCAN), 0);
-        assert!(out.payload.v > 0.0 && out.payload.v <= 0.1 + 1e-6, "{:?}", out.payload);
+        let dv = SafetyConfig::default().a_max * SafetyConfig::default().dt;
+        assert!(out.payload.v > 0.0 && out.payload.v <= dv + 1e-6, "{:?}", out.payload);
     }
 }

@@ -1,12 +1,15 @@
-//! The safety governor: non-finite rejection, limits, acceleration bound, the braking corridor, and a
-//! proptest over random command sequences (NaN, inf, huge values) that the output always stays finite,
-//! within limits and within the acceleration bound.
+//! The safety governor: non-finite rejection, limits, acceleration bound, the protective field along
+//! the commanded arc (checked against a brute-force sweep), and proptests: over random command
+//! sequences (NaN, inf, huge values) the output always stays finite, within limits and within the
+//! acceleration bound; over random scans its stopping distance never exceeds the free distance
+//! along its own arc unless it brakes at a_max; driving a static world of discs by its outputs,
+//! the robot never touches one.
 
 use proptest::prelude::*;
 use sang_planner::safety::{
-    SafeCommand, SafetyConfig, SafetyConfigError, SafetyGovernor, ScanInput, ScanTooLong, VelocityCommand,
-    FLAG_ACCEL_LIMITED, FLAG_CLAMPED, FLAG_NON_FINITE, FLAG_NO_COMMAND, FLAG_NO_SCAN, FLAG_OBSTACLE,
-    FLAG_SLOWED, MAX_BEAMS,
+    RobotSafetySpec, SafeCommand, SafetyConfig, SafetyConfigError, SafetyGovernor, ScanInput, ScanTooLong,
+    VelocityCommand, FLAG_ACCEL_LIMITED, FLAG_CLAMPED, FLAG_NON_FINITE, FLAG_NO_COMMAND, FLAG_NO_SCAN,
+    FLAG_OBSTACLE, FLAG_SLOWED, MAX_BEAMS,
 };
 
 const EPS: f32 = 1e-5;
@@ -48,7 +51,7 @@ fn config_is_validated() {
     );
     let bad = SafetyConfig { v_min: 0.1, ..SafetyConfig::default() };
     assert_eq!(SafetyGovernor::new(bad).unwrap_err(), SafetyConfigError::VMin(0.1));
-    let bad = SafetyConfig { length_margin: f32::NAN, ..SafetyConfig::default() };
+    let bad = SafetyConfig { margin_m: f32::NAN, ..SafetyConfig::default() };
     assert!(SafetyGovernor::new(bad).is_err());
     assert_eq!(ScanInput::from_ranges(&[1.0; MAX_BEAMS + 1], 0.0, 0.1, 0.0), Err(ScanTooLong(MAX_BEAMS + 1)));
 }
@@ -62,7 +65,8 @@ fn non_finite_commands_become_zero_and_are_counted() {
     let out = g.process(cmd(f32::NAN, 0.1), Some(&clear));
     assert_ne!(out.flags & FLAG_NON_FINITE, 0);
     // Zero target, reached at the acceleration bound.
-    assert!((out.v - 0.4).abs() < EPS, "{out:?}");
+    let cfg = SafetyConfig::default();
+    assert!((out.v - (0.5 - cfg.a_max * cfg.dt)).abs() < EPS, "{out:?}");
     let out = run_to(&mut g, cmd(0.1, f32::NEG_INFINITY), &clear, 10);
     assert_eq!((out.v, out.w), (0.0, 0.0));
     assert_eq!(g.counters().non_finite, 11);
@@ -100,62 +104,81 @@ fn missing_command_or_scan_stops() {
 }
 
 #[test]
-fn corridor_grows_with_speed() {
-    let cfg = SafetyConfig { front_m: 0.0, reaction_time: 0.0, ..SafetyConfig::default() };
-    assert!((cfg.corridor_length(0.0) - cfg.length_margin).abs() < EPS);
-    assert!((cfg.corridor_length(1.0) - (1.0 / (2.0 * cfg.a_max) + cfg.length_margin)).abs() < EPS);
-    assert!((cfg.corridor_width() - 0.7).abs() < EPS);
+fn the_field_is_derived_from_the_robot() {
+    let cfg = SafetyConfig::for_robot(&RobotSafetySpec::SIMULATED);
+    // One 10 Hz period of reaction, braking at 1.5 m/s^2.
+    assert!((cfg.reaction_time_s - 0.1).abs() < EPS && (cfg.a_max - 1.5).abs() < EPS);
+    assert!((cfg.stopping_distance(1.0) - (0.1 + 1.0 / 3.0)).abs() < EPS);
+    // 3 x 0.01 m of range noise plus half a 0.25-degree gap at 0.71 m, up to the centimetre.
+    assert!((cfg.margin_m - 0.04).abs() < EPS, "{}", cfg.margin_m);
+    assert!((cfg.field_radius() - 0.29).abs() < EPS);
+    assert_eq!((cfg.v_min, cfg.turn_when_blocked), (0.0, true));
+    // Noisier ranges or a slower brake need more room.
+    let noisy =
+        SafetyConfig::for_robot(&RobotSafetySpec { range_sigma_m: 0.03, ..RobotSafetySpec::SIMULATED });
+    assert!(noisy.margin_m > cfg.margin_m + 0.05);
+    let slow =
+        SafetyConfig::for_robot(&RobotSafetySpec { brake_decel_mps2: 0.5, ..RobotSafetySpec::SIMULATED });
+    assert!(slow.stopping_distance(1.0) > cfg.stopping_distance(1.0) + 0.5);
 }
 
 #[test]
-fn obstacle_in_the_braking_corridor_stops_the_robot() {
-    let cfg = SafetyConfig { slow_to_free_distance: false, ..SafetyConfig::default() };
-    let mut g = SafetyGovernor::new(cfg).unwrap();
-    let clear = scan_with(30.0, None);
-    run_to(&mut g, cmd(1.0, 0.0), &clear, 20);
-    assert_eq!(g.last().v, 1.0);
-    // At 1 m/s the corridor is 0.3 + 0.5 + 0.1 + 0.3 = 1.2 m long, 0.7 m wide.
-    assert!((cfg.corridor_length(1.0) - 1.2).abs() < EPS);
-    // Outside it: 1.5 m straight ahead, or 1 m away at 45° (y = 0.71 > 0.35).
-    assert_eq!(g.process(cmd(1.0, 0.0), Some(&scan_with(30.0, Some((0.0, 1.5))))).flags & FLAG_OBSTACLE, 0);
-    let side = scan_with(30.0, Some((std::f32::consts::FRAC_PI_4, 1.0)));
-    assert_eq!(g.process(cmd(1.0, 0.0), Some(&side)).flags & FLAG_OBSTACLE, 0);
-    // Inside: 1.1 m ahead. The robot brakes at a_max down to zero and stays there.
-    let blocked = scan_with(30.0, Some((0.0, 1.1)));
-    let out = g.process(cmd(1.0, 0.0), Some(&blocked));
-    assert_ne!(out.flags & FLAG_OBSTACLE, 0);
-    assert!((out.v - 0.9).abs() < EPS);
-    let mut travelled = 0.0;
-    let mut v = out.v;
-    for _ in 0..20 {
-        travelled += v * cfg.dt;
-        v = g.process(cmd(1.0, 0.3), Some(&blocked)).v;
-    }
-    assert_eq!(v, 0.0);
-    assert_eq!(g.last().w, 0.0, "a protective stop zeroes w too");
-    assert!(travelled < 1.1 - cfg.front_m, "stopped before the obstacle: {travelled}");
-    assert!(g.counters().obstacle_stops >= 20);
-    // Slow enough, the same obstacle is outside the shorter corridor: creeping on is allowed.
-    let mut g = SafetyGovernor::new(cfg).unwrap();
-    let near = scan_with(30.0, Some((0.0, 0.75)));
-    let out = run_to(&mut g, cmd(0.2, 0.0), &near, 5);
-    assert_eq!(out.flags & FLAG_OBSTACLE, 0, "corridor at 0.2 m/s = {}", cfg.corridor_length(0.2));
-    assert!((out.v - 0.2).abs() < EPS);
-}
-
-#[test]
-fn speed_for_free_distance_inverts_the_corridor_length() {
+fn speed_for_free_distance_inverts_the_stopping_distance() {
     let cfg = SafetyConfig::default();
     for v in [0.05f32, 0.3, 0.8, 1.0] {
-        assert!((cfg.speed_for_free_distance(cfg.corridor_length(v)) - v).abs() < 1e-4, "v = {v}");
+        assert!((cfg.speed_for_free_distance(cfg.stopping_distance(v)) - v).abs() < 1e-4, "v = {v}");
     }
-    assert_eq!(cfg.speed_for_free_distance(cfg.corridor_length(0.0)), 0.0);
-    assert_eq!(cfg.speed_for_free_distance(0.1), 0.0);
+    assert_eq!(cfg.speed_for_free_distance(0.0), 0.0);
+    assert_eq!(cfg.speed_for_free_distance(-0.1), 0.0);
     assert_eq!(cfg.speed_for_free_distance(f32::NAN), 0.0);
 }
 
+/// Where the disc of `radius` moving along the arc of curvature `kappa` first touches `p`, found
+/// by stepping 0.5 mm at a time (the independent reference for the closed form).
+fn brute_contact(p: [f32; 2], kappa: f64, radius: f64, max_s: f64) -> f64 {
+    let (px, py) = (f64::from(p[0]), f64::from(p[1]));
+    let mut s = 0.0;
+    while s <= max_s {
+        let (x, y) = if kappa.abs() < 1e-9 {
+            (s, 0.0)
+        } else {
+            ((kappa * s).sin() / kappa, (1.0 - (kappa * s).cos()) / kappa)
+        };
+        if (px - x).hypot(py - y) <= radius {
+            return s;
+        }
+        s += 5e-4;
+    }
+    f64::INFINITY
+}
+
+#[test]
+fn free_distance_follows_the_arc() {
+    let cfg = SafetyConfig::default();
+    let r = cfg.field_radius();
+    // Straight: a point dead ahead, one off-centre, one just beside the swept band.
+    assert!((cfg.free_distance(&[[1.0, 0.0]], 0.5, 0.0) - (1.0 - r)).abs() < 1e-5);
+    let off = cfg.free_distance(&[[1.0, 0.2]], 0.5, 0.0);
+    assert!((off - (1.0 - (r * r - 0.04).sqrt())).abs() < 1e-5, "{off}");
+    assert!(cfg.free_distance(&[[1.0, r + 0.01]], 0.5, 0.0).is_infinite());
+    // A point on a 1 m left turn's path 90 degrees round, and the same point seen turning right.
+    let on_arc = cfg.free_distance(&[[1.0, 1.0]], 0.5, 0.5);
+    let half = ((2.0 - r * r) / 2.0).acos();
+    assert!((on_arc - (std::f32::consts::FRAC_PI_2 - half)).abs() < 1e-4, "{on_arc}");
+    assert!(cfg.free_distance(&[[1.0, 1.0]], 0.5, -0.5).is_infinite());
+    // Turning left away from someone straight ahead clears them; driving on does not.
+    let ahead = [[0.7f32, 0.0]];
+    assert!(cfg.free_distance(&ahead, 0.3, 1.0).is_infinite());
+    assert!(cfg.free_distance(&ahead, 0.3, 0.0) < 0.5);
+    // Within the margin already: forward into it is blocked, moving off a point behind is not.
+    assert_eq!(cfg.free_distance(&[[0.2, 0.1]], 0.5, 0.0), 0.0);
+    assert!(cfg.free_distance(&[[-0.1, 0.2]], 0.5, 0.0).is_infinite());
+    // Turning on the spot or standing moves the footprint nowhere.
+    assert!(cfg.free_distance(&[[0.2, 0.0]], 0.0, 1.0).is_infinite());
+}
+
 /// Driving at a wall `start` metres ahead at full speed request: the robot slows as the free distance
-/// shrinks, never drives into the corridor at rest, and ends stopped with the obstacle flag.
+/// shrinks, never drives into the margin, and ends stopped with the obstacle flag.
 #[test]
 fn approaching_an_obstacle_slows_then_stops_short_of_it() {
     let cfg = SafetyConfig::default();
@@ -167,49 +190,61 @@ fn approaching_an_obstacle_slows_then_stops_short_of_it() {
     let mut slowed = 0;
     let mut out = g.last();
     for _ in 0..100 {
+        let free = start - travelled - cfg.field_radius();
         out = g.process(cmd(1.0, 0.0), Some(&scan_with(30.0, Some((0.0, start - travelled)))));
         if out.flags & FLAG_SLOWED != 0 {
             slowed += 1;
-            // Slowed, the output's own corridor still reaches no further than the free distance (up
-            // to the deceleration the ramp allows in one cycle).
-            assert!(out.v <= cfg.speed_for_free_distance(start - travelled) + cfg.a_max * cfg.dt + EPS);
+            assert!(cfg.stopping_distance(out.v) <= free + 1e-3, "v {} with {free} m free", out.v);
         }
         travelled += out.v * cfg.dt;
     }
     assert!(slowed > 5, "the robot slowed over several cycles: {slowed}");
     assert_eq!(out.v, 0.0);
     assert_ne!(out.flags & FLAG_OBSTACLE, 0);
-    assert!(start - travelled > cfg.front_m, "stopped {} m short of the obstacle", start - travelled);
-    assert!(
-        start - travelled <= cfg.corridor_length(0.0) + 0.15,
-        "crept up to the corridor at rest: {} m free",
-        start - travelled
-    );
-    // From rest with the obstacle 1 m ahead: a request for 1 m/s puts it inside the 1.2 m corridor.
-    // Without slowing the robot never moves off; slowed, it drives on at what 1 m of free space allows.
-    let ahead = scan_with(30.0, Some((0.0, 1.0)));
-    let mut g = SafetyGovernor::new(SafetyConfig { slow_to_free_distance: false, ..cfg }).unwrap();
-    assert_eq!(run_to(&mut g, cmd(1.0, 0.0), &ahead, 20).v, 0.0);
-    let mut g = SafetyGovernor::new(cfg).unwrap();
-    let out = run_to(&mut g, cmd(1.0, 0.0), &ahead, 20);
-    // (1e-3: the obstacle beams fan over ±0.01 rad, so the nearest return is at x = r cos(a) < 1 m.)
-    assert!((out.v - cfg.speed_for_free_distance(1.0)).abs() < 1e-3 && out.v > 0.5, "v = {}", out.v);
+    let gap = start - travelled;
+    assert!(gap >= cfg.field_radius() - 1e-3, "drove into the margin: {gap} m left");
+    assert!(gap <= cfg.field_radius() + 0.05, "stopped {gap} m short, well before the margin");
 }
 
 #[test]
-fn a_round_robot_blocked_ahead_may_turn_on_the_spot() {
-    let cfg = SafetyConfig { turn_when_blocked: true, ..SafetyConfig::default() };
+fn obstacle_within_the_stopping_distance_brakes_at_a_max() {
+    let cfg = SafetyConfig::default();
     let mut g = SafetyGovernor::new(cfg).unwrap();
-    let blocked = scan_with(30.0, Some((0.0, 0.5)));
-    let out = run_to(&mut g, cmd(1.0, 1.0), &blocked, 20);
+    run_to(&mut g, cmd(1.0, 0.0), &scan_with(30.0, None), 20);
+    assert_eq!(g.last().v, 1.0);
+    // Someone steps in 0.55 m ahead: the stopping distance from 1 m/s is 0.43 m, the free one 0.26 m.
+    let blocked = scan_with(30.0, Some((0.0, 0.55)));
+    let out = g.process(cmd(1.0, 0.0), Some(&blocked));
     assert_ne!(out.flags & FLAG_OBSTACLE, 0);
-    assert_eq!(out.v, 0.0, "no forward motion into the obstacle");
-    assert!((out.w - 1.0).abs() < EPS, "the turn is kept: {}", out.w);
-    // The turn still ramps at alpha_max and is clamped to w_max.
-    let mut g = SafetyGovernor::new(cfg).unwrap();
-    let first = g.process(cmd(1.0, 9.0), Some(&blocked));
-    assert!((first.w - cfg.alpha_max * cfg.dt).abs() < EPS);
-    assert!(run_to(&mut g, cmd(1.0, 9.0), &blocked, 20).w <= cfg.w_max);
+    assert!((out.v - (1.0 - cfg.a_max * cfg.dt)).abs() < EPS, "{out:?}");
+    // Asked to drive on, it comes to a stop short of the return, and then stays.
+    let mut travelled = 0.0;
+    let mut v = out.v;
+    for _ in 0..20 {
+        travelled += v * cfg.dt;
+        v = g.process(cmd(1.0, 0.0), Some(&scan_with(30.0, Some((0.0, 0.55 - travelled))))).v;
+    }
+    assert_eq!(v, 0.0);
+    assert!(0.55 - travelled >= cfg.footprint_radius_m, "touched it: {} m left", 0.55 - travelled);
+    assert!(g.counters().obstacle_stops >= 10);
+}
+
+#[test]
+fn a_robot_blocked_ahead_turns_on_the_spot_only_when_allowed() {
+    for turn in [true, false] {
+        let cfg = SafetyConfig { turn_when_blocked: turn, ..SafetyConfig::default() };
+        let mut g = SafetyGovernor::new(cfg).unwrap();
+        let blocked = scan_with(30.0, Some((0.0, 0.28)));
+        let out = run_to(&mut g, cmd(1.0, 0.0), &blocked, 20);
+        assert_ne!(out.flags & FLAG_OBSTACLE, 0);
+        assert_eq!(out.v, 0.0, "no forward motion into the obstacle");
+        let out = run_to(&mut g, cmd(0.0, 1.0), &blocked, 20);
+        assert!((out.w - 1.0).abs() < EPS, "a plain turn on the spot always passes: {out:?}");
+        let out = run_to(&mut g, cmd(1.0, 1.0), &blocked, 20);
+        // Asked to arc left at 1 m/s: the obstacle is on the arc's start, no forward speed.
+        assert_eq!(out.v, 0.0);
+        assert_eq!(out.w != 0.0, turn, "{out:?}");
+    }
 }
 
 #[test]
@@ -223,6 +258,27 @@ fn no_return_beams_are_ignored_and_counted() {
     let out = g.process(cmd(0.3, 0.0), Some(&s));
     assert_eq!(out.flags & FLAG_OBSTACLE, 0);
     assert_eq!(g.counters().invalid_beams, 100);
+}
+
+/// A 240-degree scan at 0.25 degrees of a world of discs, seen from `pose` (x, y, heading).
+fn scan_of(discs: &[([f32; 2], f32)], pose: [f32; 3]) -> ScanInput {
+    let inc = 0.25f32.to_radians();
+    let amin = -120f32.to_radians();
+    let n = 961;
+    let mut ranges = [f32::INFINITY; 961];
+    for (i, out) in ranges.iter_mut().enumerate().take(n) {
+        let a = pose[2] + amin + i as f32 * inc;
+        let d = [a.cos(), a.sin()];
+        for &(c, r) in discs {
+            let (ox, oy) = (c[0] - pose[0], c[1] - pose[1]);
+            let along = ox * d[0] + oy * d[1];
+            let across2 = ox * ox + oy * oy - along * along;
+            if along > 0.0 && across2 <= r * r {
+                *out = out.min(along - (r * r - across2).sqrt());
+            }
+        }
+    }
+    ScanInput::from_ranges(&ranges, amin, inc, 0.05).unwrap()
 }
 
 fn any_f32() -> impl Strategy<Value = f32> {
@@ -262,5 +318,77 @@ proptest! {
             }
             prev = out;
         }
+    }
+}
+
+fn disc_world() -> impl Strategy<Value = Vec<([f32; 2], f32)>> {
+    proptest::collection::vec(((0.3f32..4.0, -2.0f32..2.0), prop_oneof![Just(0.25f32), 0.03f32..0.4]), 1..12)
+        .prop_map(|v| v.into_iter().map(|((x, y), r)| ([x, y], r)).collect())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    #[test]
+    fn closed_form_contact_matches_a_brute_force_sweep(
+        px in -1.5f32..2.5, py in -2.0f32..2.0, v in 0.05f32..1.0, w in -1.5f32..1.5,
+    ) {
+        let cfg = SafetyConfig::default();
+        let radius = f64::from(cfg.field_radius());
+        prop_assume!(f64::from(px).hypot(f64::from(py)) > radius + 1e-3);
+        let kappa = f64::from(w) / f64::from(v);
+        let ours = f64::from(cfg.free_distance(&[[px, py]], v, w));
+        // A left or right turn of radius rho runs round once in 2 pi rho; the sweep covers it.
+        let max_s = if kappa.abs() < 1e-3 { 10.0 } else { (std::f64::consts::TAU / kappa.abs()).min(10.0) };
+        let brute = brute_contact([px, py], if kappa.abs() < 1e-3 { 0.0 } else { kappa }, radius, max_s);
+        if brute.is_finite() && brute < max_s - 0.01 {
+            prop_assert!((ours - brute).abs() < 2e-3, "ours {ours}, brute force {brute}");
+        } else {
+            prop_assert!(ours > max_s - 0.02 || ours.is_infinite(), "ours {ours}, brute force none");
+        }
+    }
+
+    /// The property: over random scans and commands, the output never drives at a speed
+    /// whose stopping distance exceeds the free distance along its arc, unless it is braking at
+    /// `a_max` from the previous output already; and driving a static world by its outputs the
+    /// robot never touches anything it started clear of.
+    #[test]
+    fn never_faster_than_the_free_distance_allows_and_never_into_a_static_obstacle(
+        world in disc_world(),
+        seq in proptest::collection::vec((0.0f32..1.5, -2.0f32..2.0), 20..120),
+    ) {
+        let cfg = SafetyConfig::for_robot(&RobotSafetySpec::SIMULATED);
+        // Start clear of the margin: drop discs that already overlap it.
+        let world: Vec<_> = world.into_iter()
+            .filter(|(c, r)| c[0].hypot(c[1]) > r + cfg.field_radius() + 0.01)
+            .collect();
+        let mut g = SafetyGovernor::new(cfg).unwrap();
+        let mut pose = [0.0f32, 0.0, 0.0];
+        let mut prev = SafeCommand::default();
+        let mut closest = f32::INFINITY;
+        for (v, w) in seq {
+            let scan = scan_of(&world, pose);
+            let out = g.process(cmd(v, w), Some(&scan));
+            let braking = (out.v - (prev.v - cfg.a_max * cfg.dt).max(0.0)).abs() < EPS;
+            if out.v > 0.0 && !braking {
+                let free = g.field().free(out.v, out.w);
+                prop_assert!(cfg.stopping_distance(out.v) <= free + 1e-4,
+                    "{prev:?} -> {out:?}: stops in {} m, {free} m free", cfg.stopping_distance(out.v));
+            }
+            // The exact unicycle for one period, as the simulator moves the robot.
+            let (x, y, th) = (pose[0], pose[1], pose[2]);
+            pose = if out.w.abs() < 1e-6 {
+                [x + out.v * cfg.dt * th.cos(), y + out.v * cfg.dt * th.sin(), th]
+            } else {
+                let th1 = th + out.w * cfg.dt;
+                let k = out.v / out.w;
+                [x + k * (th1.sin() - th.sin()), y - k * (th1.cos() - th.cos()), th1]
+            };
+            for (c, r) in &world {
+                closest = closest.min((c[0] - pose[0]).hypot(c[1] - pose[1]) - r);
+            }
+            prev = out;
+        }
+        prop_assert!(closest >= cfg.footprint_radius_m, "the footprint touched a disc: {closest} m");
     }
 }

@@ -15,7 +15,7 @@
 use anyhow::Context;
 use sang_drivers::sim::rays::{ray_angle, RAY_STEP_RAD};
 use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_M};
-use sang_planner::safety::{SafetyGovernor, ScanInput, VelocityCommand};
+use sang_planner::safety::{ProtectiveField, SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;
 
 use crate::pipeline::{actions_of, safety_config};
@@ -24,6 +24,7 @@ use crate::pipeline::{actions_of, safety_config};
 #[derive(Debug, Clone)]
 pub struct Governed {
     gov: SafetyGovernor,
+    field: ProtectiveField,
     actions: [(f32, f32); N_ACTIONS],
     scan: Box<ScanInput>,
 }
@@ -31,8 +32,10 @@ pub struct Governed {
 impl Governed {
     /// The onboard configuration of `kind`'s robot ([`safety_config`]), at rest.
     pub fn new(kind: PolicyKind) -> anyhow::Result<Self> {
+        let cfg = safety_config(kind);
         Ok(Self {
-            gov: SafetyGovernor::new(safety_config(kind)).context("safety configuration")?,
+            gov: SafetyGovernor::new(cfg).context("safety configuration")?,
+            field: ProtectiveField::new(cfg),
             actions: actions_of(kind),
             scan: Box::new(ScanInput::empty()),
         })
@@ -63,9 +66,19 @@ impl Governed {
         Velocity { v: out.v, w: out.w }
     }
 
+    /// Which actions the governor's field leaves some forward speed on the environment's current
+    /// scan (turning on the spot and standing always): the mask training samples from, so that the
+    /// action a governed policy learns from is one the governor lets it start.
+    pub fn open_actions(&mut self, env: &Env) -> [bool; N_ACTIONS] {
+        self.load_scan(env);
+        self.field.load(&self.scan);
+        core::array::from_fn(|a| !self.field.blocks(self.actions[a].0, self.actions[a].1))
+    }
+
     /// The shield's choice ([`shielded_action`]) on the environment's current scan.
     pub fn shield(&mut self, env: &Env, logits: &[f32; N_ACTIONS], greedy: usize) -> usize {
         self.load_scan(env);
-        shielded_action(self.gov.config(), &self.scan, logits, &self.actions, greedy)
+        self.field.load(&self.scan);
+        shielded_action(&self.field, logits, &self.actions, greedy)
     }
 }

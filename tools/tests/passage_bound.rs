@@ -31,3 +31,40 @@ fn no_robot_keeps_more_distance_than_the_passage_left_it() {
     println!("{untouched} of {} episodes crossed without anyone moving", eps.len());
     assert!(untouched >= 6, "only {untouched} episodes kept clear of everyone: the bound was barely tested");
 }
+
+/// The governed bound (`EpisodeRecord::passable`) never rates impassable an episode the governed
+/// robot crossed, when nobody can step aside: with people who never leave their place the crowd
+/// stays as it stood at the start, the governor keeps the footprint its margin from everything it
+/// sees, so every governed success must have had a passage of the governor's width.
+#[test]
+fn the_governed_bound_admits_every_episode_the_governed_robot_crossed_among_people_who_never_move() {
+    use sang_drivers::sim::CrowdParams;
+    let (kind, mut driver, _) = resolve_driver("sang", true, 0).unwrap();
+    let still = CrowdParams { avoid_radius_m: 0.0, ..CrowdParams::default() };
+    let (mut crossed, mut rated_impassable) = (0, 0);
+    for setting in [Setting::Cpp, Setting::Ps] {
+        let opts = NavEvalOptions {
+            episodes: 40,
+            seed: 3,
+            governed: true,
+            crowd_params: still,
+            ..NavEvalOptions::new(kind, setting)
+        };
+        for e in run_episodes(&opts, &mut driver).unwrap() {
+            rated_impassable += usize::from(!e.passable);
+            if e.success() {
+                crossed += 1;
+                assert!(
+                    e.passable,
+                    "{} episode {}: crossed governed, but its passage {:.3} m was rated impassable",
+                    setting.name(),
+                    e.seed,
+                    e.passage_clearance_m
+                );
+            }
+        }
+    }
+    println!("{crossed} of 80 episodes crossed; the bound rated {rated_impassable} impassable");
+    assert!(crossed >= 20, "only {crossed} crossings: the bound was barely tested");
+    assert!(rated_impassable >= 5, "only {rated_impassable} impassable scenes: the bound was barely tested");
+}

@@ -1,10 +1,10 @@
 //! The shipped SANG policy for synthetic crowds (models/sang-synthetic.safetensors, the file `sang
 //! run` loads) loads with its provenance and keeps its measured navigation on held-out synthetic
-//! crowds. Floor = measured minus a margin: `sang eval nav --policy sang --setting cpp --episodes 50`
-//! gave success 0.92 and no collision for the file shipped now behind the default clearance shield
-//! (1000 episodes: 0.944 / 0.003). Before the shield and before the simulator's people stopped
-//! walking into the robot: 0.92 / 0.08, with floors 0.75 / 0.25; the first file: 0.68 / 0.32 with
-//! floors 0.55 / 0.45, each raised with what was measured.
+//! crowds, through the governed stack as `sang run` drives it. Floor = measured minus a margin:
+//! `sang eval nav --policy sang --setting cpp --episodes 50` (governed) gave success 0.68 and no
+//! collision for the file shipped now, trained inside the governed stack (1000 episodes: 0.742 /
+//! 0.001); random actions 0.06. The file shipped before, trained without the governor, reached 0.92
+//! behind the clearance shield alone and 0.08-0.12 governed with the governor of that time.
 
 use sang_drivers::sim::PolicyKind;
 use sang_tools::eval::nav::{
@@ -36,14 +36,15 @@ fn shipped_sang_policy_carries_its_provenance() {
 fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
     let (kind, mut driver, _) = resolve_driver("sang", true, 0).unwrap();
     assert_eq!(kind, PolicyKind::Sang);
-    let opts = NavEvalOptions { episodes: 50, seed: 0, ..NavEvalOptions::new(kind, Setting::Cpp) };
+    let opts =
+        NavEvalOptions { episodes: 50, seed: 0, governed: true, ..NavEvalOptions::new(kind, Setting::Cpp) };
     let s = summarise(&run_episodes(&opts, &mut driver).unwrap());
     let random = summarise(&run_episodes(&opts, &mut Driver::Random(1)).unwrap());
     println!(
-        "shipped SANG: success {:.2}, collisions {:.2}; random {:.2}",
+        "shipped SANG, governed: success {:.2}, collisions {:.2}; random {:.2}",
         s.success_rate, s.collision_rate, random.success_rate
     );
-    assert!(s.success_rate >= 0.82, "success {:.2} below the floor 0.82 (measured 0.92)", s.success_rate);
+    assert!(s.success_rate >= 0.58, "success {:.2} below the floor 0.58 (measured 0.68)", s.success_rate);
     assert!(
         s.collision_rate <= 0.06,
         "collisions {:.2} above the ceiling 0.06 (measured 0.00)",

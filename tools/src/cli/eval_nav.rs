@@ -10,12 +10,12 @@ use serde_json::{json, Value};
 
 use crate::eval::episode_log::{self, EpisodeLog};
 use crate::eval::nav::{
-    load_crowd, metric_columns, report_markdown, resolve_driver, run_episodes, summarise, welch, CrowdPart,
-    NavEvalOptions, NavSummary, ShieldChoice, ROOMY_PASSAGE_M,
+    governed_passage_m, load_crowd, metric_columns, report_markdown, resolve_driver, run_episodes, summarise,
+    welch, CrowdPart, NavEvalOptions, NavSummary, ShieldChoice, ROOMY_PASSAGE_M,
 };
 use crate::eval::render;
 use crate::train::policy::Setting;
-use sang_drivers::sim::CrowdRecording;
+use sang_drivers::sim::{CrowdRecording, PolicyKind};
 use sang_planner::shield::ClearanceShield;
 
 #[derive(Debug, Args)]
@@ -47,11 +47,12 @@ pub struct EvalNavArgs {
     /// running a policy; --policy, --setting, --crowd, --episodes, --seed, --compare do not apply.
     #[arg(long, num_args = 1..)]
     pub episodes_from: Vec<PathBuf>,
-    /// Drive the robot through the onboard safety governor and the policy through its shield, as
-    /// `sang run` does (acceleration bound, no reverse, at most 1 m/s, slowing and stopping for what
-    /// is ahead).
+    /// Drive the robot directly by the policy behind its clearance shield, without the onboard
+    /// safety governor. By default the robot drives through the governor and the policy through
+    /// the governor's shield, as `sang run` does (acceleration bound, no reverse, at most 1 m/s,
+    /// slowing and stopping for what its protective field holds).
     #[arg(long)]
-    pub governed: bool,
+    pub ungoverned: bool,
     /// Mask every action that would bring the robot's centre closer than this to what the scan
     /// sees, metres (`sang_planner::shield`), instead of the policy's own (its file's, else the
     /// default 0.3 m).
@@ -98,6 +99,14 @@ fn print_summary(label: &str, on: &str, s: &NavSummary) {
         100.0 * s.narrow_passage_rate,
         s.min_dist_humans_roomy_m,
         r = ROOMY_PASSAGE_M
+    );
+    println!(
+        "passable for the governed robot (free passage >= {:.2} m): {:.1} % of episodes; success there {:.1} %, \
+         elsewhere {:.1} % (only people stepping aside open those)",
+        governed_passage_m(PolicyKind::Sang),
+        100.0 * s.passable_rate,
+        100.0 * s.success_rate_passable,
+        100.0 * s.success_rate_impassable
     );
 }
 
@@ -171,7 +180,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             crowd: crowd.clone(),
             episodes: a.episodes,
             seed: a.seed,
-            governed: a.governed,
+            governed: !a.ungoverned,
             shield,
             ..NavEvalOptions::new(kind, a.setting)
         };
@@ -183,7 +192,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
         "{} ({} setting{})",
         crowd.as_ref().map_or("synthetic crowds", |c| c.name.as_str()),
         a.setting.name(),
-        if a.governed { ", governed" } else { "" }
+        if a.ungoverned { ", ungoverned" } else { ", governed" }
     );
     print_summary(&label, &on, &s);
     let mut obj = serde_json::to_value(s)?;

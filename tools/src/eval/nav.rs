@@ -11,20 +11,20 @@
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 use anyhow::{ensure, Context};
-use sang_drivers::sim::{CrowdRecording, RecordedFrame};
+use sang_drivers::sim::{CrowdParams, CrowdRecording, RecordedFrame};
 use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 
 use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
 use crate::governed::Governed;
-use crate::pipeline::actions_of;
+use crate::pipeline::{actions_of, safety_config};
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_drivers::sim::{
-    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity, N_ACTIONS,
-    OBS_LEN,
+    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity,
+    HUMAN_RADIUS_M, N_ACTIONS, OBS_LEN, PASSAGE_CELL_M,
 };
 use sang_drivers::synthetic::CrowdConfig;
 use sang_planner::policy::{LstmState, PolicyNet};
@@ -107,6 +107,19 @@ pub const PERSONAL_M: f32 = 1.2;
 /// narrower than this cannot be crossed at this distance from everyone without people moving.
 pub const ROOMY_PASSAGE_M: f64 = 0.6;
 
+/// How far the grid of [`sang_drivers::sim::passage`] may underestimate a passage: half a cell's
+/// diagonal.
+pub const PASSAGE_TOLERANCE_M: f64 = 0.5 * std::f64::consts::SQRT_2 * PASSAGE_CELL_M as f64;
+
+/// The centre distance from everyone that a governed robot must keep to pass a standing person:
+/// the governor's field radius (footprint plus margin, [`safety_config`]) plus a body's radius.
+/// The governor never moves the footprint within its margin of a return it sees, so a crowd whose
+/// free passage is narrower than this (less the grid's tolerance) cannot be crossed under the
+/// governor unless people step aside.
+pub fn governed_passage_m(kind: PolicyKind) -> f64 {
+    f64::from(safety_config(kind).field_radius() + HUMAN_RADIUS_M)
+}
+
 /// What drives the robot.
 #[derive(Debug)]
 pub enum Driver {
@@ -132,6 +145,9 @@ pub struct EpisodeRecord {
     /// ([`sang_drivers::sim::passage`]): a property of the scene, not of the driver (NaN with
     /// nobody there).
     pub passage_clearance_m: f64,
+    /// The bound: the free passage admits the governed robot ([`governed_passage_m`], less the
+    /// grid's tolerance), or nobody was there. Independent of the driver.
+    pub passable: bool,
     /// Steps inside some group's o-space (see [`in_ospace`]).
     pub ospace_breaches: u32,
     /// Steps with someone's centre within [`INTIMATE_M`] of the robot's body.
@@ -201,6 +217,8 @@ pub struct NavEvalOptions {
     pub governed: bool,
     /// The clearance shield between the policy's choice and the robot.
     pub shield: ShieldChoice,
+    /// How the simulated people behave (default: they step aside within 0.65 m).
+    pub crowd_params: CrowdParams,
 }
 
 impl NavEvalOptions {
@@ -215,6 +233,7 @@ impl NavEvalOptions {
             t_max_steps: 500,
             governed: false,
             shield: ShieldChoice::Stack,
+            crowd_params: CrowdParams::default(),
         }
     }
 }
@@ -285,6 +304,8 @@ impl EpisodeScorer {
             min_dist_humans_m: f64::INFINITY,
             min_dist_group_centroids_m: f64::INFINITY,
             passage_clearance_m: f64::from(passage_clearance_m),
+            passable: passage_clearance_m.is_nan()
+                || f64::from(passage_clearance_m) >= governed_passage_m(kind) - PASSAGE_TOLERANCE_M,
             ospace_breaches: 0,
             intimate_intrusions: 0,
             personal_intrusions: 0,
@@ -398,6 +419,7 @@ pub fn drive_episode(
 pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     let mut config = EnvConfig::new(opts.policy, opts.setting.world());
     config.t_max_steps = opts.t_max_steps;
+    config.crowd = opts.crowd_params;
     let (gen_seed, _) = eval_seeds(opts.seed);
     let source = match &opts.crowd {
         Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
@@ -547,6 +569,13 @@ pub struct NavSummary {
     /// [`ROOMY_PASSAGE_M`] (or with nobody there): how close the robot comes where the crowd leaves
     /// it room.
     pub min_dist_humans_roomy_m: f64,
+    /// Fraction of episodes the bound rates passable for the governed robot
+    /// ([`EpisodeRecord::passable`]).
+    pub passable_rate: f64,
+    /// Success rate over the passable episodes (NaN with none).
+    pub success_rate_passable: f64,
+    /// Success rate over the others, which only people stepping aside can open (NaN with none).
+    pub success_rate_impassable: f64,
 }
 
 pub fn summarise(eps: &[EpisodeRecord]) -> NavSummary {
@@ -573,6 +602,13 @@ pub fn summarise(eps: &[EpisodeRecord]) -> NavSummary {
         passage_clearance_m: mean(eps.iter().map(|e| e.passage_clearance_m)),
         narrow_passage_rate: frac(&|e| !e.has_room()),
         min_dist_humans_roomy_m: mean(eps.iter().filter(|e| e.has_room()).map(|e| e.min_dist_humans_m)),
+        passable_rate: frac(&|e| e.passable),
+        success_rate_passable: mean(
+            eps.iter().filter(|e| e.passable).map(|e| f64::from(u8::from(e.success()))),
+        ),
+        success_rate_impassable: mean(
+            eps.iter().filter(|e| !e.passable).map(|e| f64::from(u8::from(e.success()))),
+        ),
     }
 }
 
@@ -684,6 +720,14 @@ pub struct ReportCell {
     pub episodes: Vec<EpisodeRecord>,
 }
 
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.1} %", 100.0 * x)
+    } else {
+        "–".into()
+    }
+}
+
 fn fmt(x: f64, digits: usize) -> String {
     if x.is_finite() {
         format!("{x:.digits$}")
@@ -709,15 +753,16 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
     let mut cells = Vec::new();
     let mut missing = Vec::new();
     for (cname, setting, rec) in &crowds {
-        // The governed and unshielded columns come after the plain ones (each network behind its
-        // clearance shield, as it runs onboard), so the t-tests below compare the plain policies.
+        // The governed stack first (what `sang run` drives), so the t-tests below compare the
+        // governed policies; then each network behind its clearance shield alone, and SANG's
+        // network without even that.
         for (spec, governed, shield) in [
-            ("random", false, ShieldChoice::Stack),
-            ("do2019", false, ShieldChoice::Stack),
-            ("sang", false, ShieldChoice::Stack),
-            ("sang", false, ShieldChoice::Off),
-            ("do2019", true, ShieldChoice::Stack),
             ("sang", true, ShieldChoice::Stack),
+            ("do2019", true, ShieldChoice::Stack),
+            ("random", true, ShieldChoice::Stack),
+            ("sang", false, ShieldChoice::Stack),
+            ("do2019", false, ShieldChoice::Stack),
+            ("sang", false, ShieldChoice::Off),
         ] {
             let (kind, mut driver, label) = match resolve_driver(spec, rec.is_none(), seed) {
                 Ok(d) => d,
@@ -736,10 +781,10 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
             };
             let eps = run_episodes(&opts, &mut driver)?;
             let label = match (spec, governed, shield) {
-                ("random", _, _) => "random".to_string(),
+                ("random", _, _) => "random, governed".to_string(),
                 (_, false, ShieldChoice::Off) => format!("{spec}, network alone (no shield)"),
-                (_, false, _) => format!("{spec} (`{label}`)"),
-                (_, true, _) => format!("{spec}, governed"),
+                (_, false, _) => format!("{spec}, ungoverned"),
+                (_, true, _) => format!("{spec}, governed (`{label}`)"),
             };
             cells.push(ReportCell {
                 policy: label,
@@ -769,12 +814,16 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          aside (a moving recorded crowd may open or close gaps later). O-space breaches: steps \
          inside a group's convex hull (a pair: the disc on the segment between them). Intrusions: steps with a person's centre within 0.45 m \
          (intimate) / 1.2 m (personal) of the robot's body, mean per episode, and the share of \
-         episodes with any. Every network runs behind the clearance shield (`sang_planner::shield`: \
-         the one its file names, else the default, 0.3 m), as in `sang run`; *network alone* is the \
-         same file's greedy actions without it. *Governed* columns: the same policy file, its robot driving through the \
-         onboard safety governor and its actions through the shield, as in `sang run` (`sang eval nav \
-         --governed`: at most 1 m/s, no reverse, the acceleration bound, slowing and stopping for \
-         what the braking corridor holds).\n\n",
+         episodes with any. *Governed* columns are the stack `sang run` drives and `sang eval nav` \
+         scores by default: the policy behind its clearance shield (`sang_planner::shield`: the one its \
+         file names, else the default, 0.3 m) and the governor's shield, the robot driving through \
+         the onboard safety governor (`sang_planner::safety`: at most 1 m/s, no reverse, the \
+         acceleration bound, slowing and stopping for what its protective field along the commanded \
+         arc holds). *Passable*: the scene's free passage admits the governed robot (at least the \
+         governor's field radius plus a body, 0.54 m, less the grid's 0.018 m), the bound that does \
+         not depend on the policy; elsewhere only people stepping aside let a robot through. \
+         *Ungoverned*: the same file behind its clearance shield only (`--ungoverned`); *network \
+         alone*: its greedy actions without any shield.\n\n",
     );
     for (cname, setting, _) in &crowds {
         let col: Vec<&ReportCell> =
@@ -792,8 +841,12 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
             md.push_str(" --- |");
         }
         md.push('\n');
-        let rows: [(&str, RowFn); 15] = [
+        let rows: [(&str, RowFn); 17] = [
             ("success rate ↑", |s| format!("{:.1} %", 100.0 * s.success_rate)),
+            ("passable episodes (the bound) / success there ↑", |s| {
+                format!("{:.1} % / {}", 100.0 * s.passable_rate, pct(s.success_rate_passable))
+            }),
+            ("success where the bound says impassable", |s| pct(s.success_rate_impassable)),
             ("collision rate (people + walls) ↓", |s| format!("{:.1} %", 100.0 * s.collision_rate)),
             ("human collision rate ↓", |s| format!("{:.1} %", 100.0 * s.human_collision_rate)),
             ("timeout rate", |s| format!("{:.1} %", 100.0 * s.timeout_rate)),
@@ -828,7 +881,9 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
         let sang = col.iter().find(|c| c.policy.starts_with("sang"));
         let dox = col.iter().find(|c| c.policy.starts_with("do2019"));
         if let (Some(a), Some(b)) = (sang, dox) {
-            md.push_str("Welch t-tests, SANG vs Do et al. (per-episode values; two-sided p):\n\n");
+            md.push_str(
+                "Welch t-tests, SANG vs Do et al., both governed (per-episode values; two-sided p):\n\n",
+            );
             md.push_str("| metric | SANG mean | Do et al. mean | t | df | p |\n| --- | --- | --- | --- | --- | --- |\n");
             for ((name, va), (_, vb)) in
                 metric_columns(&a.episodes).iter().zip(metric_columns(&b.episodes).iter())

@@ -46,7 +46,7 @@ use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 use sang_perception::people::stage::{PeopleInput, PeopleStage};
 use sang_perception::stage::{GroupDetector, GroupsStage};
 use sang_planner::policy::PolicyNet;
-use sang_planner::safety::{SafetyConfig, SafetyGovernor};
+use sang_planner::safety::{RobotSafetySpec, SafetyConfig, SafetyGovernor};
 use sang_planner::stage::{PolicyInput, PolicyStage, SafetyInput, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};
 use sang_runtime::message::{
@@ -300,24 +300,23 @@ pub fn policy_kind(net: &PolicyNet) -> PolicyKind {
     }
 }
 
-/// The governor's limits for `kind`: the robot's, with the governor's own cap of 1 m/s forward and
-/// no reverse. The simulated LiDAR covers the 240 degrees in front and the governor's braking
-/// corridor only the path ahead, so nothing watches behind the robot: a reverse command (SANG's
-/// action 13) becomes a stop rather than a blind drive into whatever is there (with reverse allowed,
-/// an untrained policy backed into the hall's wall within seconds). The simulated robot is round, so
-/// an obstacle ahead stops it but lets it turn on the spot: with both stopped, a policy that kept
-/// asking to drive on stood still until the episode's time limit. The policy stage is shielded with
-/// this configuration (it turns instead of asking to drive into a blocked corridor).
+/// The governor for `kind`'s robot: [`SafetyConfig::for_robot`] on the simulated robot
+/// ([`RobotSafetySpec::SIMULATED`]) with `kind`'s footprint and turn limits and the governor's
+/// own cap of 1 m/s forward. `v_min = 0`: the simulated LiDAR covers the 240 degrees in front and
+/// the field only the path ahead, so nothing watches behind the robot and a reverse command
+/// (SANG's action 13) becomes a stop rather than a blind drive into whatever is there (with
+/// reverse allowed, an untrained policy backed into the hall's wall within seconds). The robot is
+/// round, so a blocked arc stops its forward motion but lets it turn on the spot: with both
+/// stopped, a policy that kept asking to drive on stood still until the episode's time limit.
+/// The policy stage is shielded with this configuration (it picks an arc the field leaves open).
 pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
     let l = RobotLimits::of(kind);
-    SafetyConfig {
+    SafetyConfig::for_robot(&RobotSafetySpec {
         v_max: l.v_max.min(1.0),
-        v_min: 0.0,
         w_max: l.w_max,
-        robot_width: 2.0 * l.radius,
-        turn_when_blocked: true,
-        ..SafetyConfig::default()
-    }
+        footprint_radius_m: l.radius,
+        ..RobotSafetySpec::SIMULATED
+    })
 }
 
 /// The `(v, w)` of each of `kind`'s 14 actions, as the planner's stages and shields take them.

@@ -932,7 +932,8 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut roll_rew = vec![0.0f32; t_len * n];
     let mut roll_mask = vec![0.0f32; t_len * n];
     let mut roll_val = vec![0.0f32; t_len * n];
-    let mut roll_bias = vec![0.0f32; if opts.shield.is_some() { t_len * n * N_ACTIONS } else { 0 }];
+    let masked = opts.shield.is_some() || opts.governed;
+    let mut roll_bias = vec![0.0f32; if masked { t_len * n * N_ACTIONS } else { 0 }];
     let action_table = actions_of(config.policy);
     let mut probs = [0.0f32; N_ACTIONS];
     let stat = |recent: &VecDeque<(bool, f64)>| -> (f64, f64) {
@@ -955,17 +956,28 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
             for (e, (state, a)) in states.iter_mut().zip(actions.iter_mut()).enumerate() {
                 let out = net.act(&obs[e * OBS_LEN..(e + 1) * OBS_LEN], state)?;
                 roll_val[t * n + e] = out.value;
-                let allowed = match opts.shield {
-                    Some(sh) => {
-                        let allowed = sh.allowed(&obs[e * OBS_LEN..(e + 1) * OBS_LEN], &action_table);
-                        let bias = &mut roll_bias[(t * n + e) * N_ACTIONS..(t * n + e + 1) * N_ACTIONS];
-                        for (b, &ok) in bias.iter_mut().zip(&allowed) {
-                            *b = if ok { 0.0 } else { MASKED_LOGIT };
-                        }
-                        allowed
-                    }
+                let obs_e = &obs[e * OBS_LEN..(e + 1) * OBS_LEN];
+                let mut allowed = match opts.shield {
+                    Some(sh) => sh.allowed(obs_e, &action_table),
                     None => [true; N_ACTIONS],
                 };
+                // Governed, also the governor's shield: sample only actions its protective field
+                // leaves some forward speed, as the stack picks them (unless that leaves none).
+                if let Some(g) = governors.get_mut(e) {
+                    let env = venv.env(e).context("environment index")?;
+                    let open = g.open_actions(env);
+                    if allowed.iter().zip(&open).any(|(&a, &o)| a && o) {
+                        for (a, o) in allowed.iter_mut().zip(open) {
+                            *a &= o;
+                        }
+                    }
+                }
+                if !roll_bias.is_empty() {
+                    let bias = &mut roll_bias[(t * n + e) * N_ACTIONS..(t * n + e + 1) * N_ACTIONS];
+                    for (b, &ok) in bias.iter_mut().zip(&allowed) {
+                        *b = if ok { 0.0 } else { MASKED_LOGIT };
+                    }
+                }
                 let m = out
                     .logits
                     .iter()
