@@ -167,6 +167,191 @@ impl Sphere {
     }
 }
 
+/// [`Prism::hit`] for many rays from one origin (the camera's ~300,000 a frame): what depends only
+/// on the origin is worked out once. The per-ray arithmetic is [`Prism::hit`]'s with `t_min = 0`,
+/// operation for operation, so every hit is bit-identical to it (the shipped networks were trained
+/// on images rendered with [`Prism::hit`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PrismFromOrigin {
+    axis: Vec2,
+    across: Vec2,
+    semi: Vec2,
+    z: (f32, f32),
+    /// Origin in the ellipse's unit-circle frame, and its squared length minus one.
+    lo: Vec2,
+    c: f32,
+    oz: f32,
+    /// `cap - o.z` for the bottom and top caps.
+    cap_rise: [f32; 2],
+}
+
+impl PrismFromOrigin {
+    pub fn new(p: &Prism, o: Vec3) -> Self {
+        let rel = o.truncate() - p.centre;
+        let across = p.axis.perp();
+        let lo = Vec2::new(rel.dot(p.axis), rel.dot(across)) / p.semi;
+        Self {
+            axis: p.axis,
+            across,
+            semi: p.semi,
+            z: p.z,
+            lo,
+            c: lo.length_squared() - 1.0,
+            oz: o.z,
+            cap_rise: [p.z.0 - o.z, p.z.1 - o.z],
+        }
+    }
+
+    /// `Prism::hit(o, d, 0.0)`.
+    #[inline]
+    pub fn hit(&self, d: Vec3) -> Option<f32> {
+        let d2 = d.truncate();
+        let ld = Vec2::new(d2.dot(self.axis), d2.dot(self.across)) / self.semi;
+        let mut best: Option<f32> = None;
+        let a = ld.length_squared();
+        if a > 1e-12 {
+            let b = self.lo.dot(ld);
+            let disc = b * b - a * self.c;
+            if disc >= 0.0 {
+                let t = (-b - disc.sqrt()) / a;
+                if t > 0.0 && (self.z.0..=self.z.1).contains(&(self.oz + d.z * t)) {
+                    best = Some(t);
+                }
+            }
+        }
+        if d.z.abs() > 1e-12 {
+            for rise in self.cap_rise {
+                // `rise / d.z > 0` needs both of one sign: skipping the others skips only
+                // divisions whose result the test below would reject.
+                if (rise > 0.0) != (d.z > 0.0) || rise == 0.0 {
+                    continue;
+                }
+                let t = rise / d.z;
+                if t > 0.0 && (self.lo + ld * t).length_squared() <= 1.0 && best.is_none_or(|b| t < b) {
+                    best = Some(t);
+                }
+            }
+        }
+        best
+    }
+
+    /// [`Self::hit`] for a row of rays `(dx[j], dy[j], dz)` (a level camera's rays share `dz` along
+    /// a row), keeping in `best[j]` the nearer of its value and the hit. The same operations in the
+    /// same order as [`Self::hit`], written without branches so the compiler can run several rays
+    /// per instruction (IEEE-754 gives vector lanes the scalar results, bit for bit).
+    #[inline]
+    pub fn hit_row(&self, dx: &[f32], dy: &[f32], dz: f32, best: &mut [f32]) {
+        // Caps: their distance depends on dz only.
+        let mut cap = [(f32::INFINITY, false); 2];
+        if dz.abs() > 1e-12 {
+            for (c, rise) in cap.iter_mut().zip(self.cap_rise) {
+                if (rise > 0.0) == (dz > 0.0) && rise != 0.0 {
+                    let t = rise / dz;
+                    *c = (t, t > 0.0);
+                }
+            }
+        }
+        let (ax, ay, cx, cy) = (self.axis.x, self.axis.y, self.across.x, self.across.y);
+        let (sx, sy, lox, loy, c) = (self.semi.x, self.semi.y, self.lo.x, self.lo.y, self.c);
+        let (z0, z1, oz) = (self.z.0, self.z.1, self.oz);
+        for ((bt, &x), &y) in best.iter_mut().zip(dx).zip(dy) {
+            let ldx = (x * ax + y * ay) / sx;
+            let ldy = (x * cx + y * cy) / sy;
+            let a = ldx * ldx + ldy * ldy;
+            let b = lox * ldx + loy * ldy;
+            let disc = b * b - a * c;
+            let t = (-b - disc.sqrt()) / a;
+            let z = oz + dz * t;
+            let side = (a > 1e-12) & (disc >= 0.0) & (t > 0.0) & (z0 <= z) & (z <= z1);
+            let mut h = if side { t } else { f32::INFINITY };
+            for &(t, on) in &cap {
+                let (px, py) = (lox + ldx * t, loy + ldy * t);
+                let inside = on & (px * px + py * py <= 1.0) & (t < h);
+                h = if inside { t } else { h };
+            }
+            *bt = if h < *bt { h } else { *bt };
+        }
+    }
+}
+
+/// [`Sphere::hit`] for many rays from one origin, as [`PrismFromOrigin`] is for prisms
+/// (bit-identical to `Sphere::hit(o, d, 0.0)`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SphereFromOrigin {
+    rel: Vec3,
+    c: f32,
+}
+
+impl SphereFromOrigin {
+    pub fn new(s: &Sphere, o: Vec3) -> Self {
+        let rel = o - s.centre;
+        Self { rel, c: rel.length_squared() - s.radius * s.radius }
+    }
+
+    /// `Sphere::hit(o, d, 0.0)`.
+    #[inline]
+    pub fn hit(&self, d: Vec3) -> Option<f32> {
+        let a = d.length_squared();
+        let b = self.rel.dot(d);
+        let disc = b * b - a * self.c;
+        if disc < 0.0 || a <= 1e-12 {
+            return None;
+        }
+        let s = disc.sqrt();
+        [(-b - s) / a, (-b + s) / a].into_iter().find(|&t| t > 0.0)
+    }
+
+    /// [`Self::hit`] for a row of rays, as [`PrismFromOrigin::hit_row`].
+    #[inline]
+    pub fn hit_row(&self, dx: &[f32], dy: &[f32], dz: f32, best: &mut [f32]) {
+        let (rx, ry, rz, c) = (self.rel.x, self.rel.y, self.rel.z, self.c);
+        for ((bt, &x), &y) in best.iter_mut().zip(dx).zip(dy) {
+            let a = x * x + y * y + dz * dz;
+            let b = rx * x + ry * y + rz * dz;
+            let disc = b * b - a * c;
+            let ok = !(disc < 0.0) & !(a <= 1e-12);
+            let s = disc.sqrt();
+            let (t1, t2) = ((-b - s) / a, (-b + s) / a);
+            let h = if ok & (t1 > 0.0) {
+                t1
+            } else if ok & (t2 > 0.0) {
+                t2
+            } else {
+                f32::INFINITY
+            };
+            *bt = if h < *bt { h } else { *bt };
+        }
+    }
+}
+
+/// A vertical column holding a part: floor centre, radius and height range, each padded a
+/// millimetre (what the camera needs to bound the part's image).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartBound {
+    pub centre: Vec2,
+    pub radius: f32,
+    pub z: (f32, f32),
+}
+
+impl Prism {
+    /// The column around the ellipse (radius: the larger semi-axis).
+    pub fn bound(&self) -> PartBound {
+        PartBound {
+            centre: self.centre,
+            radius: self.semi.max_element() + 1e-3,
+            z: (self.z.0 - 1e-3, self.z.1 + 1e-3),
+        }
+    }
+}
+
+impl Sphere {
+    /// The column around the sphere.
+    pub fn bound(&self) -> PartBound {
+        let r = self.radius + 1e-3;
+        PartBound { centre: self.centre.truncate(), radius: r, z: (self.centre.z - r, self.centre.z + r) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,10 +9,18 @@
 //! Rendering casts one ray per pixel: against the hall and the floor for every pixel, against a
 //! person only inside the image box its bounding cylinder projects to. Ray directions are computed
 //! once at construction with unit optical-axis component, so the ray parameter *is* the depth.
+//!
+//! [`DepthCamera::render`] gives the same image, bit for bit, as the straightforward ray caster
+//! [`DepthCamera::render_reference`] (what the shipped detector and orientation networks were
+//! trained on), in a fraction of the time: it tests each body part only inside the image box of that
+//! part, with the origin's share of every ray test worked out once per frame, and for a level
+//! camera it works out the walls per column and the floor per row. Every depth it keeps is computed
+//! by the same operations in the same order as the reference, so the speed-up changes no bit
+//! (`drivers/tests/render_parity.rs` checks many seeded scenes).
 
-use super::body::{PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M};
-use super::{SensorConfigError, SensorScene};
-use glam::Vec3;
+use super::body::{PartBound, PrismFromOrigin, SphereFromOrigin, PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M};
+use super::{SensorConfigError, SensorScene, WALL_HEIGHT_M};
+use glam::{Vec2, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -107,6 +115,22 @@ impl PersonView {
     }
 }
 
+/// `x.round()` (half away from zero) without the libm call the baseline x86-64 target makes for
+/// it (no SSE4.1 `roundss`), and without branches on the random fraction: below 2^23 the
+/// truncation through `i32` and the fraction `x - trunc(x)` are exact, so the result is the same
+/// bits (the sign restored for -0.0); larger, infinite and NaN inputs are their own rounding.
+#[inline]
+fn round_half_away(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    let f = x - t;
+    let r = t + f32::from(u8::from(f >= 0.5)) - f32::from(u8::from(f <= -0.5));
+    if x.abs() < 8_388_608.0 {
+        r.copysign(x)
+    } else {
+        x
+    }
+}
+
 fn grow(b: &mut [u16; 4], empty: bool, u: usize, v: usize) {
     let (u, v) = (u as u16, v as u16);
     if empty {
@@ -116,16 +140,101 @@ fn grow(b: &mut [u16; 4], empty: bool, u: usize, v: usize) {
     }
 }
 
+/// Image box `(u0, v0, u1, v1)`, ends exclusive.
+type PixelBox = (usize, usize, usize, usize);
+
+/// One column's share of the static hit for a level camera: the column's turned horizontal ray
+/// components, and where its rays meet the one x wall and the one y wall they can reach.
+#[derive(Debug, Clone, Copy, Default)]
+struct ColumnStatic {
+    dx: f32,
+    dy: f32,
+    /// Distance to the x wall the rays head for, and whether the wall is met within its y extent.
+    tx: f32,
+    x_ok: bool,
+    ty: f32,
+    y_ok: bool,
+}
+
+/// One row's share: the vertical ray component and the floor distance (when the rays go down).
+#[derive(Debug, Clone, Copy, Default)]
+struct RowStatic {
+    dz: f32,
+    t_floor: f32,
+    floor: bool,
+}
+
+/// What a body part's rays need: the camera's rays, the heading's cosine and sine, and the box
+/// (`within`) the per-person hit buffer covers, row-major.
+struct Cast<'a> {
+    rays: &'a [Vec3],
+    width: usize,
+    within: PixelBox,
+    c: f32,
+    s: f32,
+    /// For a level camera: the turned rays as columns' `dx`, `dy` and rows' `dz` (bit-identical to
+    /// turning each pixel's ray), for the row kernels.
+    separable: Option<(&'a [f32], &'a [f32], &'a [RowStatic])>,
+}
+
+impl Cast<'_> {
+    /// Keeps in `body_t` the nearest of its value and the part's hit of every pixel ray in box `b`:
+    /// `hit_row` a row at a time for a level camera, `hit` ray by ray otherwise.
+    #[inline(always)]
+    fn part(
+        &self,
+        body_t: &mut [f32],
+        b: PixelBox,
+        hit: impl Fn(Vec3) -> Option<f32>,
+        hit_row: impl Fn(&[f32], &[f32], f32, &mut [f32]),
+    ) {
+        let (c, s, ub) = (self.c, self.s, self.within);
+        let uw = ub.2 - ub.0;
+        if let Some((dx, dy, rows)) = self.separable {
+            let (dx, dy) = (&dx[b.0..b.2], &dy[b.0..b.2]);
+            for v in b.1..b.3 {
+                let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..b.2 - b.0];
+                hit_row(dx, dy, rows[v].dz, ts);
+            }
+            return;
+        }
+        for v in b.1..b.3 {
+            let rays = &self.rays[v * self.width + b.0..v * self.width + b.2];
+            let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..b.2 - b.0];
+            for (t_best, r) in ts.iter_mut().zip(rays) {
+                let d = Vec3::new(c * r.x - s * r.y, s * r.x + c * r.y, r.z);
+                if let Some(t) = hit(d) {
+                    if t < *t_best {
+                        *t_best = t;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// The camera with its buffers. Built once; [`DepthCamera::render`] allocates nothing.
 #[derive(Debug, Clone)]
 pub struct DepthCamera {
     cfg: DepthCameraConfig,
     /// Per-pixel ray direction in the robot's frame (x ahead, y left, z up), optical component 1.
     rays: Box<[Vec3]>,
+    /// Every column's rays share their x and y components (bit for bit) and every row's their z:
+    /// true for a level camera, which lets the static pass work per column and row.
+    separable: bool,
+    columns: Box<[ColumnStatic]>,
+    /// The columns' turned `dx` and `dy` apart, for the body parts' row kernels.
+    col_dx: Box<[f32]>,
+    col_dy: Box<[f32]>,
+    rows: Box<[RowStatic]>,
     depth_mm: Box<[u16]>,
     person: Box<[u8]>,
     zbuf: Box<[f32]>,
     zstatic: Box<[f32]>,
+    /// Pose and hall (as bits) `zstatic` was rendered for; `None` after a reference render.
+    static_for: Option<[u32; 7]>,
+    /// One person's nearest hit per pixel of its box, before it is merged into `zbuf`.
+    body_t: Box<[f32]>,
     views: [PersonView; MAX_PEOPLE],
     view_count: usize,
     rng: ChaCha8Rng,
@@ -144,13 +253,26 @@ impl DepthCamera {
                 rays.push(cam.ray(u as f32 + 0.5, v as f32 + 0.5));
             }
         }
+        let (w, h) = (cam.width, cam.height);
+        let same = |a: f32, b: f32| a.to_bits() == b.to_bits();
+        let separable = (0..n).all(|k| {
+            let (r, col, row) = (rays[k], rays[k % w], rays[k / w * w]);
+            same(r.x, col.x) && same(r.y, col.y) && same(r.z, row.z)
+        });
         Ok(Self {
             cfg,
             rays: rays.into_boxed_slice(),
+            separable,
+            columns: vec![ColumnStatic::default(); w].into_boxed_slice(),
+            col_dx: vec![0.0; w].into_boxed_slice(),
+            col_dy: vec![0.0; w].into_boxed_slice(),
+            rows: vec![RowStatic::default(); h].into_boxed_slice(),
             depth_mm: vec![0; n].into_boxed_slice(),
             person: vec![0; n].into_boxed_slice(),
             zbuf: vec![f32::INFINITY; n].into_boxed_slice(),
             zstatic: vec![f32::INFINITY; n].into_boxed_slice(),
+            static_for: None,
+            body_t: vec![f32::INFINITY; n].into_boxed_slice(),
             views: [PersonView::default(); MAX_PEOPLE],
             view_count: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -223,8 +345,232 @@ impl DepthCamera {
         (b.0 < b.2 && b.1 < b.3).then_some(b)
     }
 
-    /// Renders `scene` from `pose`. Allocates nothing.
+    /// Renders `scene` from `pose`. Allocates nothing. The result is bit-identical to
+    /// [`Self::render_reference`]'s (depth, person mask, views and the noise generator's state).
     pub fn render(&mut self, scene: &SensorScene, pose: Pose2) {
+        self.pose = pose;
+        let (c, s) = (pose.heading.cos(), pose.heading.sin());
+        let o = self.cfg.camera.origin(pose);
+        let hall = scene.hall();
+        let key = [
+            pose.x.to_bits(),
+            pose.y.to_bits(),
+            pose.heading.to_bits(),
+            hall[0].to_bits(),
+            hall[1].to_bits(),
+            hall[2].to_bits(),
+            hall[3].to_bits(),
+        ];
+        if self.static_for != Some(key) {
+            self.render_static(scene, o, c, s);
+            self.static_for = Some(key);
+        }
+        self.zbuf.copy_from_slice(&self.zstatic);
+        self.person.fill(0);
+        self.view_count = scene.bodies().len().min(MAX_PEOPLE);
+        for (i, (body, centre)) in scene.bodies().iter().zip(scene.centres()).enumerate().take(MAX_PEOPLE) {
+            self.views[i] = match self.person_box(*centre) {
+                Some(b) => self.render_body(i, body, b, o, c, s),
+                None => PersonView::default(),
+            };
+        }
+        self.finish_views();
+        self.add_noise();
+    }
+
+    /// The hall and floor hit of every pixel into `zstatic`.
+    fn render_static(&mut self, scene: &SensorScene, o: Vec3, c: f32, s: f32) {
+        let turn = |r: Vec3| Vec3::new(c * r.x - s * r.y, s * r.x + c * r.y, r.z);
+        let [x0, y0, x1, y1] = scene.hall();
+        let width = self.cfg.camera.width;
+        if self.separable {
+            for ((dx, dy), r) in self.col_dx.iter_mut().zip(self.col_dy.iter_mut()).zip(self.rays.iter()) {
+                let d = turn(*r);
+                (*dx, *dy) = (d.x, d.y);
+            }
+            for (row, r) in self.rows.iter_mut().zip(self.rays.iter().step_by(width)) {
+                let dz = r.z;
+                let t_floor = -o.z / dz;
+                *row = RowStatic { dz, t_floor, floor: dz < -1e-12 && t_floor > 0.0 };
+            }
+        }
+        let inside = x0 < o.x && o.x < x1 && y0 < o.y && o.y < y1;
+        if !(self.separable && inside) {
+            for (zs, r) in self.zstatic.iter_mut().zip(self.rays.iter()) {
+                *zs = scene.hit_static(o, turn(*r), 0.0).unwrap_or(f32::INFINITY);
+            }
+            return;
+        }
+        // From inside the hall a ray can leave only through the x wall and the y wall it heads for:
+        // the other two give t <= 0, which `hit_static` rejects. Each remaining candidate below is
+        // `hit_static`'s arithmetic on the same operands (a column's rays share dx and dy, a row's dz).
+        for (col, r) in self.columns.iter_mut().zip(self.rays.iter()) {
+            let d = turn(*r);
+            let wall = |bound: f32, oa: f32, da: f32, ob: f32, db: f32, lo: f32, hi: f32| {
+                if da.abs() > 1e-12 {
+                    let t = (bound - oa) / da;
+                    (t, t > 0.0 && (lo..=hi).contains(&(ob + db * t)))
+                } else {
+                    (f32::INFINITY, false)
+                }
+            };
+            let (tx, x_ok) = wall(if d.x > 0.0 { x1 } else { x0 }, o.x, d.x, o.y, d.y, y0, y1);
+            let (ty, y_ok) = wall(if d.y > 0.0 { y1 } else { y0 }, o.y, d.y, o.x, d.x, x0, x1);
+            *col = ColumnStatic { dx: d.x, dy: d.y, tx, x_ok, ty, y_ok };
+        }
+        for (zrow, row) in self.zstatic.chunks_exact_mut(width).zip(self.rows.iter()) {
+            for (zs, col) in zrow.iter_mut().zip(self.columns.iter()) {
+                let mut best = f32::INFINITY;
+                let on_wall = |t: f32| (0.0..=WALL_HEIGHT_M).contains(&(o.z + row.dz * t));
+                if col.x_ok && on_wall(col.tx) {
+                    best = col.tx;
+                }
+                if col.y_ok && on_wall(col.ty) && col.ty < best {
+                    best = col.ty;
+                }
+                if row.floor {
+                    let t = row.t_floor;
+                    let (px, py) = (o.x + col.dx * t, o.y + col.dy * t);
+                    if (x0..=x1).contains(&px) && (y0..=y1).contains(&py) && t < best {
+                        best = t;
+                    }
+                }
+                *zs = best;
+            }
+        }
+    }
+
+    /// Image box of a part's bounding column, padded a pixel and cut to `within`; all of `within`
+    /// when part of the column lies behind the camera (the projection is then unbounded). The
+    /// column is bounded by the square prism around it turned to face the camera, whose corners'
+    /// images bound the part's (a convex body in front of the camera projects inside the hull of
+    /// its corners' images).
+    fn part_box(&self, b: PartBound, o: Vec3, within: PixelBox) -> Option<PixelBox> {
+        let ahead = (b.centre - o.truncate()).normalize_or_zero();
+        if ahead == Vec2::ZERO {
+            return Some(within);
+        }
+        let (a, side) = (ahead * b.radius, ahead.perp() * b.radius);
+        let (mut u0, mut v0, mut u1, mut v1) =
+            (f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
+        for k in 0..8 {
+            let xy = b.centre + if k & 1 == 0 { a } else { -a } + if k & 2 == 0 { side } else { -side };
+            let p = xy.extend(if k & 4 == 0 { b.z.0 } else { b.z.1 });
+            let Some((u, v, _)) = self.project(p) else { return Some(within) };
+            (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
+        }
+        // A pixel's ray goes through its centre (u + 0.5): a pixel of margin on each side is half a
+        // pixel more than needed, and dwarfs any rounding in the projection (a pixel is 1.7 mrad).
+        let cut = |x: f32, lo: usize, hi: usize| (x.max(0.0) as usize).clamp(lo, hi);
+        let b = (
+            cut(u0.floor() - 1.0, within.0, within.2),
+            cut(v0.floor() - 1.0, within.1, within.3),
+            cut(u1.ceil() + 1.0, within.0, within.2),
+            cut(v1.ceil() + 1.0, within.1, within.3),
+        );
+        (b.0 < b.2 && b.1 < b.3).then_some(b)
+    }
+
+    /// Person `i`'s body inside its box `pb`: its nearest hit per pixel (each part tested only in
+    /// its own image box; the minimum over parts is what `Body::hit` returns), merged into `zbuf`
+    /// and the mask as [`Self::render_reference`] does.
+    fn render_body(
+        &mut self,
+        i: usize,
+        body: &super::Body,
+        pb: PixelBox,
+        o: Vec3,
+        c: f32,
+        s: f32,
+    ) -> PersonView {
+        let mut boxes: [Option<PixelBox>; 10] = [None; 10];
+        for (b, p) in boxes.iter_mut().zip(&body.prisms) {
+            *b = self.part_box(p.bound(), o, pb);
+        }
+        for (b, sp) in boxes[8..].iter_mut().zip(&body.spheres) {
+            *b = self.part_box(sp.bound(), o, pb);
+        }
+        let mut view = PersonView::default();
+        let Some(ub) = boxes
+            .iter()
+            .flatten()
+            .copied()
+            .reduce(|a, b| (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2), a.3.max(b.3)))
+        else {
+            return view;
+        };
+        let width = self.cfg.camera.width;
+        let uw = ub.2 - ub.0;
+        for row in self.body_t.chunks_exact_mut(uw).take(ub.3 - ub.1) {
+            row.fill(f32::INFINITY);
+        }
+        let separable = self.separable.then_some((&*self.col_dx, &*self.col_dy, &*self.rows));
+        let cast = Cast { rays: &self.rays, width, within: ub, c, s, separable };
+        for (b, p) in boxes.iter().zip(&body.prisms) {
+            if let Some(b) = *b {
+                let p = PrismFromOrigin::new(p, o);
+                cast.part(&mut self.body_t, b, |d| p.hit(d), |x, y, z, t| p.hit_row(x, y, z, t));
+            }
+        }
+        for (b, sp) in boxes[8..].iter().zip(&body.spheres) {
+            if let Some(b) = *b {
+                let sp = SphereFromOrigin::new(sp, o);
+                cast.part(&mut self.body_t, b, |d| sp.hit(d), |x, y, z, t| sp.hit_row(x, y, z, t));
+            }
+        }
+        let label = (i + 1) as u8;
+        for v in ub.1..ub.3 {
+            for u in ub.0..ub.2 {
+                let (k, t) = (v * width + u, self.body_t[(v - ub.1) * uw + (u - ub.0)]);
+                // No hit is +inf, which neither test below takes (as `Body::hit`'s `None`).
+                if t < self.zstatic[k] {
+                    grow(&mut view.full_box, view.full_pixels == 0, u, v);
+                    view.full_pixels += 1;
+                }
+                if t < self.zbuf[k] {
+                    self.zbuf[k] = t;
+                    self.person[k] = label;
+                }
+            }
+        }
+        view
+    }
+
+    /// Visible boxes and pixel counts from the mask.
+    fn finish_views(&mut self) {
+        let width = self.cfg.camera.width;
+        for (k, &m) in self.person.iter().enumerate() {
+            if m > 0 {
+                let view = &mut self.views[usize::from(m - 1)];
+                grow(&mut view.visible_box, view.visible_pixels == 0, k % width, k / width);
+                view.visible_pixels += 1;
+            }
+        }
+    }
+
+    /// Depth in mm from `zbuf` with the sensor's noise and dropouts.
+    fn add_noise(&mut self) {
+        let (lo, hi) = (self.cfg.range_min_m, self.cfg.range_max_m);
+        for (out, &z) in self.depth_mm.iter_mut().zip(self.zbuf.iter()) {
+            // Both draws happen for every pixel so the noise sequence does not depend on the scene.
+            let drop = self.rng.random::<f32>() < self.cfg.dropout;
+            let n: f32 = StandardNormal.sample(&mut self.rng);
+            *out = if drop || !(lo..=hi).contains(&z) {
+                0
+            } else {
+                let sigma = 0.0012 + 0.0019 * (z - 0.4) * (z - 0.4);
+                let noisy = z + self.cfg.noise_scale * sigma * n;
+                round_half_away(noisy * 1000.0).clamp(1.0, f32::from(u16::MAX)) as u16
+            };
+        }
+    }
+
+    /// The original renderer, kept as the oracle [`Self::render`] is tested against bit for bit
+    /// and benchmarked with (`sang bench render`): every pixel's ray cast against the hall and
+    /// floor, and against the whole body of every person whose box holds the pixel. Allocates
+    /// nothing, and leaves the camera as [`Self::render`] would.
+    pub fn render_reference(&mut self, scene: &SensorScene, pose: Pose2) {
+        self.static_for = None;
         self.pose = pose;
         let (c, s) = (pose.heading.cos(), pose.heading.sin());
         let o = self.cfg.camera.origin(pose);
@@ -282,5 +628,31 @@ impl DepthCamera {
                 (noisy * 1000.0).round().clamp(1.0, f32::from(u16::MAX)) as u16
             };
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    #[test]
+    fn round_half_away_is_round_bit_for_bit() {
+        let check = |x: f32| assert_eq!(round_half_away(x).to_bits(), x.round().to_bits(), "{x}");
+        // Every 61st float between -2^24 and 2^24 (both signs, every binade), the halves and the
+        // specials.
+        for bits in (0..0x4b80_0000u32).step_by(61) {
+            check(f32::from_bits(bits));
+            check(-f32::from_bits(bits));
+        }
+        for k in -2000..2000 {
+            let h = k as f32 + 0.5;
+            for x in [h, f32::from_bits(h.to_bits() - 1), f32::from_bits(h.to_bits() + 1)] {
+                check(x);
+            }
+        }
+        for x in [f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30, 8_388_608.0, 8_388_607.5, 0.49999997] {
+            check(x);
+        }
+        assert!(round_half_away(f32::NAN).is_nan());
     }
 }

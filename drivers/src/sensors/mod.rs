@@ -73,6 +73,11 @@ impl SensorScene {
         left_out
     }
 
+    /// The hall's inner wall faces `x_min, y_min, x_max, y_max`.
+    pub fn hall(&self) -> [f32; 4] {
+        self.hall
+    }
+
     /// The people's bodies.
     pub fn bodies(&self) -> &[Body] {
         &self.bodies[..self.count]
