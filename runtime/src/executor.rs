@@ -129,6 +129,9 @@ pub struct StageStats {
     pub worst_ns: u64,
     /// Durations, ns.
     pub histogram: Histogram<u64>,
+    /// Onboard work (the default). A simulator stage in a lockstep run is not: see
+    /// [`LockstepExecutor::set_offboard`].
+    pub onboard: bool,
 }
 
 impl StageStats {
@@ -298,6 +301,9 @@ pub struct Counters {
     pub bad_stage_ids: u64,
     /// Messages the sink failed to take.
     pub sink_errors: u64,
+    /// Cycles whose onboard time (the cycle less its off-board stages) was over the onboard cycle
+    /// budget; equal to `cycle_overruns` when every stage is onboard.
+    pub onboard_cycle_overruns: u64,
 }
 
 /// Runs a [`Pipeline`] cycle by cycle on a [`LockstepClock`].
@@ -308,6 +314,9 @@ pub struct LockstepExecutor<T: TimeSource> {
     topics: &'static [TopicInfo],
     cycle_budget_ns: u64,
     cycle_hist: Histogram<u64>,
+    /// Deadline and durations of a cycle's onboard part (the cycle less its off-board stages).
+    onboard_budget_ns: u64,
+    onboard_hist: Histogram<u64>,
     digest: Digest,
     counters: Counters,
 }
@@ -352,6 +361,7 @@ impl<T: TimeSource> LockstepExecutor<T> {
                 last_ns: 0,
                 worst_ns: 0,
                 histogram: histogram()?,
+                onboard: true,
             });
         }
         Ok(Self {
@@ -361,6 +371,8 @@ impl<T: TimeSource> LockstepExecutor<T> {
             topics: config.topics,
             cycle_budget_ns: config.cycle_budget_ns,
             cycle_hist: histogram()?,
+            onboard_budget_ns: config.cycle_budget_ns,
+            onboard_hist: histogram()?,
             digest: Digest::default(),
             counters: Counters::default(),
         })
@@ -395,6 +407,17 @@ impl<T: TimeSource> LockstepExecutor<T> {
         if overrun {
             self.counters.cycle_overruns += 1;
         }
+        let offboard_ns: u64 = self
+            .stats
+            .iter()
+            .filter(|s| !s.onboard && s.last_run_cycle == Some(cycle.k))
+            .map(|s| s.last_ns)
+            .sum();
+        let onboard_dt = dt.saturating_sub(offboard_ns);
+        self.onboard_hist.saturating_record(onboard_dt.clamp(1, HISTOGRAM_MAX_NS));
+        if onboard_dt > self.onboard_budget_ns {
+            self.counters.onboard_cycle_overruns += 1;
+        }
         CycleReport {
             cycle,
             duration_ns: dt,
@@ -421,6 +444,31 @@ impl<T: TimeSource> LockstepExecutor<T> {
     /// Whole-cycle durations, ns.
     pub fn cycle_histogram(&self) -> &Histogram<u64> {
         &self.cycle_hist
+    }
+
+    /// Marks stage `id` as off-board: a simulator that stands in for the world (rendering a camera
+    /// image, say) in a lockstep run, whose time is no part of what the robot's computer would
+    /// spend. Its time is taken out of each cycle's onboard time, which is judged against
+    /// `onboard_cycle_budget_ns`; its overruns and allocations are kept in its [`StageStats`] but
+    /// left out of [`Self::onboard_deadline_misses`]. Nothing a stage computes changes. Returns
+    /// `false` for an unknown `id`.
+    pub fn set_offboard(&mut self, id: usize, onboard_cycle_budget_ns: u64) -> bool {
+        let Some(st) = self.stats.get_mut(id) else { return false };
+        st.onboard = false;
+        self.onboard_budget_ns = onboard_cycle_budget_ns;
+        true
+    }
+
+    /// Durations of each cycle's onboard part (the whole cycle less its off-board stages), ns.
+    pub fn onboard_cycle_histogram(&self) -> &Histogram<u64> {
+        &self.onboard_hist
+    }
+
+    /// Deadline misses of onboard work: onboard stages' overruns plus cycles whose onboard part
+    /// overran (all deadline misses when every stage is onboard).
+    pub fn onboard_deadline_misses(&self) -> u64 {
+        let stages: u64 = self.stats.iter().filter(|s| s.onboard).map(|s| s.overruns).sum();
+        stages + self.counters.onboard_cycle_overruns
     }
     /// The running digest.
     pub fn digest(&self) -> &Digest {

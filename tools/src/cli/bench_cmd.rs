@@ -28,6 +28,8 @@ pub enum BenchCommand {
     Faults(super::faults_cmd::FaultsArgs),
     /// The people stage's detection and orientation per frame, on pre-rendered crowded scenes.
     Perception(super::eval_perception::PerceptionBenchArgs),
+    /// The simulated depth camera: the fast renderer and the reference one, on the same crowds.
+    Render(super::bench_render::RenderBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -240,6 +242,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Latency(a) => latency(a),
         BenchCommand::Faults(a) => super::faults_cmd::faults(a),
         BenchCommand::Perception(a) => super::eval_perception::bench(a),
+        BenchCommand::Render(a) => super::bench_render::bench(a),
     }
 }
 

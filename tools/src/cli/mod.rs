@@ -3,6 +3,7 @@
 
 pub mod ahc_args;
 pub mod bench_cmd;
+pub mod bench_render;
 pub mod data_cmd;
 pub mod eval_groups;
 pub mod eval_nav;

@@ -173,7 +173,7 @@ impl RunReport {
     /// The `--json` object.
     pub fn json(&self) -> serde_json::Value {
         let l = &self.latency;
-        json!({
+        let mut v = json!({
             "scenario": self.info.scenario, "seed": self.info.seed, "groups": self.info.groups.name(),
             "policy": self.info.policy_path.display().to_string(), "people_source": self.info.people.name(),
             "cycles": l.cycles, "done": self.done, "goal_reached": self.goal_reached(),
@@ -194,7 +194,13 @@ impl RunReport {
                 "lateness_max_us": r.lateness_max_us, "period_misses": r.period_misses,
                 "late_releases": r.late_releases
             })),
-        })
+        });
+        // `sim_p50_us` and the like in a lockstep run, beside the stable fields (which count
+        // onboard work only).
+        if let Some(m) = v.as_object_mut() {
+            m.extend(l.offboard_json());
+        }
+        v
     }
 
     fn info_recording(&self) -> serde_json::Value {
@@ -212,8 +218,13 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
     let policy = pipeline::load_policy(&path)?;
     let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups, args.people)?;
     let specs = stack.stage_specs();
-    let lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
+    let mut lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
+    if !args.realtime {
+        // In lockstep the simulator stands in for the world: its rendering is no onboard work, so
+        // its time, overruns and allocations are reported apart from the onboard stack's.
+        lockstep.set_offboard(pipeline::stage_idx::SOURCE, pipeline::CYCLE_BUDGET_NS);
+    }
     let mut exec = if args.realtime {
         // Spin the last 2 ms before each release: the sleep's wake-up latency stays out of the loop.
         Exec::Realtime(Box::new(RealtimeExecutor::new(lockstep, CYCLE_NS, 2_000_000)?))
@@ -335,6 +346,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         None => println!("watchdog: no trip"),
     }
     print!("{}", l.table());
+    for s in l.offboard() {
+        println!(
+            "simulator {} (not onboard): p50 {:.1} us  p99 {:.1} us  max {:.1} us  overruns {}  allocations per cycle {:.3}",
+            s.name, s.p50_us, s.p99_us, s.max_us, s.overruns, s.allocs_per_cycle
+        );
+    }
     println!(
         "overruns {}  allocations per cycle {:.3}  digest {:016x} over {} messages",
         l.deadline_misses, l.allocs_per_cycle, report.digest, report.messages

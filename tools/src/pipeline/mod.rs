@@ -94,8 +94,8 @@ const MS: u64 = 1_000_000;
 /// Deadline of the source stage without a simulated camera.
 const SOURCE_BUDGET_NS: u64 = 20 * MS;
 /// Deadline of a cycle without a simulated camera: half the period, leaving the rest for transport
-/// and recording.
-const CYCLE_BUDGET_NS: u64 = 50 * MS;
+/// and recording. Also the deadline of a lockstep cycle's onboard part (the simulator left out).
+pub const CYCLE_BUDGET_NS: u64 = 50 * MS;
 /// What rendering the simulated 640x480 depth image adds to the source stage's deadline, and so to
 /// the cycle's: about 40 ms a frame on this machine when idle. A real camera hands its frame over;
 /// this is the simulator's cost, not onboard work, so it widens the deadlines rather than counting
