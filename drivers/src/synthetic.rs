@@ -414,6 +414,24 @@ pub struct SyntheticScene {
 }
 
 impl SyntheticScene {
+    /// The scene's people moved so that their centroid is the origin (ids, orientations and heads
+    /// kept): a crowd to place around a sensor. Allocates; for tests and benches.
+    pub fn people_about_centroid(&self) -> Vec<Person> {
+        let f = self.frame.people();
+        let n = f.len().max(1) as f32;
+        let (mx, my) = f.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
+        f.iter()
+            .map(|p| {
+                let q = Person::new(p.id, p.x - mx, p.y - my, p.theta);
+                if p.has_head() {
+                    q.with_head(p.theta_head)
+                } else {
+                    q
+                }
+            })
+            .collect()
+    }
+
     /// Hall area per person, m² (what the level of service measures).
     pub fn area_per_person(&self) -> f32 {
         let n = self.frame.len().max(1) as f32;

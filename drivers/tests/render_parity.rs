@@ -45,21 +45,8 @@ fn cases(seed: u64, scenes: usize) -> Vec<Case> {
     let mut mix = Mix(seed);
     let mut out = Vec::new();
     for (k, sc) in generate(&CrowdConfig::default(), seed, scenes).iter().enumerate() {
-        let f = sc.frame.people();
-        let n = f.len() as f32;
-        let (mx, my) = f.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
-        let radius = f.iter().map(|p| (p.x - mx).hypot(p.y - my)).fold(0.0f32, f32::max);
-        let people: Vec<Person> = f
-            .iter()
-            .map(|p| {
-                let q = Person::new(p.id, p.x - mx, p.y - my, p.theta);
-                if p.has_head() {
-                    q.with_head(p.theta_head)
-                } else {
-                    q
-                }
-            })
-            .collect();
+        let people: Vec<Person> = sc.people_about_centroid();
+        let radius = people.iter().map(|p| p.x.hypot(p.y)).fold(0.0f32, f32::max);
         let margin = mix.range(1.0, 4.0);
         let m = radius + 5.0 + margin;
         let hall = [-m, -m * 0.8, m * 1.1, m];

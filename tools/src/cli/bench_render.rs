@@ -44,20 +44,7 @@ fn scenes(a: &RenderBenchArgs) -> Vec<(SensorScene, Pose2)> {
     generate(&crowd, a.seed, a.scenes)
         .iter()
         .map(|sc| {
-            let f = sc.frame.people();
-            let n = f.len() as f32;
-            let (mx, my) = f.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x / n, y + p.y / n));
-            let people: Vec<Person> = f
-                .iter()
-                .map(|p| {
-                    let q = Person::new(p.id, p.x - mx, p.y - my, p.theta);
-                    if p.has_head() {
-                        q.with_head(p.theta_head)
-                    } else {
-                        q
-                    }
-                })
-                .collect();
+            let people: Vec<Person> = sc.people_about_centroid();
             let radius = people.iter().map(|p| p.x.hypot(p.y)).fold(0.0f32, f32::max) + 0.3;
             // Far enough that the whole crowd spans at most 52 of the camera's 58 degrees.
             let dist = radius / 26f32.to_radians().sin() + rng.random_range(0.0..1.0);
