@@ -86,6 +86,12 @@ fn run_record_replay_verify_and_a_tampered_recording() {
         assert_eq!(v["stages"][stage]["allocs_per_cycle"].as_f64(), Some(0.0), "{stage}");
     }
     assert_eq!(v["people_source"], "ground-truth");
+    // A 4 s run of a 50 s episode: the duration ran out, and the summary says so, with the scene's
+    // free passage beside it.
+    if v["done"].is_null() {
+        assert_eq!(v["ending"], "the run's duration ran out before the episode ended");
+    }
+    assert!(v["passable"].is_boolean() && v["governor_held_cycles"].as_u64().unwrap() <= cycles, "{v}");
 
     let o = sang(&["replay", rec_s, "--verify", "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -55,7 +55,20 @@ fn train_writes_weights_checkpoint_and_curve_and_resumes() {
     assert_eq!(net.metadata()["policy"], "do2019");
     assert_eq!(net.metadata()["updates"], "4");
 
-    let r = sang(&["eval", "nav", "--policy", o, "--setting", "ps", "--episodes", "3", "--json"]);
+    let records = dir.join("records.jsonl");
+    let r = sang(&[
+        "eval",
+        "nav",
+        "--policy",
+        o,
+        "--setting",
+        "ps",
+        "--episodes",
+        "3",
+        "--json",
+        "--records",
+        records.to_str().unwrap(),
+    ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stdout = String::from_utf8_lossy(&r.stdout);
     let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
@@ -78,6 +91,16 @@ fn train_writes_weights_checkpoint_and_curve_and_resumes() {
         + v["collision_rate"].as_f64().unwrap()
         + v["timeout_rate"].as_f64().unwrap();
     assert!((rates - 1.0).abs() < 1e-9, "outcome rates sum to {rates}");
+    // One record per episode, agreeing with the summary.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&records)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3, "one record per episode");
+    let goals = lines.iter().filter(|e| e["outcome"] == "goal").count() as f64;
+    assert!((goals / 3.0 - v["success_rate"].as_f64().unwrap()).abs() < 1e-9);
+    assert!(lines.iter().all(|e| e["passable"].is_boolean() && e["seed"].is_u64()));
     std::fs::remove_dir_all(&dir).ok();
 }
 

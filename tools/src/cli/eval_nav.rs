@@ -67,6 +67,10 @@ pub struct EvalNavArgs {
     /// Print one JSON object as the last line of stdout.
     #[arg(long)]
     pub json: bool,
+    /// Also write every episode's record (seed, outcome, free passage, the bound, distances,
+    /// breaches) as JSON lines to this file, for analysis beyond the summary.
+    #[arg(long)]
+    pub records: Option<PathBuf>,
 }
 
 fn print_summary(label: &str, on: &str, s: &NavSummary) {
@@ -187,6 +191,9 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
         Ok((label, run_episodes(&opts, &mut driver)?))
     };
     let (label, eps) = run_one(&a.policy)?;
+    if let Some(path) = &a.records {
+        write_records(path, &eps)?;
+    }
     let s = summarise(&eps);
     let on = format!(
         "{} ({} setting{})",
@@ -219,6 +226,18 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
         println!("{obj}");
     }
     Ok(())
+}
+
+/// One JSON line per episode record.
+fn write_records(path: &std::path::Path, eps: &[crate::eval::nav::EpisodeRecord]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    for e in eps {
+        serde_json::to_writer(&mut out, e)?;
+        out.write_all(b"\n")?;
+    }
+    out.flush().with_context(|| format!("writing {}", path.display()))
 }
 
 /// `sang render episode`: a top-down PNG and/or a GIF animation of one episode, either an
@@ -264,6 +283,10 @@ pub struct RenderEpisodeArgs {
     /// Write the episode (and the side-by-side one) as an episode file.
     #[arg(long)]
     pub save: Option<PathBuf>,
+    /// Drive the policy behind its clearance shield only, without the safety governor (as
+    /// `sang eval nav --ungoverned`); by default the episode runs through the governed stack.
+    #[arg(long)]
+    pub ungoverned: bool,
 }
 
 /// The crowd `spec` names, by default its held-out part: the second half of SALSA-CPP (the policies
@@ -295,7 +318,13 @@ fn render_source(
     let (seed, k, setting) = episode;
     let crowd = load_held_out_crowd(&a.crowd, a.crowd_part)?;
     let (kind, mut driver, label) = resolve_driver(policy, crowd.is_none(), seed)?;
-    let opts = NavEvalOptions { crowd, episodes: k + 1, seed, ..NavEvalOptions::new(kind, setting) };
+    let opts = NavEvalOptions {
+        crowd,
+        episodes: k + 1,
+        seed,
+        governed: !a.ungoverned,
+        ..NavEvalOptions::new(kind, setting)
+    };
     crate::eval::nav::trace_episode(&opts, &mut driver, k, &label)
 }
 

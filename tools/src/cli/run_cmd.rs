@@ -135,6 +135,58 @@ pub struct RunReport {
     /// The watchdog's latched stop at the end of the run: cause, stage name (for stage causes) and
     /// the cycle it tripped.
     pub watchdog: Option<WatchdogTrip>,
+    /// What the scene allowed and what held the robot, to explain the ending.
+    pub ending: Ending,
+}
+
+/// Why a run ended as it did, in an operator's terms: what the crowd left open and how often the
+/// safety governor stopped what the policy asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ending {
+    /// The free passage from start to goal in the crowd as it stood at the start
+    /// (`sang_drivers::sim::passage`, the simulator's ground truth), m; NaN with nobody there.
+    pub passage_clearance_m: f32,
+    /// The passage the governed robot needs (`sang_tools::eval::nav::governed_passage_m`), m.
+    pub passage_needed_m: f64,
+    /// The bound of `sang eval nav`: that passage admits the governed robot.
+    pub passable: bool,
+    /// Cycles in which the policy asked to move forward and the governor stopped the robot.
+    pub governor_held_cycles: u64,
+    /// The same over the last [`Ending::RECENT`] cycles.
+    pub governor_held_recent: u32,
+}
+
+impl Ending {
+    /// The window the recent count looks back over, cycles (10 s).
+    pub const RECENT: usize = 100;
+
+    /// One sentence for the summary.
+    pub fn explain(&self, done: Option<&str>) -> String {
+        let need = self.passage_needed_m;
+        match done {
+            Some("goal") => "reached the goal".into(),
+            Some("human_collision") => "touched a person".into(),
+            Some("wall_collision") => "touched a wall".into(),
+            Some("timeout") if !self.passable => format!(
+                "timed out: the crowd as it stood left {:.2} m of free passage, less than the {need:.2} m \
+                 the governed robot needs, and nobody made way",
+                self.passage_clearance_m
+            ),
+            Some("timeout") if 2 * self.governor_held_recent as usize >= Self::RECENT => format!(
+                "timed out: the safety governor stopped the robot in {} of the last {} cycles (someone \
+                 inside its protective field)",
+                self.governor_held_recent,
+                Self::RECENT
+            ),
+            Some("timeout") => format!(
+                "timed out: a way existed ({:.2} m of free passage at the start) but the policy did not \
+                 find it",
+                self.passage_clearance_m
+            ),
+            Some(other) => other.to_owned(),
+            None => "the run's duration ran out before the episode ended".into(),
+        }
+    }
 }
 
 /// A latched watchdog stop, for reports.
@@ -177,6 +229,8 @@ impl RunReport {
             "scenario": self.info.scenario, "seed": self.info.seed, "groups": self.info.groups.name(),
             "policy": self.info.policy_path.display().to_string(), "people_source": self.info.people.name(),
             "cycles": l.cycles, "done": self.done, "goal_reached": self.goal_reached(),
+            "ending": self.ending.explain(self.done), "passage_clearance_m": self.ending.passage_clearance_m,
+            "passable": self.ending.passable, "governor_held_cycles": self.ending.governor_held_cycles,
             "min_human_distance_m": self.min_human_distance_m, "goal_distance_m": self.goal_distance_m,
             "base_stopped_cycles": self.stopped_cycles,
             "overruns": l.deadline_misses, "deadline_misses": l.deadline_misses,
@@ -239,16 +293,22 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
         anyhow::bail!("--duration must be a finite number of seconds >= 0, got {}", args.duration);
     }
     let max_cycles = (args.duration * 10.0).round() as u64;
+    let mut ending = start_of_ending(&stack)?;
+    // Which of the last `Ending::RECENT` cycles the governor held the robot in.
+    let mut held = [false; Ending::RECENT];
     let mut min_h = f32::INFINITY;
     let mut stopped = 0;
     let mut done = None;
-    for _ in 0..max_cycles {
+    for k in 0..max_cycles {
         let sink = recorder.as_mut().map(|r| r as &mut dyn MessageSink);
         let rep = exec.step(&mut stack, sink);
         min_h = min_h.min(stack.sim.truth.min_human_distance);
         if stack.base_out.state.payload.stop_flags != 0 {
             stopped += 1;
         }
+        let h = stack.cmd.payload.v > HELD_SPEED_MPS && stack.safe.payload.v < HELD_SPEED_MPS;
+        ending.governor_held_cycles += u64::from(h);
+        held[(k % Ending::RECENT as u64) as usize] = h;
         status(&stack, rep.cycle.k, rep.duration_ns);
         if let Some(d) = stack.sim.truth.done {
             done = Some(d.name());
@@ -263,9 +323,11 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
         }
         None => None,
     };
+    ending.governor_held_recent = held.iter().filter(|&&h| h).count() as u32;
     let realtime = exec.realtime();
     let exec = exec.inner();
     Ok(RunReport {
+        ending,
         watchdog: WatchdogTrip::of(&stack),
         info,
         done,
@@ -277,6 +339,26 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
         goal_distance_m: stack.sim.truth.goal_distance,
         stopped_cycles: stopped,
         recorded,
+    })
+}
+
+/// Below this forward speed, m/s, a command counts as standing (the governor "held" the robot when
+/// the policy asked for more and got less).
+const HELD_SPEED_MPS: f32 = 0.05;
+
+/// The scene's side of [`Ending`], measured before the first cycle.
+fn start_of_ending(stack: &Stack) -> anyhow::Result<Ending> {
+    let (passage, kind) = match stack.sim_env() {
+        Some(env) => (env.passage_clearance().context("measuring the free passage")?, env.config().policy),
+        None => (f32::NAN, sang_drivers::sim::PolicyKind::Sang),
+    };
+    let need = crate::eval::nav::governed_passage_m(kind);
+    Ok(Ending {
+        passage_clearance_m: passage,
+        passage_needed_m: need,
+        passable: passage.is_nan() || f64::from(passage) >= need - crate::eval::nav::PASSAGE_TOLERANCE_M,
+        governor_held_cycles: 0,
+        governor_held_recent: 0,
     })
 }
 
@@ -336,6 +418,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         report.min_human_distance_m,
         report.goal_distance_m,
         report.stopped_cycles
+    );
+    println!(
+        "why: {}; the governor stopped the robot in {} cycles",
+        report.ending.explain(report.done),
+        report.ending.governor_held_cycles
     );
     match report.watchdog {
         Some(t) => println!(
@@ -428,4 +515,31 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Ending;
+
+    fn ending(passage: f32, passable: bool, recent: u32) -> Ending {
+        Ending {
+            passage_clearance_m: passage,
+            passage_needed_m: 0.54,
+            passable,
+            governor_held_cycles: u64::from(recent),
+            governor_held_recent: recent,
+        }
+    }
+
+    #[test]
+    fn a_timeout_is_blamed_on_the_crowd_the_governor_or_the_policy() {
+        let crowd = ending(0.41, false, 90).explain(Some("timeout"));
+        assert!(crowd.contains("0.41 m of free passage") && crowd.contains("nobody made way"), "{crowd}");
+        let governor = ending(0.8, true, 60).explain(Some("timeout"));
+        assert!(governor.contains("stopped the robot in 60 of the last 100"), "{governor}");
+        let policy = ending(0.8, true, 10).explain(Some("timeout"));
+        assert!(policy.contains("policy did not find it"), "{policy}");
+        assert_eq!(ending(0.8, true, 0).explain(Some("goal")), "reached the goal");
+        assert!(ending(0.8, true, 0).explain(None).contains("duration ran out"));
+    }
 }

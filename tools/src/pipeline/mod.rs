@@ -35,7 +35,8 @@ use sang_drivers::can::master::{STOP_BUS_OFF, STOP_DRIVE_FAULT, STOP_HEARTBEAT_L
 use sang_drivers::can::BaseConfig;
 use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::{
-    action_table, CrowdSource, EnvConfig, PolicyKind, RobotLimits, RobotState, World, WorldConfig, N_ACTIONS,
+    action_table, CrowdSource, Env, EnvConfig, PolicyKind, RobotLimits, RobotState, World, WorldConfig,
+    N_ACTIONS,
 };
 use sang_drivers::stage::{
     BaseInput, ObserveConfig, ObserveInput, ObserveStage, SimBase, SimBaseOutput, SimOutput, SimSource,
@@ -582,6 +583,14 @@ impl Stack {
         match self.source {
             Source::Sim(_) => "sim",
             Source::Replay(_) => "replay",
+        }
+    }
+
+    /// The simulated episode's environment (`None` for a replay): ground truth for reports.
+    pub fn sim_env(&self) -> Option<&Env> {
+        match &self.source {
+            Source::Sim(s) => Some(s.env()),
+            Source::Replay(_) => None,
         }
     }
 
