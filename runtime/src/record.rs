@@ -6,9 +6,12 @@
 //! [`ENCODING`]). Chunks end only at cycle boundaries, every `flush_every` cycles, and each flush
 //! reaches the OS, so a crash leaves a file readable up to the last complete chunk.
 //!
-//! [`Replayer`] iterates a recording back in file order and stops at the first damaged record, so a
-//! truncated file yields every message of its complete chunks (and, since chunks are uncompressed and
-//! the `mcap` reader streams them record by record, the whole messages of the cut chunk as well).
+//! [`Replayer`] iterates a recording back in file order, checking every chunk against its CRC, and
+//! stops at the first damaged record, so a truncated file yields every message of its complete
+//! chunks (and, since chunks are uncompressed and the `mcap` reader streams them record by record,
+//! the whole messages of the cut chunk as well), and a corrupt chunk is reported as corruption
+//! ([`Replayer::corruption`], [`find_corrupt_chunk`]: which chunk, which topics) rather than
+//! replayed as if its bytes had been recorded.
 //!
 //! Extra channels ([`Recorder::add_extra_channel`], e.g. Foxglove's JSON schemas written by the
 //! command line) can sit next to the raw ones, so a run opens in Foxglove; the raw channels stay the
@@ -312,9 +315,16 @@ impl core::fmt::Debug for Replayer<'_> {
 }
 
 impl<'a> Replayer<'a> {
-    /// Reads the MCAP bytes `buf` (e.g. from [`read_file`]).
+    /// Reads the MCAP bytes `buf` (e.g. from [`read_file`]), checking chunk CRCs.
     pub fn new(buf: &'a [u8]) -> Result<Self, RecordError> {
-        Ok(Self { stream: Some(mcap::MessageStream::new(buf)?), error: None })
+        let options = mcap::read::Options::ValidateChunkCrcs.into();
+        Ok(Self { stream: Some(mcap::MessageStream::new_with_options(buf, options)?), error: None })
+    }
+
+    /// Whether iteration stopped at a chunk whose bytes fail its CRC (corruption, as opposed to a
+    /// file that merely ends early).
+    pub fn corruption(&self) -> bool {
+        matches!(self.error, Some(RecordError::Mcap(mcap::McapError::BadChunkCrc { .. })))
     }
 
     /// Why iteration stopped early, if it did (a truncated or damaged file): the messages yielded
@@ -380,6 +390,70 @@ pub fn read_metadata(buf: &[u8]) -> Result<Vec<MetadataRecord>, RecordError> {
         }
     }
     Ok(out)
+}
+
+/// A chunk whose bytes do not match their CRC.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CorruptChunk {
+    /// Chunk number in file order, from 0.
+    pub index: usize,
+    /// Topics of the messages the chunk's records name (as far as they still parse).
+    pub topics: Vec<String>,
+}
+
+impl core::fmt::Display for CorruptChunk {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "chunk {} fails its CRC", self.index)?;
+        if !self.topics.is_empty() {
+            write!(f, "; it holds {}", self.topics.join(", "))?;
+        }
+        Ok(())
+    }
+}
+
+/// The first chunk of `buf` whose bytes fail the CRC the writer stored, with the topics its
+/// messages belong to. `None` when every complete chunk checks out. Reads records one by one, so a
+/// truncated tail just ends the scan. The mcap reader reports a bad CRC but not where or what the
+/// chunk held: this walks the chunk records itself for that.
+pub fn find_corrupt_chunk(buf: &[u8]) -> Option<CorruptChunk> {
+    use mcap::records::Record;
+    let mut topics_by_channel: BTreeMap<u16, String> = BTreeMap::new();
+    let mut index = 0;
+    for record in mcap::read::LinearReader::new(buf).ok()? {
+        let Ok(record) = record else { break };
+        match record {
+            Record::Channel(c) => {
+                topics_by_channel.insert(c.id, c.topic);
+            }
+            Record::Chunk { header, data } => {
+                let mut inner = Vec::new();
+                for r in mcap::read::LinearReader::sans_magic(&data) {
+                    match r {
+                        Ok(Record::Channel(c)) => {
+                            topics_by_channel.insert(c.id, c.topic);
+                        }
+                        Ok(Record::Message { header, .. }) => inner.push(header.channel_id),
+                        Ok(_) => {}
+                        Err(_) => break,
+                    }
+                }
+                // The recorder writes uncompressed chunks; a CRC of 0 means none was stored.
+                let corrupt = header.compression.is_empty()
+                    && header.uncompressed_crc != 0
+                    && crc32fast::hash(&data) != header.uncompressed_crc;
+                if corrupt {
+                    let mut topics: Vec<String> =
+                        inner.iter().filter_map(|id| topics_by_channel.get(id).cloned()).collect();
+                    topics.sort();
+                    topics.dedup();
+                    return Some(CorruptChunk { index, topics });
+                }
+                index += 1;
+            }
+            _ => {}
+        }
+    }
+    None
 }
 
 /// Reads a whole file into memory.

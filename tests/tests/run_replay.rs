@@ -102,10 +102,48 @@ fn a_truncated_recording_replays_its_complete_cycles() {
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
     let r = replay_cmd::execute(&cut, true, None).unwrap();
-    assert!(r.truncated.is_some());
+    assert!(r.truncated.is_some() && r.corrupt.is_none());
     assert_eq!(r.mismatch, None);
     assert!(r.cycles > 10 && r.cycles < live.latency.cycles, "{} of {}", r.cycles, live.latency.cycles);
     assert_eq!(r.digest, r.recorded_digest);
+    // `--verify` names the truncation and fails, unless told to accept it.
+    let e = r.verdict(false).unwrap_err();
+    assert!(e.contains(&format!("truncated at cycle {}", r.cycles)), "{e}");
+    assert!(r.verdict(true).is_ok());
+}
+
+#[test]
+fn a_corrupt_recording_is_named_as_such() {
+    let dir = temp_dir("corrupt");
+    let policy = policy_file(&dir, 6);
+    let (file, live) = record_run(&dir, &policy, 8, 6.0);
+    let mut bytes = std::fs::read(&file).unwrap();
+    // Flip 50 bytes in the middle of the file: inside some chunk, past its record header.
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 50] {
+        *b ^= 0xff;
+    }
+    let bad = dir.join("flipped.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let r = replay_cmd::execute(&bad, true, None).unwrap();
+    let c = r.corrupt.clone().expect("the damaged chunk is found");
+    assert!(c.contains("fails its CRC") && c.contains("sang/"), "{c}");
+    assert!(r.truncated.is_none());
+    assert_eq!(r.mismatch, None, "nothing of the damaged chunk is replayed as if recorded");
+    assert!(r.cycles < live.latency.cycles);
+    let e = r.verdict(true).unwrap_err();
+    assert!(e.contains("corrupt"), "{e}");
+
+    // The run's metadata sits outside the chunks: its own checksum catches a changed goal.
+    let mut bytes = std::fs::read(&file).unwrap();
+    let key = b"goal_x";
+    let at = bytes.windows(key.len()).position(|w| w == key).expect("goal_x in the metadata");
+    // Skip the key and the value's u32 length; change one hex digit of the value.
+    let digit = at + key.len() + 4;
+    bytes[digit] = if bytes[digit] == b'0' { b'1' } else { b'0' };
+    std::fs::write(&bad, &bytes).unwrap();
+    let e = replay_cmd::execute(&bad, true, None).unwrap_err();
+    assert!(format!("{e:#}").contains("metadata is corrupt"), "{e:#}");
 }
 
 #[test]

@@ -31,6 +31,10 @@ pub struct ReplayArgs {
     /// Policy weights to use instead of the recorded path (must be the same bytes).
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// With `--verify`, verify what a truncated recording holds (one cut short by a crash) instead
+    /// of failing because it ends early. A corrupt recording always fails.
+    #[arg(long)]
+    pub allow_truncated: bool,
     /// Print the result as one JSON object on the last line of stdout.
     #[arg(long)]
     pub json: bool,
@@ -56,6 +60,10 @@ pub struct ReplayReport {
     pub mismatch: Option<Mismatch>,
     /// Why the recording ended early, if it did.
     pub truncated: Option<String>,
+    /// Which chunk of the recording is corrupt (fails its CRC), if one is.
+    pub corrupt: Option<String>,
+    /// Complete cycles the recording holds.
+    pub recorded_cycles: u64,
     /// Latency figures of the replay.
     pub latency: LatencyReport,
 }
@@ -65,7 +73,10 @@ pub struct ReplayReport {
 fn load_with_policy(file: &Path, policy: Option<&Path>) -> anyhow::Result<(RecordedRun, LoadedPolicy)> {
     let run = replay::load(file)?;
     if run.cycles.is_empty() {
-        bail!("{} holds no complete cycle", file.display());
+        match &run.corrupt {
+            Some(c) => bail!("{} is corrupt: {c}; no complete cycle comes before it", file.display()),
+            None => bail!("{} holds no complete cycle", file.display()),
+        }
     }
     let path = policy.map(Path::to_path_buf).unwrap_or_else(|| run.info.policy_path.clone());
     let loaded = load_policy(&path)?;
@@ -107,8 +118,43 @@ pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Resu
         equal: sink.equal,
         mismatch: sink.first.clone(),
         truncated: run.truncated.clone(),
+        corrupt: run.corrupt.clone(),
+        recorded_cycles: n,
         latency: LatencyReport::of(&exec),
     })
+}
+
+impl ReplayReport {
+    /// What `--verify` concludes: `Ok` with the line to print, or why it fails. A corrupt
+    /// recording fails; a truncated one fails unless `allow_truncated`.
+    pub fn verdict(&self, allow_truncated: bool) -> Result<&'static str, String> {
+        if let Some(m) = &self.mismatch {
+            return Err(format!("replay differs from the recording: {m}"));
+        }
+        if self.digest != self.recorded_digest {
+            return Err(format!(
+                "replay digest {:016x} differs from the recording's {:016x}",
+                self.digest, self.recorded_digest
+            ));
+        }
+        if let Some(c) = &self.corrupt {
+            return Err(format!(
+                "the recording is corrupt ({c}): only the {} cycles before it verified",
+                self.cycles
+            ));
+        }
+        match &self.truncated {
+            Some(_) if !allow_truncated => Err(format!(
+                "the recording is truncated at cycle {}: its {} complete cycles verified; \
+                 --allow-truncated accepts that",
+                self.recorded_cycles, self.cycles
+            )),
+            Some(_) => {
+                Ok("verified: every output message of the complete cycles equals the recording bit for bit")
+            }
+            None => Ok("verified: every output message equals the recording bit for bit"),
+        }
+    }
 }
 
 /// What a real-time (hardware-in-the-loop) replay did.
@@ -136,6 +182,10 @@ pub struct RealtimeReplayReport {
     pub mismatch: Option<Mismatch>,
     /// iceoryx2 nodes of the run left behind (alive or dead) once it was over.
     pub leftover_nodes: usize,
+    /// The recording is corrupt (which chunk), if it is.
+    pub corrupt: Option<String>,
+    /// The recording ends early (cut short), if it does.
+    pub truncated: bool,
 }
 
 impl RealtimeReplayReport {
@@ -175,6 +225,8 @@ pub fn execute_realtime(file: &Path, policy: Option<&Path>) -> anyhow::Result<Re
         equal: verify.equal,
         mismatch: verify.first.clone(),
         leftover_nodes: r.leftover_nodes,
+        corrupt: run.corrupt.clone(),
+        truncated: run.truncated.is_some(),
     })
 }
 
@@ -211,8 +263,19 @@ fn run_realtime(args: &ReplayArgs) -> anyhow::Result<()> {
             })
         );
     }
+    if let Some(c) = &r.corrupt {
+        println!("recording CORRUPT: {c}; replayed the {} complete cycles before it", r.recorded_cycles);
+    } else if r.truncated {
+        println!("recording truncated at cycle {}: replayed its complete cycles", r.recorded_cycles);
+    }
     if args.verify && !r.matched() {
         bail!("the real-time replay does not match the recording");
+    }
+    if args.verify && r.corrupt.is_some() {
+        bail!("the recording is corrupt: only the cycles before the damaged chunk were verified");
+    }
+    if args.verify && r.truncated && !args.allow_truncated {
+        bail!("the recording is truncated at cycle {}; --allow-truncated accepts that", r.recorded_cycles);
     }
     Ok(())
 }
@@ -223,7 +286,13 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let r = execute(&args.file, args.verify, args.policy.as_deref())?;
     if let Some(t) = &r.truncated {
-        println!("recording ends early ({t}); replaying its {} complete cycles", r.cycles);
+        println!(
+            "recording truncated at cycle {} (no summary: cut short; {t}); replaying its {} complete cycles",
+            r.recorded_cycles, r.recorded_cycles
+        );
+    }
+    if let Some(c) = &r.corrupt {
+        println!("recording CORRUPT: {c}; replaying the {} complete cycles before it", r.recorded_cycles);
     }
     print!("{}", r.latency.table());
     println!(
@@ -233,19 +302,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.recorded_digest,
         if args.verify { format!(", {} messages identical", r.equal) } else { String::new() }
     );
-    let verdict = if !args.verify {
-        Ok(())
-    } else if let Some(m) = &r.mismatch {
-        Err(format!("replay differs from the recording: {m}"))
-    } else if r.digest != r.recorded_digest {
-        Err(format!(
-            "replay digest {:016x} differs from the recording's {:016x}",
-            r.digest, r.recorded_digest
-        ))
-    } else {
-        println!("verified: every output message equals the recording bit for bit");
-        Ok(())
-    };
+    let verdict =
+        if args.verify { r.verdict(args.allow_truncated).map(|line| println!("{line}")) } else { Ok(()) };
     if args.json {
         println!(
             "{}",
@@ -253,6 +311,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
                 "cycles": r.cycles, "digest": format!("{:016x}", r.digest),
                 "recorded_digest": format!("{:016x}", r.recorded_digest), "verify": args.verify, "ok": verdict.is_ok(),
                 "identical_messages": r.equal, "mismatch": r.mismatch.as_ref().map(|m| json!({"topic": m.topic, "cycle": m.cycle, "byte": m.byte})),
+                "truncated": r.truncated.is_some(), "corrupt": r.corrupt, "recorded_cycles": r.recorded_cycles,
                 "stages": r.latency.stages_json(), "e2e_p99_us": r.latency.e2e_p99_us
             })
         );

@@ -348,6 +348,15 @@ pub struct RunInfo {
 /// Metadata record name of a run.
 pub const RUN_METADATA: &str = "sang.run";
 
+/// Metadata key of the checksum over the other keys of [`RunInfo::to_metadata`].
+const CHECKSUM_KEY: &str = "fnv1a";
+
+/// FNV-1a over `key=value` lines in key order.
+fn metadata_checksum(m: &std::collections::BTreeMap<String, String>) -> String {
+    let text: String = m.iter().map(|(k, v)| format!("{k}={v}\n")).collect();
+    format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
 fn bits(v: f32) -> String {
     format!("{:08x}", v.to_bits())
 }
@@ -393,12 +402,23 @@ impl RunInfo {
         ] {
             put(k, bits(v));
         }
+        let sum = metadata_checksum(&m);
+        m.insert(CHECKSUM_KEY.to_owned(), sum);
         m
     }
 
     /// Reads [`RunInfo::to_metadata`] back.
     pub fn from_metadata(m: &std::collections::BTreeMap<String, String>) -> anyhow::Result<Self> {
         let get = |k: &str| m.get(k).with_context(|| format!("recording metadata has no `{k}`"));
+        // Metadata records sit outside the recording's CRC-checked chunks; recordings made before
+        // the checksum existed have none and are read as they are.
+        if let Some(sum) = m.get(CHECKSUM_KEY) {
+            let mut rest = m.clone();
+            rest.remove(CHECKSUM_KEY);
+            if *sum != metadata_checksum(&rest) {
+                bail!("the recording's `{RUN_METADATA}` metadata is corrupt (its checksum does not match)");
+            }
+        }
         if get("format")? != "sang-run-v1" {
             bail!("recording metadata format {:?} is not sang-run-v1", get("format")?);
         }

@@ -32,8 +32,12 @@ pub struct RecordedRun {
     pub cycles: Vec<RecordedCycle>,
     /// Digest of the raw messages of the complete cycles, in file (= publish) order.
     pub digest: Digest,
-    /// Why reading stopped early (a truncated or damaged file), if it did.
+    /// Why reading stopped early at a file that ends early (no summary: a crash or a cut), if it
+    /// did: the reader's error.
     pub truncated: Option<String>,
+    /// Why reading stopped at a chunk whose bytes fail their CRC (corruption), if it did: which
+    /// chunk and which topics it holds.
+    pub corrupt: Option<String>,
     /// Messages of an incomplete last cycle that were left out.
     pub partial_messages: usize,
 }
@@ -81,7 +85,14 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
         *slot = Some(msg.data.to_vec());
         order.push((t, k, msg.data.to_vec()));
     }
-    let truncated = rp.error().map(|e| e.to_string());
+    let (truncated, corrupt) = match rp.error() {
+        Some(e) if rp.corruption() => {
+            let what = record::find_corrupt_chunk(&buf).map_or_else(|| e.to_string(), |c| c.to_string());
+            (None, Some(what))
+        }
+        Some(e) => (Some(e.to_string()), None),
+        None => (None, None),
+    };
     let published = info.people.publish_order();
     let complete = cycles.iter().take_while(|c| published.iter().all(|&t| c.msgs[t].is_some())).count();
     cycles.truncate(complete);
@@ -94,7 +105,7 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
             partial_messages += 1;
         }
     }
-    Ok(RecordedRun { info, cycles, digest, truncated, partial_messages })
+    Ok(RecordedRun { info, cycles, digest, truncated, corrupt, partial_messages })
 }
 
 /// A recording's inputs as the source stage (decoded up front: a cycle only copies): scan and
