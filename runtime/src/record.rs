@@ -397,6 +397,9 @@ pub fn read_metadata(buf: &[u8]) -> Result<Vec<MetadataRecord>, RecordError> {
 pub struct CorruptChunk {
     /// Chunk number in file order, from 0.
     pub index: usize,
+    /// Messages in the chunks before it (all intact): what a reader may trust. The `mcap` reader
+    /// checks a chunk's CRC only after yielding its messages, so a reader stops after these.
+    pub messages_before: usize,
     /// Topics of the messages the chunk's records name (as far as they still parse).
     pub topics: Vec<String>,
 }
@@ -419,6 +422,7 @@ pub fn find_corrupt_chunk(buf: &[u8]) -> Option<CorruptChunk> {
     use mcap::records::Record;
     let mut topics_by_channel: BTreeMap<u16, String> = BTreeMap::new();
     let mut index = 0;
+    let mut messages_before = 0;
     for record in mcap::read::LinearReader::new(buf).ok()? {
         let Ok(record) = record else { break };
         match record {
@@ -446,9 +450,10 @@ pub fn find_corrupt_chunk(buf: &[u8]) -> Option<CorruptChunk> {
                         inner.iter().filter_map(|id| topics_by_channel.get(id).cloned()).collect();
                     topics.sort();
                     topics.dedup();
-                    return Some(CorruptChunk { index, topics });
+                    return Some(CorruptChunk { index, messages_before, topics });
                 }
                 index += 1;
+                messages_before += inner.len();
             }
             _ => {}
         }

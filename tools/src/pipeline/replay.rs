@@ -57,8 +57,11 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
     let info = RunInfo::from_metadata(m)?;
     let mut cycles: Vec<RecordedCycle> = Vec::new();
     let mut order: Vec<(usize, u64, Vec<u8>)> = Vec::new();
+    // The reader checks a chunk's CRC after yielding its messages: read only the intact chunks.
+    let corrupt_chunk = record::find_corrupt_chunk(&buf);
+    let trusted = corrupt_chunk.as_ref().map_or(usize::MAX, |c| c.messages_before);
     let mut rp = Replayer::new(&buf).with_context(|| format!("{} is not an MCAP file", path.display()))?;
-    for msg in rp.by_ref().filter(|m| m.is_raw()) {
+    for msg in rp.by_ref().take(trusted).filter(|m| m.is_raw()) {
         let t = topics::ALL
             .iter()
             .position(|t| t.name == msg.topic())
@@ -85,13 +88,12 @@ pub fn load(path: &Path) -> anyhow::Result<RecordedRun> {
         *slot = Some(msg.data.to_vec());
         order.push((t, k, msg.data.to_vec()));
     }
-    let (truncated, corrupt) = match rp.error() {
-        Some(e) if rp.corruption() => {
-            let what = record::find_corrupt_chunk(&buf).map_or_else(|| e.to_string(), |c| c.to_string());
-            (None, Some(what))
-        }
-        Some(e) => (Some(e.to_string()), None),
-        None => (None, None),
+    let (truncated, corrupt) = match (&corrupt_chunk, rp.error()) {
+        (Some(c), _) => (None, Some(c.to_string())),
+        // A CRC failure the scan did not place (it cannot happen with this writer's chunks).
+        (None, Some(e)) if rp.corruption() => (None, Some(e.to_string())),
+        (None, Some(e)) => (Some(e.to_string()), None),
+        (None, None) => (None, None),
     };
     let published = info.people.publish_order();
     let complete = cycles.iter().take_while(|c| published.iter().all(|&t| c.msgs[t].is_some())).count();
