@@ -180,3 +180,15 @@ fn salsa_models_carry_the_licence_note() {
     assert!(licence_note("salsa-ps (../shared/datasets/salsa/ps)").unwrap().contains("CC BY-NC-SA 3.0"));
     assert_eq!(licence_note("synthetic:7:300"), None);
 }
+
+#[test]
+fn a_model_of_several_venues_names_every_licence() {
+    use sang_tools::train::growl::licence_notes;
+    let notes = licence_notes("salsa-cpp + cocktail-party + synth + synthetic:1000:400").unwrap();
+    assert!(
+        notes.contains("SALSA") && notes.contains("CocktailParty") && notes.contains("Cristani"),
+        "{notes}"
+    );
+    assert_eq!(licence_notes("synthetic:1000:400"), None);
+    assert_eq!(licence_notes("salsa-ps + salsa-cpp").unwrap().matches("SALSA").count(), 1);
+}

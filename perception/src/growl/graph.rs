@@ -1,7 +1,9 @@
 //! A frame as GROWL's graph: node features, edge features and aggregation weights, in fixed arrays.
 //! Training (`sang-tools`) builds its tensors from this same code, so both sides see identical inputs.
 
-use super::{Aggregator, GraphSpec, GrowlError, EDGE_FEATURES, MAX_ABS_COORD_M, NODE_FEATURES};
+use super::{
+    Aggregator, GraphSpec, GrowlError, EDGE_FEATURES, MAX_ABS_COORD_M, NODE_FEATURES, SPACING_FLOOR_M,
+};
 use crate::features::Orientation;
 use crate::scene::{wrap_angle, CapacityExceeded, Person, MAX_PEOPLE};
 
@@ -63,6 +65,9 @@ impl GraphInputs {
         let scale = ms.sqrt().max(spec.scale_floor_m.max(f32::MIN_POSITIVE));
         self.scale = scale;
 
+        // The first edge feature's divisor: the frame's RMS spread (the thesis's models), or how far
+        // apart its people stand, which does not grow with the number of people in the room.
+        let spacing = if spec.spacing_normalised { median_nearest_distance(people) } else { scale };
         let o = if spec.use_orientation { 1.0 } else { 0.0 };
         for (i, p) in people.iter().enumerate() {
             self.nodes[i] = [(p.x - cx) / scale, (p.y - cy) / scale, o * theta[i].cos(), o * theta[i].sin()];
@@ -75,7 +80,7 @@ impl GraphInputs {
                 let bij = dy.atan2(dx);
                 let bji = (-dy).atan2(-dx);
                 let effort = wrap_angle(bij - theta[i]).abs() + wrap_angle(bji - theta[j]).abs();
-                let e = [d / scale, d, o * effort];
+                let e = [d / spacing, d, o * effort];
                 self.edges[i][j] = e;
                 self.edges[j][i] = e;
             }
@@ -168,4 +173,29 @@ impl GraphInputs {
     pub(super) fn node_array(&self) -> &[[f32; NODE_FEATURES]; MAX_PEOPLE] {
         &self.nodes
     }
+}
+
+/// The median over people of the distance to their nearest neighbour, floored at
+/// [`SPACING_FLOOR_M`] (and the floor itself for fewer than two people): how far apart the people
+/// of a frame stand, robust to a few people alone. Allocation-free: the distances sit in a stack
+/// array, sorted in place. Non-finite positions give the floor; more than [`MAX_PEOPLE`] people,
+/// the first `MAX_PEOPLE`.
+pub fn median_nearest_distance(people: &[Person]) -> f32 {
+    let people = &people[..people.len().min(MAX_PEOPLE)];
+    let n = people.len();
+    if n < 2 || people.iter().any(|p| !p.is_finite()) {
+        return SPACING_FLOOR_M;
+    }
+    let mut nearest = [f32::INFINITY; MAX_PEOPLE];
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let d = (people[j].x - people[i].x).hypot(people[j].y - people[i].y);
+            nearest[i] = nearest[i].min(d);
+            nearest[j] = nearest[j].min(d);
+        }
+    }
+    let nearest = &mut nearest[..n];
+    nearest.sort_unstable_by(f32::total_cmp);
+    let median = if n % 2 == 1 { nearest[n / 2] } else { 0.5 * (nearest[n / 2 - 1] + nearest[n / 2]) };
+    median.max(SPACING_FLOOR_M)
 }

@@ -62,7 +62,7 @@ mod graph;
 mod model;
 
 pub use detector::GrowlDetector;
-pub use graph::GraphInputs;
+pub use graph::{median_nearest_distance, GraphInputs};
 pub use model::{tensor_names, tensor_shape, GrowlModel, MemberWeights, TENSORS};
 
 pub use crate::features::Orientation;
@@ -87,8 +87,15 @@ pub const DEFAULT_SCALE_FLOOR_M: f32 = 0.5;
 pub const MAX_ABS_COORD_M: f32 = 1.0e4;
 /// The `format` metadata value of a GROWL weights file.
 pub const FORMAT: &str = "sang-growl-v1";
-/// The scale rule's name in the metadata; the only one implemented.
+/// The scale rule's name in the metadata (positions and the first edge feature over the frame's RMS
+/// spread; the second edge feature in metres).
 pub const SCALE_RULE: &str = "centroid-rms-floor";
+/// The scale rule of [`GraphSpec::spacing_normalised`]: as [`SCALE_RULE`], but the first edge
+/// feature is the distance over the frame's median nearest-neighbour distance.
+pub const SCALE_RULE_SPACING: &str = "centroid-rms-floor+nn-median-distance";
+/// Floor of the median nearest-neighbour distance, metres: below shoulder to shoulder nobody stands,
+/// so a smaller median is noise (two people reported at one place) and must not blow distances up.
+pub const SPACING_FLOOR_M: f32 = 0.3;
 
 /// How a node averages its neighbours' embeddings.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -120,6 +127,13 @@ pub struct GraphSpec {
     /// slots and the effort angle are zero. *Inferred:* the thesis drops orientation from "the node
     /// embeddings"; the effort angle is orientation too, so leaving it in would not be position only.
     pub use_orientation: bool,
+    /// Not in the thesis (issue 20): the first edge feature is the pair's distance over the frame's
+    /// median distance from a person to their nearest neighbour (floored at [`SPACING_FLOOR_M`])
+    /// instead of over its RMS spread. The RMS spread grows with the room and the number of people
+    /// in it (about 3 m for SALSA's 18, 1.2 m for CocktailParty's 6), so the same pair read as close
+    /// in one venue and far in the next; how far apart people stand does not depend on how many
+    /// there are. `false` is the thesis's models' rule.
+    pub spacing_normalised: bool,
 }
 
 impl Default for GraphSpec {
@@ -129,6 +143,18 @@ impl Default for GraphSpec {
             aggregator: Aggregator::Mean,
             scale_floor_m: DEFAULT_SCALE_FLOOR_M,
             use_orientation: true,
+            spacing_normalised: false,
+        }
+    }
+}
+
+impl GraphSpec {
+    /// The scale rule's metadata name.
+    pub const fn scale_rule(&self) -> &'static str {
+        if self.spacing_normalised {
+            SCALE_RULE_SPACING
+        } else {
+            SCALE_RULE
         }
     }
 }

@@ -13,7 +13,7 @@ use safetensors::{Dtype, SafeTensors};
 
 use super::{
     Aggregator, GraphSpec, GrowlError, Orientation, EDGE_FEATURES, EMBED, FORMAT, HIDDEN, MAX_MEMBERS,
-    NODE_FEATURES, SCALE_RULE,
+    NODE_FEATURES, SCALE_RULE, SCALE_RULE_SPACING,
 };
 
 const PRED_IN: usize = 2 * EMBED + EDGE_FEATURES;
@@ -185,7 +185,7 @@ impl GrowlModel {
             ("symmetric_predictor", "mean of logits (i,j) and (j,i)".to_owned()),
             ("ensemble_vote", "rounded mean of member labels p>=0.5, ties no edge".to_owned()),
             ("orientation", s.orientation.name().to_owned()),
-            ("scale_rule", SCALE_RULE.to_owned()),
+            ("scale_rule", s.scale_rule().to_owned()),
             ("scale_floor_m", s.scale_floor_m.to_string()),
         ];
         // Written only for the ablation, so files from before the option read back unchanged.
@@ -236,9 +236,17 @@ impl GrowlModel {
         let orientation: Orientation =
             orientation_s.parse().map_err(|_| bad("orientation", orientation_s, "expected body or head"))?;
         let rule = get("scale_rule")?;
-        if rule != SCALE_RULE {
-            return Err(bad("scale_rule", rule, &format!("expected {SCALE_RULE}")));
-        }
+        let spacing_normalised = match rule.as_str() {
+            SCALE_RULE => false,
+            SCALE_RULE_SPACING => true,
+            _ => {
+                return Err(bad(
+                    "scale_rule",
+                    rule,
+                    &format!("expected {SCALE_RULE} or {SCALE_RULE_SPACING}"),
+                ))
+            }
+        };
         let floor_s = get("scale_floor_m")?;
         let scale_floor_m = match floor_s.parse::<f32>() {
             Ok(f) if f.is_finite() && f > 0.0 => f,
@@ -292,7 +300,11 @@ impl GrowlModel {
             }
             members.push(w);
         }
-        Self::new(members, GraphSpec { orientation, aggregator, scale_floor_m, use_orientation }, meta)
+        Self::new(
+            members,
+            GraphSpec { orientation, aggregator, scale_floor_m, use_orientation, spacing_normalised },
+            meta,
+        )
     }
 
     /// Reads a model from a safetensors file (start-up only: it allocates).

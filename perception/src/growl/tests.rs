@@ -138,6 +138,59 @@ fn edge_features_measure_distance_and_effort() {
 }
 
 #[test]
+fn spacing_normalised_edges_do_not_grow_with_the_room() {
+    let spec = GraphSpec { spacing_normalised: true, ..GraphSpec::default() };
+    // A group of four, then the same room with a copy of the group 12 m away: the RMS spread grows
+    // sixfold, how far apart people stand does not.
+    let group = [
+        Person::new(1, 0.0, 0.0, 0.0),
+        Person::new(2, 0.8, 0.1, PI),
+        Person::new(3, 0.4, 0.7, -PI / 2.0),
+        Person::new(4, 0.4, -0.6, PI / 2.0),
+    ];
+    let mut room: Vec<Person> = group.to_vec();
+    room.extend(group.iter().map(|p| Person::new(p.id + 10, p.x + 12.0, p.y, p.theta)));
+    let (mut a, mut b) = (GraphInputs::new_boxed(), GraphInputs::new_boxed());
+    a.build(&group, &spec).unwrap();
+    b.build(&room, &spec).unwrap();
+    assert!(b.scale() > 5.0 * a.scale());
+    for i in 0..4 {
+        for j in 0..4 {
+            for (x, y) in a.edge(i, j).iter().zip(b.edge(i, j)) {
+                assert!((x - y).abs() < 1e-5, "edge ({i}, {j}): {:?} vs {:?}", a.edge(i, j), b.edge(i, j));
+            }
+        }
+    }
+    // The thesis's rule reads the same pair as six times closer in the larger room.
+    let (mut c, mut d) = (GraphInputs::new_boxed(), GraphInputs::new_boxed());
+    c.build(&group, &GraphSpec::default()).unwrap();
+    d.build(&room, &GraphSpec::default()).unwrap();
+    assert!(c.edge(0, 1)[0] > 5.0 * d.edge(0, 1)[0]);
+    assert_eq!(c.edge(0, 1)[1], a.edge(0, 1)[1], "metres either way");
+    // The divisor is the median nearest-neighbour distance: in a row 1, 1, 3 m apart the nearest
+    // distances are 1, 1, 1, 3 (median 1).
+    let row = [
+        Person::new(1, 0.0, 0.0, 0.0),
+        Person::new(2, 1.0, 0.0, 0.0),
+        Person::new(3, 2.0, 0.0, 0.0),
+        Person::new(4, 5.0, 0.0, 0.0),
+    ];
+    assert!((median_nearest_distance(&row) - 1.0).abs() < 1e-6);
+    a.build(&row, &spec).unwrap();
+    assert!((a.edge(0, 3)[0] - 5.0).abs() < 1e-5, "{:?}", a.edge(0, 3));
+    // Two people reported at one spot: the floor keeps the distances finite.
+    let same = [Person::new(1, 0.0, 0.0, 0.0), Person::new(2, 0.0, 0.0, 0.0), Person::new(3, 0.6, 0.0, 0.0)];
+    a.build(&same, &spec).unwrap();
+    assert!((a.edge(0, 2)[0] - 0.6 / SPACING_FLOOR_M).abs() < 1e-5);
+    assert_eq!(median_nearest_distance(&same[..1]), SPACING_FLOOR_M);
+    // The rule travels in the model file.
+    let m = model(vec![random_member(3, 1.0)], spec);
+    let back = GrowlModel::from_safetensors_bytes(&m.to_safetensors_bytes().unwrap()).unwrap();
+    assert!(back.spec().spacing_normalised);
+    assert_eq!(back.metadata().get("scale_rule").map(String::as_str), Some(SCALE_RULE_SPACING));
+}
+
+#[test]
 fn head_orientation_is_used_only_when_selected_and_present() {
     let p = [Person::new(1, 0.0, 0.0, 0.0).with_head(PI / 2.0), Person::new(2, 1.0, 0.0, PI)];
     let mut g = GraphInputs::new_boxed();
@@ -256,6 +309,7 @@ fn safetensors_round_trip_and_typed_errors() {
         aggregator: Aggregator::Gaussian { sigma_m: 1.25 },
         scale_floor_m: 0.75,
         use_orientation: true,
+        spacing_normalised: false,
     };
     let mut meta = BTreeMap::new();
     meta.insert("dataset".to_owned(), "unit-test".to_owned());

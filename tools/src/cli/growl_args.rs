@@ -44,6 +44,14 @@ pub struct GrowlArgs {
     /// Retrained models without orientation (GROWL-O, the thesis's Table 5.2): position only.
     #[arg(long)]
     pub no_orientation: bool,
+    /// Retrained models read the pair distance over the frame's median nearest-neighbour distance
+    /// instead of over its RMS spread, which grows with the number of people (issue 20).
+    #[arg(long)]
+    pub spacing_normalised: bool,
+    /// Retrained models also learn from every training frame stretched by a random factor in
+    /// [1/S, S] about its centroid, fresh each epoch (scale augmentation; 1 = off).
+    #[arg(long, default_value_t = 1.0)]
+    pub augment_scale: f32,
     /// Training message graph of retrained models: `full` (the thesis text) or `truth` (ground-truth
     /// edges, as the authors' script trains, inferred). Default: `truth` under `--protocol
     /// thesis-code`, `full` otherwise.
@@ -91,6 +99,12 @@ impl GrowlArgs {
         if let Some(m) = &self.train_messages {
             v.push(format!("--train-messages {m}"));
         }
+        if self.spacing_normalised {
+            v.push("--spacing-normalised".to_owned());
+        }
+        if self.augment_scale != 1.0 {
+            v.push(format!("--augment-scale {}", self.augment_scale));
+        }
         if self.epochs != 100 {
             v.push(format!("--epochs {}", self.epochs));
         }
@@ -115,9 +129,11 @@ impl GrowlArgs {
             negative_injection: !self.no_negative_injection,
             truth_messages: self.truth_messages(),
             augment_rotation: true,
+            augment_scale: self.augment_scale,
             spec: GraphSpec {
                 orientation: Orientation::Head,
                 use_orientation: !self.no_orientation,
+                spacing_normalised: self.spacing_normalised,
                 ..GraphSpec::default()
             },
             data: TrainingData {

@@ -84,6 +84,14 @@ pub struct TrainGrowlArgs {
     /// cannot memorise the training room's layout (helps transfer from SALSA-PS to SALSA-CPP).
     #[arg(long)]
     pub augment_rotation: bool,
+    /// Not in the thesis: stretch each training frame by a random factor in [1/S, S] every epoch
+    /// (1 = off), so the model cannot learn one venue's spacing by heart.
+    #[arg(long, default_value_t = 1.0)]
+    pub augment_scale: f32,
+    /// Not in the thesis: read pair distances over the frame's median nearest-neighbour distance
+    /// instead of over its RMS spread (`GraphSpec::spacing_normalised`).
+    #[arg(long)]
+    pub spacing_normalised: bool,
     /// Where the weights go (safetensors); the loss curve goes next to it as `<stem>.loss.png`.
     /// Required unless --search-epochs is given.
     #[arg(long, required_unless_present = "search_epochs")]
@@ -159,11 +167,13 @@ fn run_growl_training(a: &TrainGrowlArgs) -> anyhow::Result<()> {
         negative_injection: !a.no_negative_injection,
         truth_messages: a.truth_messages,
         augment_rotation: a.augment_rotation,
+        augment_scale: a.augment_scale,
         spec: GraphSpec {
             orientation: a.orientation,
             aggregator,
             scale_floor_m: a.scale_floor,
             use_orientation: !a.no_orientation,
+            spacing_normalised: a.spacing_normalised,
         },
         data: TrainingData {
             dataset: dataset.name.clone(),

@@ -5,6 +5,8 @@
 //! - a name: `salsa-ps`, `salsa-cpp`, `salsa` (PS then CPP), `cocktail-party`, `synth`, resolved under
 //!   `$SANG_DATA` (default `../shared/datasets`);
 //! - `synthetic`, `synthetic:SEED` or `synthetic:SEED:N`: the seeded generator in `sang-drivers`;
+//! - `synthetic-venues[:SEED[:N]]`: the same generator, with venue-level variation (spacing, density,
+//!   crowd size, people alone, noise) every 25 scenes;
 //! - a dataset folder (text `features.txt`/`groups.txt` or GCFF `features.mat`/`groundtruth.mat`);
 //! - a frames JSON-lines file.
 

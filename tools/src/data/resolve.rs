@@ -81,6 +81,10 @@ pub fn load_with_notes(spec: &str) -> anyhow::Result<Loaded> {
         let name = format!("{name} ({})", folders.join(" + "));
         return Ok(Loaded { dataset: Dataset { name, frames, gcff_stride_m }, notes });
     }
+    if spec == "synthetic-venues" || spec.starts_with("synthetic-venues:") {
+        let (seed, frames) = parse_synthetic(spec)?;
+        return Ok(Loaded { dataset: synthetic::load_venues(seed, frames)?, notes: Vec::new() });
+    }
     if spec == "synthetic" || spec.starts_with("synthetic:") {
         let (seed, frames) = parse_synthetic(spec)?;
         let dataset = synthetic::load(seed, frames)?;
@@ -165,5 +169,7 @@ mod tests {
         assert_eq!(d.frames.len(), 5);
         assert!(d.frames.iter().all(|f| f.groups.is_some()));
         assert_eq!(load("synthetic").unwrap().frames.len(), SYNTHETIC_DEFAULT_FRAMES);
+        let v = load("synthetic-venues:3:30").unwrap();
+        assert_eq!((v.name.as_str(), v.frames.len()), ("synthetic-venues:3:30", 30));
     }
 }

@@ -78,6 +78,11 @@ pub struct GrowlTrainOptions {
     /// and orientations together). Edge features and aggregation weights are rotation-invariant, so
     /// only node features change; the model can then not learn a room's layout by heart.
     pub augment_rotation: bool,
+    /// Not in the thesis (issue 20): stretch every training frame by a fresh random factor in
+    /// [1/S, S] (log-uniform) about its centroid each epoch; 1 is off. Node features and the scaled
+    /// distance are scale-invariant (RMS normalisation), so only the metric distance changes: the
+    /// model cannot learn one venue's spacing by heart. Needs the mean aggregator.
+    pub augment_scale: f32,
     pub spec: GraphSpec,
     pub data: TrainingData,
 }
@@ -94,6 +99,7 @@ impl Default for GrowlTrainOptions {
             negative_injection: true,
             truth_messages: false,
             augment_rotation: false,
+            augment_scale: 1.0,
             spec: GraphSpec::default(),
             data: TrainingData::default(),
         }
@@ -288,6 +294,21 @@ fn rotated(p: &Prepared, rng: &mut ChaCha8Rng, dev: &Device) -> candle_core::Res
     Tensor::from_vec(x, (p.frames, p.n, NODE_FEATURES), dev)
 }
 
+/// Edge features of every frame with the metric distance (feature 1) times a random factor per frame,
+/// log-uniform in [1/s, s]: the frame stretched about its centroid (the other features do not change,
+/// as long as the RMS spread is above its floor).
+fn scaled_edges(p: &Prepared, s: f32, rng: &mut ChaCha8Rng, dev: &Device) -> candle_core::Result<Tensor> {
+    let mut e = p.edges.clone();
+    let ln = s.ln();
+    for frame in e.chunks_exact_mut(p.n * p.n * EDGE_FEATURES) {
+        let k = rng.random_range(-ln..=ln).exp();
+        for edge in frame.chunks_exact_mut(EDGE_FEATURES) {
+            edge[1] *= k;
+        }
+    }
+    Tensor::from_vec(e, (p.frames, p.n, p.n, EDGE_FEATURES), dev)
+}
+
 /// PyTorch `Linear`-style initialisation: every weight and bias uniform in ±1/sqrt(fan_in).
 pub fn init_member(rng: &mut ChaCha8Rng) -> MemberWeights {
     let mut w = MemberWeights::default();
@@ -423,6 +444,25 @@ pub fn licence_note(dataset: &str) -> Option<&'static str> {
     }
 }
 
+/// Every licence note a model trained on `datasets` must carry (sets joined by ` + `, as
+/// leave-one-venue-out names its training sets), `; `-separated, if any.
+pub fn licence_notes(datasets: &str) -> Option<String> {
+    let mut notes: Vec<&str> = Vec::new();
+    for set in datasets.split(" + ") {
+        let name = set.trim().to_ascii_lowercase();
+        // `synth` is Cristani et al.'s set; `synthetic:...` is our own generator (no licence).
+        let note = if name == "synth" || name.starts_with("synth (") {
+            Some("derived from Synth (Cristani et al. 2011), research use, cite the paper")
+        } else {
+            licence_note(&name)
+        };
+        if let Some(n) = note.filter(|n| !notes.contains(n)) {
+            notes.push(n);
+        }
+    }
+    (!notes.is_empty()).then(|| notes.join("; "))
+}
+
 /// Trains GROWL (`ensemble` 1) or a k-fold ensemble (iGROWL: 5) on annotated frames.
 pub fn train_growl(
     frames: &[&AnnotatedFrame],
@@ -434,6 +474,11 @@ pub fn train_growl(
     ensure!(opts.ensemble == 1 || frames.len() >= opts.ensemble, "fewer frames than folds");
     ensure!(opts.batch_frames >= 1, "batch_frames must be at least 1");
     ensure!(opts.lr.is_finite() && opts.lr > 0.0, "learning rate must be positive");
+    ensure!(opts.augment_scale.is_finite() && opts.augment_scale >= 1.0, "augment_scale must be at least 1");
+    ensure!(
+        opts.augment_scale == 1.0 || opts.spec.aggregator == Aggregator::Mean,
+        "scale augmentation needs the mean aggregator (Gaussian weights depend on metres)"
+    );
     if let Some(p) = frames.iter().flat_map(|f| f.people.iter()).find(|p: &&Person| !p.is_finite()) {
         anyhow::bail!("training data has a non-finite person (id {})", p.id);
     }
@@ -500,6 +545,11 @@ pub fn train_growl(
         for epoch in 0..opts.epochs {
             frames_m.shuffle(&mut rng);
             let x_epoch = if opts.augment_rotation { rotated(&prep, &mut rng, &dev)? } else { x_all.clone() };
+            let e_epoch = if opts.augment_scale > 1.0 {
+                scaled_edges(&prep, opts.augment_scale, &mut rng, &dev)?
+            } else {
+                e_all.clone()
+            };
             let (mut total, mut count) = (0.0f64, 0.0f64);
             for batch in frames_m.chunks(opts.batch_frames) {
                 let c: f64 = batch.iter().map(|&k| per_frame[k]).sum();
@@ -515,7 +565,7 @@ pub fn train_growl(
                     &params,
                     &x_epoch.index_select(&idx, 0)?,
                     &agg_all.index_select(&idx, 0)?,
-                    &e_all.index_select(&idx, 0)?,
+                    &e_epoch.index_select(&idx, 0)?,
                 )?;
                 let loss =
                     masked_bce(&z, &y_all.index_select(&idx, 0)?, &mask_all.index_select(&idx, 0)?, c)?;
@@ -559,8 +609,8 @@ fn metadata(t: &TrainedGrowl, frames: usize, o: &GrowlTrainOptions) -> BTreeMap<
     put("training_frames", frames.to_string());
     put("training_split_fraction", o.data.split_fraction.map_or("none".into(), |f| f.to_string()));
     put("training_split_seed", o.data.split_seed.map_or("none".into(), |s| s.to_string()));
-    if let Some(l) = licence_note(&o.data.dataset) {
-        put("licence", l.to_owned());
+    if let Some(l) = licence_notes(&o.data.dataset) {
+        put("licence", l);
     }
     put("epochs", o.epochs.to_string());
     put("lr", o.lr.to_string());
@@ -575,6 +625,9 @@ fn metadata(t: &TrainedGrowl, frames: usize, o: &GrowlTrainOptions) -> BTreeMap<
             .to_owned(),
     );
     put("augment_rotation", o.augment_rotation.to_string());
+    if o.augment_scale != 1.0 {
+        put("augment_scale", o.augment_scale.to_string());
+    }
     put(
         "samples_directed",
         t.samples
