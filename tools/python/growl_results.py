@@ -94,8 +94,8 @@ SCHEDULE: list[tuple[str, int]] = [
 ]
 
 
-def command(sang: str, name: str, runs: int | None = None) -> list[str]:
-    planned, flags = JOBS[name]
+def command(sang: str, name: str, runs: int | None = None, jobs: dict | None = None) -> list[str]:
+    planned, flags = (jobs or JOBS)[name]
     return [sang, "eval", "groups", *flags, "--runs", str(runs or planned), "--json",
             "--checkpoint", str(RUNS / f"{name}.jsonl")]
 
@@ -104,12 +104,15 @@ def shell(cmd: list[str]) -> str:
     return " ".join(c if c and all(ch.isalnum() or ch in "-_.:/+=," for ch in c) else repr(c) for c in cmd)
 
 
-def compute(sang: str, names: list[str]) -> None:
+def compute(sang: str, names: list[str], jobs: dict | None = None,
+            schedule: list[tuple[str, int]] | None = None) -> None:
+    """Runs (or resumes) the named jobs, all when none is named, in schedule order; other documents
+    (tools/python/groups_cross_venue.py) pass their own job list and schedule."""
     env = dict(os.environ, RAYON_NUM_THREADS="1")
-    steps = [(n, r) for n, r in SCHEDULE if not names or n in names]
+    steps = [(n, r) for n, r in (schedule or SCHEDULE) if not names or n in names]
     for name, runs in steps:
         # A finished step only re-reads its checkpoint (seconds) and rewrites its report.
-        cmd = ["nice", "-n", "10", *command(sang, name, runs)]
+        cmd = ["nice", "-n", "10", *command(sang, name, runs, jobs)]
         print("$", shell(cmd), file=sys.stderr, flush=True)
         out = subprocess.run(cmd, env=env, capture_output=True, text=True)
         (RUNS / f"{name}.out").write_text(out.stdout)

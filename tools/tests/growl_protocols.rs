@@ -115,3 +115,82 @@ fn epoch_search_cross_validates_every_candidate() {
     // Without --search-epochs, --out is required.
     assert!(!sang(&["train", "growl", "--dataset", "synthetic:5:30"]).status.success());
 }
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sang-protocols-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+/// Leave-one-venue-out over three generated "venues" (seeds 1-3), two epochs per fold.
+fn lovo(extra: &[&str], checkpoint: &std::path::Path) -> Output {
+    let mut args = vec![
+        "eval",
+        "groups",
+        "--protocol",
+        "lovo",
+        "--venues",
+        "synthetic:1:12,synthetic:2:12,synthetic:3:12",
+        "--epochs",
+        "2",
+        "--json",
+        "--checkpoint",
+        checkpoint.to_str().expect("utf-8 path"),
+    ];
+    args.extend_from_slice(extra);
+    sang(&args)
+}
+
+#[test]
+fn leave_one_venue_out_scores_every_frame_of_each_venue_and_resumes() {
+    let dir = scratch("lovo");
+    let ckpt = dir.join("lovo.jsonl");
+    let _ = std::fs::remove_file(&ckpt);
+    let v = json_of(&lovo(&["--method", "growl", "--synthetic", "synthetic-venues:9:10"], &ckpt));
+    assert_eq!(v["protocol"], "leave-one-venue-out");
+    let venues = v["venues"].as_array().expect("per-venue rows");
+    assert_eq!(venues.len(), 3);
+    for (k, row) in venues.iter().enumerate() {
+        assert_eq!(row["venue"], format!("synthetic:{}:12", k + 1));
+        assert_eq!(row["frames"], 12, "every frame of the held-out venue is scored: {row}");
+        let trained: Vec<&str> =
+            row["trained_on"].as_array().expect("trained_on").iter().map(|s| s.as_str().unwrap()).collect();
+        assert_eq!(trained.len(), 3, "{trained:?}");
+        assert!(!trained.iter().any(|t| t.starts_with(&format!("synthetic:{}:12", k + 1))), "{trained:?}");
+        assert!(trained.contains(&"synthetic-venues:9:10 (10 frames)"), "{trained:?}");
+    }
+    let mean = venues.iter().map(|r| r["f1_t23_mean"].as_f64().unwrap()).sum::<f64>() / 3.0;
+    assert!((v["f1_t23"].as_f64().unwrap() - mean).abs() < 1e-12);
+    // One checkpoint line per fold; a rerun reads them back instead of training again.
+    let lines = std::fs::read_to_string(&ckpt).expect("checkpoint").lines().count();
+    assert_eq!(lines, 3);
+    let again = lovo(&["--method", "growl", "--synthetic", "synthetic-venues:9:10"], &ckpt);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("3 of 3 folds already"));
+    assert_eq!(json_of(&again)["f1_t23"], v["f1_t23"]);
+}
+
+#[test]
+fn leave_one_venue_out_refuses_a_venue_that_holds_another_venues_frames() {
+    let copy = scratch("lovo-leak").join("copy.jsonl");
+    let out = sang(&["data", "convert", "synthetic:2:12", copy.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let venues = format!("synthetic:1:12,synthetic:2:12,{}", copy.display());
+    let out = sang(&[
+        "eval",
+        "groups",
+        "--protocol",
+        "lovo",
+        "--method",
+        "growl",
+        "--epochs",
+        "1",
+        "--venues",
+        &venues,
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("leak"), "{err}");
+    // --dataset belongs to the other protocols.
+    let out = sang(&["eval", "groups", "--protocol", "lovo", "--dataset", "synth"]);
+    assert!(!out.status.success());
+}

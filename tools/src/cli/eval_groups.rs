@@ -49,6 +49,11 @@ pub enum Protocol {
     /// least 2/3 of a ground-truth group, whatever extra people it contains; per-frame F1 averaged). For
     /// AHC, which has no graph, only the F1 rule changes.
     ThesisCode,
+    /// Issue 20: each of `--venues` in turn is held out; AHC is tuned, GROWL / iGROWL trained, on
+    /// the other venues (plus `--synthetic`, when given) and scored on every annotated frame of the
+    /// held-out venue. A fold whose training frames share a frame with the held-out venue is refused.
+    #[value(name = "leave-one-venue-out", alias = "lovo")]
+    LeaveOneVenueOut,
 }
 
 impl Protocol {
@@ -56,6 +61,7 @@ impl Protocol {
         match self {
             Self::ThesisText => "thesis-text",
             Self::ThesisCode => "thesis-code (LEAKS GROUND TRUTH)",
+            Self::LeaveOneVenueOut => "leave-one-venue-out",
         }
     }
 }
@@ -63,9 +69,22 @@ impl Protocol {
 #[derive(Debug, Args)]
 pub struct EvalGroupsArgs {
     /// A dataset name (salsa-ps, salsa-cpp, salsa, cocktail-party, synth, synthetic[:SEED[:N]]), a
-    /// dataset folder, or a frames JSON-lines file with ground truth.
+    /// dataset folder, or a frames JSON-lines file with ground truth. Required except under
+    /// `--protocol leave-one-venue-out`, which reads `--venues` instead.
     #[arg(long)]
-    pub dataset: String,
+    pub dataset: Option<String>,
+    /// The venues of `--protocol leave-one-venue-out`, in report order (dataset arguments).
+    #[arg(long, value_delimiter = ',', default_values_t = crate::eval::lovo::DEFAULT_VENUES.map(String::from))]
+    pub venues: Vec<String>,
+    /// Generated scenes every fold of `--protocol leave-one-venue-out` also learns from (a dataset
+    /// argument, e.g. `synthetic:1000:400`); none by default.
+    #[arg(long)]
+    pub synthetic: Option<String>,
+    /// Leave-one-venue-out: stretch every frame (of every venue and of --synthetic) about its centroid
+    /// so that its median nearest-neighbour distance is M metres before anything is tuned, trained or
+    /// scored (per-frame scale normalisation, each frame by its own people only).
+    #[arg(long, value_name = "M")]
+    pub normalise_spacing: Option<f32>,
     #[arg(long, value_enum, default_value_t = Method::Ahc)]
     pub method: Method,
     #[command(flatten)]
@@ -131,6 +150,12 @@ struct RunResult {
     /// The `--also-test` sets (absent in checkpoints from before the flag).
     #[serde(default)]
     extra: Vec<ExtraEval>,
+    /// Leave-one-venue-out: the held-out venue this run scored (absent in other protocols).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    venue: Option<String>,
+    /// Leave-one-venue-out: what the run tuned or trained on, `label (N frames)` per set.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    trained_on: Vec<String>,
 }
 
 /// One `--also-test` score: which set, decoder, test graph and F1 rule.
@@ -243,6 +268,10 @@ fn score_extra(
 
 pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.runs >= 1, "--runs must be at least 1");
+    if args.protocol == Protocol::LeaveOneVenueOut {
+        return run_lovo(args);
+    }
+    let dataset_arg = args.dataset.as_deref().context("--dataset is required (or --protocol lovo)")?;
     anyhow::ensure!(
         !((args.tune || !args.tune_on.is_empty()) && args.predictions.is_some()),
         "--tune chooses a method's parameters; it cannot apply to --predictions"
@@ -259,7 +288,7 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
     }
     let extra_sets: Vec<ExtraSet> =
         args.also_test.iter().map(|s| parse_extra(s)).collect::<anyhow::Result<_>>()?;
-    let dataset = data::load(&args.dataset)?;
+    let dataset = data::load(dataset_arg)?;
     let annotated: Vec<&AnnotatedFrame> = dataset.frames.iter().filter(|f| f.groups.is_some()).collect();
     anyhow::ensure!(!annotated.is_empty(), "{} has no annotated frames", dataset.name);
     let tune_datasets: Vec<data::Dataset> =
@@ -398,8 +427,14 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
                 )
             }
         };
-        let result =
-            RunResult { eval: score(&detected, &frames, code_rule), us_per_frame, config_flags, extra };
+        let result = RunResult {
+            eval: score(&detected, &frames, code_rule),
+            us_per_frame,
+            config_flags,
+            extra,
+            venue: None,
+            trained_on: Vec::new(),
+        };
         if let Some(p) = &args.checkpoint {
             append_checkpoint(p, &key, r, &result)?;
         }
@@ -409,6 +444,177 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         results.push(result);
     }
     report(args, &dataset.name, &results)
+}
+
+/// `--protocol leave-one-venue-out`: run r holds out venue `r % V` with training seed
+/// `--seed + r / V`, so `--runs N` repeats every fold N times and a checkpoint resumes fold by fold.
+fn run_lovo(args: &EvalGroupsArgs) -> anyhow::Result<()> {
+    use crate::eval::lovo::{Fold, Venue};
+    anyhow::ensure!(
+        args.dataset.is_none() && args.predictions.is_none(),
+        "--protocol leave-one-venue-out reads --venues; score GCFF or other predictions per venue with \
+         --dataset V --predictions F --split all"
+    );
+    anyhow::ensure!(
+        args.also_test.is_empty() && args.tune_on.is_empty() && args.ordered_split.is_none(),
+        "--also-test, --tune-on and --ordered-split do not apply to leave-one-venue-out"
+    );
+    anyhow::ensure!(
+        !(args.growl.retrain && args.growl.model.is_some()),
+        "leave-one-venue-out trains a model per fold; --model would be one model for every venue"
+    );
+    if let Some(m) = args.normalise_spacing {
+        anyhow::ensure!(m.is_finite() && m > 0.0, "--normalise-spacing must be a positive distance");
+    }
+    let load_venue = |spec: &str| -> anyhow::Result<Venue> {
+        let mut frames = data::load(spec)?.frames;
+        if let Some(m) = args.normalise_spacing {
+            frames.iter_mut().for_each(|f| crate::eval::lovo::normalise_spacing(f, m));
+        }
+        Venue::new(spec, frames)
+    };
+    let venues: Vec<Venue> = args.venues.iter().map(|v| load_venue(v)).collect::<anyhow::Result<_>>()?;
+    let synthetic = args.synthetic.as_deref().map(load_venue).transpose()?;
+    let key = checkpoint_key();
+    let mut done = match &args.checkpoint {
+        Some(p) => read_checkpoint(p, &key)?,
+        None => BTreeMap::new(),
+    };
+    let total = args.runs * venues.len();
+    eprintln!(
+        "leave-one-venue-out: {} over {} venues ({}), {} run(s) per venue{}",
+        args.method.name(),
+        venues.len(),
+        args.venues.join(", "),
+        args.runs,
+        synthetic.as_ref().map_or(String::new(), |s| format!(", plus {} generated scenes", s.frames.len()))
+    );
+    if !done.is_empty() {
+        eprintln!("resuming: {} of {total} folds already in the checkpoint", done.len());
+    }
+    let mut results = Vec::with_capacity(total);
+    for r in 0..total {
+        let (held_out, seed) = (r % venues.len(), args.seed + (r / venues.len()) as u64);
+        if let Some(result) = done.remove(&r) {
+            results.push(result);
+            continue;
+        }
+        let fold = Fold::new(&venues, held_out, synthetic.as_ref())?;
+        let label = &venues[held_out].label;
+        let trained_on = fold.describe_training();
+        eprintln!(
+            "fold {r}: held out {label} ({} frames); learning from {}",
+            fold.test.len(),
+            trained_on.join(", ")
+        );
+        let (run, config_flags) = match args.method {
+            Method::Ahc => {
+                let sets: Vec<Vec<&AnnotatedFrame>> = fold.train.iter().map(|s| s.frames.clone()).collect();
+                let orientations = orientations_for(sets.iter().flatten().copied());
+                let tuned = tune::tune(&tune::grid(&orientations), &sets, !args.json)?;
+                eprintln!(
+                    "fold {r}: tuned over {} configs: {} (training F1@2/3 {:.3})",
+                    tuned.tried,
+                    flags_of(&tuned.best.0),
+                    tuned.best.1.f1_t23
+                );
+                (run_ahc(&tuned.best.0, &fold.test)?, flags_of(&tuned.best.0))
+            }
+            Method::Growl | Method::Igrowl => {
+                let ensemble = args.method == Method::Igrowl;
+                let train = fold.train_frames();
+                let names: Vec<&str> = fold.train.iter().map(|s| s.label.as_str()).collect();
+                let model =
+                    args.growl.train(ensemble, &train, &names.join(" + "), f64::NAN, seed, !args.json)?;
+                let variant = args.growl.variant_flags();
+                let flags = format!(
+                    "{} --decoder {}{}{}",
+                    args.method.name(),
+                    args.growl.decoder.name(),
+                    if variant.is_empty() { "" } else { " " },
+                    variant
+                );
+                (run_growl_with(&model, args.growl.decoder, &fold.test)?, flags)
+            }
+        };
+        let result = RunResult {
+            eval: score(&run.groups, &fold.test, false),
+            us_per_frame: run.us_per_frame,
+            config_flags,
+            extra: Vec::new(),
+            venue: Some(label.clone()),
+            trained_on,
+        };
+        eprintln!("fold {r}: {label} F1@2/3 {:.4}", result.eval.f1_t23);
+        if let Some(p) = &args.checkpoint {
+            append_checkpoint(p, &key, r, &result)?;
+        }
+        results.push(result);
+    }
+    report_lovo(args, &results)
+}
+
+/// Per venue (mean and standard deviation over its runs) and the mean over venues.
+fn report_lovo(args: &EvalGroupsArgs, results: &[RunResult]) -> anyhow::Result<()> {
+    const FIELDS: [&str; 5] = ["f1_t23", "f1_t1", "gtm", "count_mae", "us_per_frame"];
+    println!("protocol  leave-one-venue-out ({} run(s) per venue, seeds {}..)", args.runs, args.seed);
+    println!("method    {}", args.method.name());
+    println!(
+        "  {:<16} {:>6} {:>17} {:>17} {:>17} {:>17} {:>9}",
+        "held-out venue", "frames", "F1@2/3", "F1@1", "GTM", "count MAE", "us/frame"
+    );
+    let mut per_venue = Vec::new();
+    let mut venue_means: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    for (v, label) in args.venues.iter().enumerate() {
+        let runs: Vec<&RunResult> = results.iter().skip(v).step_by(args.venues.len()).collect();
+        let mut o = serde_json::Map::new();
+        o.insert("venue".into(), json!(label));
+        o.insert("frames".into(), json!(runs[0].eval.frames));
+        o.insert("runs".into(), json!(runs.len()));
+        o.insert("trained_on".into(), json!(runs[0].trained_on));
+        o.insert("configs".into(), json!(runs.iter().map(|r| r.config_flags.as_str()).collect::<Vec<_>>()));
+        let mut cells = Vec::new();
+        for field in FIELDS {
+            let xs: Vec<f64> = runs.iter().map(|r| lovo_field(r, field)).collect();
+            let (m, s) = mean_std(&xs);
+            o.insert(format!("{field}_mean"), num(m));
+            o.insert(format!("{field}_std"), num(s));
+            venue_means.entry(field).or_default().push(m);
+            cells.push(if field == "us_per_frame" {
+                format!("{m:>9.1}")
+            } else {
+                format!("{m:>8.4} ± {s:.4}")
+            });
+        }
+        println!("  {label:<16} {:>6} {}", runs[0].eval.frames, cells.join(" "));
+        per_venue.push(Value::Object(o));
+    }
+    let mut obj = serde_json::Map::new();
+    obj.insert("protocol".into(), json!(Protocol::LeaveOneVenueOut.name()));
+    obj.insert("method".into(), json!(args.method.name()));
+    obj.insert("venues".into(), Value::Array(per_venue));
+    obj.insert("runs".into(), json!(args.runs));
+    let mut cells = Vec::new();
+    for field in FIELDS {
+        let m = venue_means[field].iter().sum::<f64>() / args.venues.len() as f64;
+        obj.insert(field.into(), num(m));
+        cells.push(if field == "us_per_frame" { format!("{m:>9.1}") } else { format!("{m:>8.4}         ") });
+    }
+    println!("  {:<16} {:>6} {}", "mean of venues", "", cells.join(" "));
+    if args.json {
+        println!("{}", Value::Object(obj));
+    }
+    Ok(())
+}
+
+fn lovo_field(r: &RunResult, field: &str) -> f64 {
+    match field {
+        "f1_t23" => r.eval.f1_t23,
+        "f1_t1" => r.eval.f1_t1,
+        "gtm" => r.eval.gtm,
+        "count_mae" => r.eval.count_mae,
+        _ => r.us_per_frame,
+    }
 }
 
 /// JSON has no NaN: serde_json writes it as null, and this reads it back.

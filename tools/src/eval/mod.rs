@@ -4,6 +4,7 @@
 pub mod episode_log;
 pub mod groups;
 pub mod growl_search;
+pub mod lovo;
 pub mod nav;
 pub mod perception;
 pub mod render;
