@@ -3,8 +3,8 @@
 use clap::{Parser, Subcommand};
 use sang_runtime::alloc_counter::CountingAllocator;
 use sang_tools::cli::{
-    bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, groups_cmd, node_cmd, replay_cmd, run_cmd,
-    teleop_cmd, train_cmd,
+    bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, eval_robustness, groups_cmd, node_cmd,
+    replay_cmd, run_cmd, teleop_cmd, train_cmd,
 };
 
 // Counts this thread's allocations so `sang run` and `sang bench` can report allocations per cycle
@@ -65,6 +65,8 @@ enum EvalCommand {
     Nav(eval_nav::EvalNavArgs),
     /// People from the simulated depth camera: detection, orientation, latency, groups.
     Perception(eval_perception::EvalPerceptionArgs),
+    /// Group F1@2/3 against added orientation and position noise (GROWL / iGROWL and AHC), as PNGs.
+    Robustness(eval_robustness::EvalRobustnessArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -78,6 +80,7 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(EvalCommand::Groups(a)) => eval_groups::run(a),
         Command::Eval(EvalCommand::Nav(a)) => eval_nav::run(a),
         Command::Eval(EvalCommand::Perception(a)) => eval_perception::run(a),
+        Command::Eval(EvalCommand::Robustness(a)) => eval_robustness::run(a),
         Command::Data(d) => data_cmd::run(d),
         Command::Train(t) => train_cmd::run(t),
         Command::Render(RenderCommand::Episode(a)) => eval_nav::run_render(a),

@@ -194,3 +194,49 @@ fn leave_one_venue_out_refuses_a_venue_that_holds_another_venues_frames() {
     let out = sang(&["eval", "groups", "--protocol", "lovo", "--dataset", "synth"]);
     assert!(!out.status.success());
 }
+
+#[test]
+fn robustness_curves_start_at_the_plain_scores_and_write_both_plots() {
+    let prefix = scratch("robust").join("curve");
+    let v = json_of(&sang(&[
+        "eval",
+        "robustness",
+        "--venues",
+        "synthetic:4:20",
+        "--orientation-deg",
+        "0,90",
+        "--position-cm",
+        "0,80",
+        "--out-prefix",
+        prefix.to_str().expect("utf-8 path"),
+        "--json",
+    ]));
+    let plain = |method: &str| {
+        json_of(&sang(&[
+            "eval",
+            "groups",
+            "--dataset",
+            "synthetic:4:20",
+            "--split",
+            "all",
+            "--method",
+            method,
+            "--json",
+        ]))["f1_t23"]
+            .as_f64()
+            .expect("f1")
+    };
+    for (key, method) in [("learnt", "igrowl"), ("ahc", "ahc")] {
+        for kind in ["orientation", "position"] {
+            let curve: Vec<f64> =
+                v[kind][key].as_array().expect("curve").iter().map(|x| x.as_f64().unwrap()).collect();
+            assert_eq!(curve.len(), 2);
+            assert!((curve[0] - plain(method)).abs() < 1e-12, "{kind} {key}: no noise is the plain score");
+            assert!(curve[1] < curve[0], "{kind} {key}: heavy noise must cost F1: {curve:?}");
+        }
+    }
+    for kind in ["orientation", "position"] {
+        let png = std::fs::read(format!("{}-{kind}.png", prefix.display())).expect("png written");
+        assert_eq!(&png[1..4], b"PNG");
+    }
+}

@@ -8,6 +8,7 @@ pub mod data_cmd;
 pub mod eval_groups;
 pub mod eval_nav;
 pub mod eval_perception;
+pub mod eval_robustness;
 pub mod faults_cmd;
 pub mod faults_mp;
 pub mod groups_cmd;

@@ -10,8 +10,9 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
-const W: u32 = 800;
-const H: u32 = 480;
+/// Image size of every plot, pixels.
+pub const W: u32 = 800;
+pub const H: u32 = 480;
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -92,15 +93,29 @@ fn nice_step(span: f64, n: f64) -> f64 {
 
 /// Renders the curves (one per member; epoch index on x) into an RGB buffer of `W x H`.
 pub fn render_rgb(curves: &[Vec<f64>]) -> anyhow::Result<Vec<u8>> {
+    let xy: Vec<Vec<(f64, f64)>> =
+        curves.iter().map(|c| c.iter().enumerate().map(|(e, &v)| (e as f64, v)).collect()).collect();
+    let epochs = curves.iter().map(Vec::len).max().unwrap_or(0).max(2);
+    render_xy(&xy, (epochs - 1) as f64, None)
+}
+
+/// Renders `(x, y)` curves (colours in [`PALETTE`] order: blue, orange, green, ...) from x = 0 and
+/// y = 0, up to the largest x and, unless `y_top` fixes it, the largest y.
+pub fn render_xy_rgb(curves: &[Vec<(f64, f64)>], y_top: Option<f64>) -> anyhow::Result<Vec<u8>> {
+    let xmax = curves.iter().flatten().map(|p| p.0).filter(|x| x.is_finite()).fold(1e-6f64, f64::max);
+    render_xy(curves, xmax, y_top)
+}
+
+fn render_xy(curves: &[Vec<(f64, f64)>], xmax: f64, y_top: Option<f64>) -> anyhow::Result<Vec<u8>> {
     let mut buf = vec![255u8; (W * H * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let epochs = curves.iter().map(Vec::len).max().unwrap_or(0).max(2);
-        let top = curves.iter().flatten().copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+        let top = y_top.unwrap_or_else(|| {
+            curves.iter().flatten().map(|p| p.1).filter(|v| v.is_finite()).fold(0.0f64, f64::max)
+        });
         let ystep = nice_step(top.max(1e-6), 5.0);
         let ymax = (top / ystep).ceil().max(1.0) * ystep;
-        let xmax = (epochs - 1) as f64;
         let xstep = nice_step(xmax, 8.0).max(1.0);
 
         let (left, bottom, margin) = (70i32, 40i32, 20i32);
@@ -122,7 +137,7 @@ pub fn render_rgb(curves: &[Vec<f64>]) -> anyhow::Result<Vec<u8>> {
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
         }
         for (m, curve) in curves.iter().enumerate() {
-            let pts = curve.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(e, &v)| (e as f64, v));
+            let pts = curve.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite());
             chart
                 .draw_series(LineSeries::new(pts, PALETTE[m % PALETTE.len()].stroke_width(2)))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
