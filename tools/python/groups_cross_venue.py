@@ -54,7 +54,7 @@ job("lovo-ahc-ns", 1, [*LOVO, "--method", "ahc", *NS], "AHC, frames at one spaci
 job("lovo-growl", 1, [*LOVO, "--method", "growl", *AL], "GROWL", "the shipped recipe, trained on the other venues")
 job("lovo-growl-syn", 1, [*LOVO, "--method", "growl", *AL, *SYN], "GROWL + generated scenes",
     "+ 400 generated reception scenes (the default crowd configuration)")
-job("lovo-growl-synv", 1, [*LOVO, "--method", "growl", *AL, *SYNV], "GROWL + generated venues",
+job("lovo-growl-synv", 2, [*LOVO, "--method", "growl", *AL, *SYNV], "GROWL + generated venues",
     "+ 400 scenes from 16 generated venues (spacing x0.6-1.2, density, crowd size, people alone, noise)")
 job("lovo-growl-scale", 1, [*LOVO, "--method", "growl", *AL, "--augment-scale", "1.3"], "GROWL, scale augmentation",
     "every training frame stretched by a fresh factor in [1/1.3, 1.3] each epoch")
@@ -178,6 +178,84 @@ def folds(name: str) -> list[str]:
     return lines
 
 
+ROBUSTNESS = RUNS / "robustness.out"
+
+
+def compute_robustness(sang: str) -> None:
+    """F1 against added noise for the shipped iGROWL and the default AHC (seconds)."""
+    import subprocess
+    out = subprocess.run(["nice", "-n", "10", sang, "eval", "robustness", "--out-prefix", "docs/groups_robustness",
+                          "--json"], capture_output=True, text=True, check=True)
+    ROBUSTNESS.write_text(out.stdout)
+
+
+def robustness() -> list[str]:
+    if not ROBUSTNESS.exists():
+        return ["Not run (`python3 tools/python/groups_cross_venue.py --compute robustness`)."]
+    import json
+    v = json.loads(ROBUSTNESS.read_text().splitlines()[-1])
+    lines = [
+        f"`sang eval robustness` (seeded Gaussian noise, seed 0): mean F1@2/3 over the four venues, every",
+        f"frame, for **{v['learnt']}** (blue) and **AHC `{v['ahc']}`** (orange), the detectors shipped",
+        "today. Neither is a held-out figure: the shipped iGROWL learnt from 60 % of SALSA-PS and the",
+        "default AHC was tuned on the training parts of all four venues; the curves show how each degrades",
+        "with noise, not how it transfers.",
+        "",
+        "![F1 against orientation noise](groups_robustness-orientation.png)",
+        "![F1 against position noise](groups_robustness-position.png)",
+        "",
+    ]
+    for kind, unit in [("orientation", "deg"), ("position", "cm")]:
+        k = v[kind]
+        lines += [f"| {kind} noise ({unit}) | " + " | ".join(f"{x:g}" for x in k["levels"]) + " |",
+                  "| --- |" + " ---: |" * len(k["levels"]),
+                  "| learnt | " + " | ".join(f"{100 * x:.1f}" for x in k["learnt"]) + " |",
+                  "| AHC | " + " | ".join(f"{100 * x:.1f}" for x in k["ahc"]) + " |", ""]
+    return lines
+
+
+FINDINGS = [
+    "- **Generated scenes are what transfers.** GROWL trained on three real venues alone fails at",
+    "  CocktailParty (6 people a frame) and loses at SALSA-PS: most real training frames hold 18 people, so",
+    "  the features scaled by the frame's spread (positions, the first edge feature) mean something else",
+    "  in a small room. Adding 400 generated scenes (6-24 people) lifts the mean most of all the changes",
+    "  tried; generated *venues* (crowd size, density, people alone, noise and spacing drawn per venue)",
+    "  do about as well as one crowd configuration.",
+    "- **One seed is not enough to rank the variants.** SEED_SPREAD Differences of a",
+    "  few points between single-seed rows are within that spread; only the gains from generated scenes",
+    "  (+11 to +12 points) and the CocktailParty collapse without them are clearly above it.",
+    "- **The spacing edge feature** (distance over the median nearest-neighbour distance instead of over",
+    "  the RMS spread) helps CocktailParty, alone and with generated venues, but costs SALSA-PS, and",
+    "  its mean gain is within the seed spread: not kept as the default recipe.",
+    "- **Scale augmentation** and **stretching every frame to one spacing** change little or hurt: the",
+    "  venues' spacings (median distance to the nearest group member 0.60-0.74 m) differ less than their",
+    "  crowd sizes (6-18 people), and metric distance is a useful cue at every venue.",
+    "- **AHC tuned on the other venues** picks a different linkage, cut and stride for every fold and",
+    "  stays below GCFF with one fixed parameter set on the mean; adding generated venues as a tuning",
+    "  set (`lovo-ahc-synv`), AHC on frames at one spacing (`lovo-ahc-ns`) and the iGROWL ensemble",
+    "  (`lovo-igrowl-spacing-synv`) are listed as jobs but were not run in this session.",
+    "- **Not reached:** none of issue 20's targets; the best row is listed above with its per-venue gaps.",
+    "  Not tried yet: o-space evidence inside GROWL (an o-space edge feature, or the AHC o-space",
+    "  distance blended into the decoder), ensembles with one member per training venue, groups of 7-8",
+    "  in the generator.",
+]
+
+
+def seed_spread(name: str = "lovo-growl-synv") -> str:
+    """How far one job's folds and mean moved between its training seeds, from its checkpoint."""
+    runs = load(name)
+    per_seed = [runs[k:k + len(VENUES)] for k in range(0, len(runs), len(VENUES))]
+    per_seed = [s for s in per_seed if len(s) == len(VENUES)]
+    if len(per_seed) < 2:
+        return f"`{name}` has one seed so far."
+    means = [sum(r["eval"]["f1_t23"] for r in s) / len(s) for s in per_seed]
+    moves = {r0["venue"]: max(abs(s[i]["eval"]["f1_t23"] - r0["eval"]["f1_t23"]) for s in per_seed)
+             for i, r0 in enumerate(per_seed[0])}
+    worst = max(moves, key=moves.get)
+    return (f"`{name}` ran with {len(per_seed)} training seeds: its {VENUES[worst][0]} fold moved by "
+            f"{100 * moves[worst]:.1f} points between them, its mean by {100 * (max(means) - min(means)):.1f}.")
+
+
 def document() -> list[str]:
     counts = ", ".join(f"`{n}` {sum(len(x) for x in venue_runs(n).values())}/{4 * JOBS[n][0]}" for n, _, _ in ROWS)
     cmds = "\n".join(f"{n}: {shell(command('sang', n, jobs=JOBS))}" for n in JOBS)
@@ -232,6 +310,13 @@ def document() -> list[str]:
         "",
         *tried(),
         "",
+        "What the table says:",
+        "",
+        *[line.replace("SEED_SPREAD", seed_spread()) for line in FINDINGS],
+        "",
+        "## Robustness to measurement noise",
+        "",
+        *robustness(),
         "## What each fold learnt from (AHC: the configuration it chose)",
         "",
         *folds("lovo-ahc"),
@@ -256,7 +341,12 @@ def main() -> None:
                     help="first run (or resume) these jobs, all when none named, in SCHEDULE order")
     args = ap.parse_args()
     if args.compute is not None:
-        compute(args.sang, args.compute, JOBS, SCHEDULE)
+        # `robustness` is no eval-groups job: it rewrites the PNGs and docs/runs/robustness.out.
+        jobs = [n for n in args.compute if n != "robustness"]
+        if jobs or not args.compute:
+            compute(args.sang, jobs, JOBS, SCHEDULE)
+        if not args.compute or "robustness" in args.compute:
+            compute_robustness(args.sang)
     Path(args.out).write_text("\n".join(document()) + "\n")
     print(f"wrote {args.out}", file=sys.stderr)
 
