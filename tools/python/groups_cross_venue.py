@@ -52,7 +52,7 @@ job("lovo-ahc", 1, [*LOVO, "--method", "ahc"], "AHC, tuned on the other venues",
 job("lovo-ahc-ns", 1, [*LOVO, "--method", "ahc", *NS], "AHC, frames at one spacing",
     "every frame stretched to a median nearest-neighbour distance of 0.7 m before tuning and scoring")
 job("lovo-growl", 1, [*LOVO, "--method", "growl", *AL], "GROWL", "the shipped recipe, trained on the other venues")
-job("lovo-growl-syn", 1, [*LOVO, "--method", "growl", *AL, *SYN], "GROWL + generated scenes",
+job("lovo-growl-syn", 2, [*LOVO, "--method", "growl", *AL, *SYN], "GROWL + generated scenes",
     "+ 400 generated reception scenes (the default crowd configuration)")
 job("lovo-growl-synv", 2, [*LOVO, "--method", "growl", *AL, *SYNV], "GROWL + generated venues",
     "+ 400 scenes from 16 generated venues (spacing x0.6-1.2, density, crowd size, people alone, noise)")
@@ -142,7 +142,10 @@ def targets() -> list[str]:
     yes = lambda ok: "yes" if ok else "**no**"  # noqa: E731
     return [
         f"Best detector under the protocol (highest mean F1@2/3 over the four held-out venues): "
-        f"**{label}** (`{best}`).",
+        f"**{label}** (`{best}`)" + (
+            "; within 2 points of it: " + ", ".join(f"`{n}` ({100 * m[n]:.1f})" for n in m if n != best and m[best] - m[n] < 0.02)
+            + ", a difference smaller than the spread between training seeds (below), so the ranking among"
+            " them is not established." if any(n != best and m[best] - m[n] < 0.02 for n in m) else "."),
         "",
         "| target | measured | met? |",
         "| --- | --- | --- |",
