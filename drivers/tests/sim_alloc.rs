@@ -2,9 +2,13 @@
 //!
 //! `Env::step` allocates nothing, also in steps where humans avoid the robot with ORCA (the
 //! simulator's own fixed-capacity port, `sim::orca`; `dodgy_2d` allocated its constraint list on
-//! every call). The test counts both kinds of steps and requires zero allocations in each.
+//! every call). The test counts both kinds of steps and requires zero allocations in each, with
+//! route guidance on (`sim::route` replans every tenth step on its fixed grid).
 
-use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
+use sang_drivers::sim::{
+    CrowdSource, Env, EnvConfig, PolicyKind, RobotLimits, RouteConfig, StepOutcome, VecEnv, WorldConfig,
+    OBS_LEN,
+};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 
 #[global_allocator]
@@ -12,7 +16,8 @@ static ALLOC: CountingAllocator = CountingAllocator;
 
 #[test]
 fn steps_allocate_nothing_with_or_without_orca() {
-    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+    cfg.route = Some(RouteConfig::governed(0.56, RobotLimits::of(PolicyKind::Sang).radius));
     let mut env = Env::new(cfg, CrowdSource::synthetic(5)).unwrap();
     let mut obs = vec![0.0f32; OBS_LEN];
     let (mut plain_steps, mut orca_steps, mut orca_calls) = (0u64, 0u64, 0u64);
@@ -52,7 +57,8 @@ fn steps_allocate_nothing_with_or_without_orca() {
 
 #[test]
 fn vec_env_steps_and_resets_allocate_nothing_without_orca() {
-    let cfg = EnvConfig::new(PolicyKind::Do2019, WorldConfig::ps());
+    let mut cfg = EnvConfig::new(PolicyKind::Do2019, WorldConfig::ps());
+    cfg.route = Some(RouteConfig::governed(0.56, RobotLimits::of(PolicyKind::Do2019).radius));
     let n = 8;
     let mut venv = VecEnv::new(cfg, CrowdSource::synthetic(9), n, 1).unwrap();
     let mut obs = vec![0.0f32; n * OBS_LEN];

@@ -175,7 +175,7 @@ fn people_and_group_centres_are_hit_at_exact_distances() {
     assert_eq!(scan_do.people, scan.people);
 
     let mut obs = vec![0.0; OBS_LEN];
-    write_observation(&scan, &robot, &w, [0.0, 5.0], &mut obs);
+    write_observation(&scan, &robot, &w, [0.0, 5.0], [0.0, 5.0], &mut obs);
     assert_eq!(obs[OBS_GROUP_LABEL + pair_ray], 1.0 / 64.0);
     assert!((obs[OBS_ROBOT] - 0.5).abs() < 1e-6 && (obs[OBS_ROBOT + 1] - 0.5).abs() < 1e-6);
     assert!((obs[OBS_GOAL] - 0.5).abs() < 1e-6, "goal 5 m away / 10 m");

@@ -36,6 +36,7 @@ use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 use super::crowd::{Crowd, CrowdParams, CrowdRecording, CrowdTracks, RobotAgent};
 use super::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
 use super::robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
+use super::route::{Route, RouteConfig};
 use super::world::{World, WorldConfig};
 use super::{SimError, DT_S, HUMAN_RADIUS_M};
 use crate::synthetic::{CrowdConfig, CrowdGenerator};
@@ -74,6 +75,9 @@ pub struct EnvConfig {
     pub goal_radius_m: f32,
     pub start_clearance_m: f32,
     pub goal_clearance_m: f32,
+    /// Route guidance for the observation's goal bearing ([`super::route`]); `None`: the bearing
+    /// points at the goal (the thesis's observation).
+    pub route: Option<RouteConfig>,
 }
 
 impl EnvConfig {
@@ -86,12 +90,16 @@ impl EnvConfig {
             goal_radius_m: 0.3,
             start_clearance_m: 1.0,
             goal_clearance_m: 0.8,
+            route: None,
         }
     }
 
     pub fn validate(&self) -> Result<(), SimError> {
         self.world.validate()?;
         self.crowd.validate()?;
+        if let Some(r) = &self.route {
+            r.validate()?;
+        }
         let ok = |v: f32| v.is_finite() && v >= 0.0;
         if self.t_max_steps == 0
             || !(ok(self.goal_radius_m) && ok(self.start_clearance_m) && ok(self.goal_clearance_m))
@@ -163,6 +171,7 @@ pub struct Env {
     t_start: f64,
     rays: RayCaster,
     scan: RayScan,
+    route: Option<Route>,
     info: StepInfo,
     done: Option<DoneReason>,
     seed: u64,
@@ -223,6 +232,7 @@ impl Env {
             t_start: 0.0,
             rays: RayCaster::new(),
             scan: RayScan::default(),
+            route: config.route.map(Route::new).transpose()?,
             info,
             // Not reset yet: stepping is refused until `reset`.
             done: Some(DoneReason::Timeout),
@@ -315,6 +325,9 @@ impl Env {
 
     fn begin(&mut self, obs: &mut [f32]) {
         self.done = None;
+        if let Some(r) = self.route.as_mut() {
+            r.reset();
+        }
         let gd = dist(self.robot.x, self.robot.y, self.goal[0], self.goal[1]);
         self.info = StepInfo {
             step: 0,
@@ -456,7 +469,27 @@ impl Env {
             labels,
             &mut self.scan,
         );
-        write_observation(&self.scan, &self.robot, &self.world, self.goal, obs);
+        let toward = self.heading_target();
+        write_observation(&self.scan, &self.robot, &self.world, self.goal, toward, obs);
+    }
+
+    /// Where the observation's goal bearing points: along the route when there is one.
+    fn heading_target(&mut self) -> [f32; 2] {
+        match self.route.as_mut() {
+            Some(r) => r.steer(
+                self.info.step,
+                &self.world,
+                self.crowd.people().people(),
+                [self.robot.x, self.robot.y],
+                self.goal,
+            ),
+            None => self.goal,
+        }
+    }
+
+    /// The route planner, when the configuration asks for one.
+    pub fn route(&self) -> Option<&Route> {
+        self.route.as_ref()
     }
 
     pub fn config(&self) -> &EnvConfig {

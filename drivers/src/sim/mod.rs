@@ -13,6 +13,7 @@
 //! | [`robot`] | unicycle kinematics, per-policy limits and the two 14-action tables |
 //! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
 //! | [`passage`] | the widest free passage a frozen crowd leaves between start and goal (evaluation) |
+//! | [`route`] | the shortest way to the goal the governed robot can drive, as a point to head for |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
 //! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
 //!
@@ -48,6 +49,7 @@ pub mod orca;
 pub mod passage;
 pub mod rays;
 pub mod robot;
+pub mod route;
 pub mod vec_env;
 pub mod world;
 
@@ -58,6 +60,7 @@ pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome
 pub use passage::{passage_clearance, PASSAGE_CELL_M};
 pub use rays::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
 pub use robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
+pub use route::{Route, RouteConfig};
 pub use vec_env::VecEnv;
 pub use world::{World, WorldConfig};
 

@@ -29,7 +29,7 @@
 //! | [`OBS_GROUP_CENTRE`] = 480 | 240 | group-centre distance / 10 m, in [0, 1] |
 //! | [`OBS_GROUP_LABEL`] = 720 | 240 | SANG: `(label + 1) / 64` of the person hit when that person is in a group of two or more, else 0; Do et al.: all 0 |
 //! | [`OBS_ROBOT`] = 960 | 2 | robot position in the hall, `(x - x_min) / width`, `(y - y_min) / depth`, in [0, 1] |
-//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading |
+//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading (with route guidance, of the point ahead on the route, [`super::route`]) |
 //!
 //! This is the thesis's 4x240 + 2 plus the goal, which the thesis does not spell out (its Unity
 //! rays tagged the goal as a ray target; here it is given directly so it is visible from anywhere).
@@ -269,8 +269,16 @@ pub fn wall_distance(world: &World, x: f32, y: f32, d: [f32; 2]) -> f32 {
     tx.min(ty)
 }
 
-/// Writes the observation of `scan` (see the module table) into `out[..OBS_LEN]`.
-pub fn write_observation(scan: &RayScan, robot: &RobotState, world: &World, goal: [f32; 2], out: &mut [f32]) {
+/// Writes the observation of `scan` (see the module table) into `out[..OBS_LEN]`: the goal's
+/// distance, and the bearing of `toward` (the goal itself, or a point on the route to it).
+pub fn write_observation(
+    scan: &RayScan,
+    robot: &RobotState,
+    world: &World,
+    goal: [f32; 2],
+    toward: [f32; 2],
+    out: &mut [f32],
+) {
     let out = &mut out[..OBS_LEN];
     let inv = 1.0 / RAY_RANGE_M;
     for i in 0..N_RAYS {
@@ -285,7 +293,7 @@ pub fn write_observation(scan: &RayScan, robot: &RobotState, world: &World, goal
     out[OBS_ROBOT + 1] = ((robot.y - world.y_min) / dpt).clamp(0.0, 1.0);
     let (gx, gy) = (goal[0] - robot.x, goal[1] - robot.y);
     let gd = (gx * gx + gy * gy).sqrt();
-    let bearing = gy.atan2(gx) - robot.theta;
+    let bearing = (toward[1] - robot.y).atan2(toward[0] - robot.x) - robot.theta;
     out[OBS_GOAL] = gd * inv;
     out[OBS_GOAL + 1] = bearing.cos();
     out[OBS_GOAL + 2] = bearing.sin();

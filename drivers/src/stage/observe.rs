@@ -13,7 +13,7 @@ use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stam
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::sim::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
-use crate::sim::{RobotState, World};
+use crate::sim::{RobotState, Route, RouteConfig, World};
 
 const _: () = assert!(OBS_LEN <= MAX_OBSERVATION, "the observation must fit its message");
 
@@ -28,6 +28,8 @@ pub struct ObserveConfig {
     pub start: RobotState,
     /// Fill the group-label channel (SANG; the Do et al. baseline does not see labels).
     pub labels: bool,
+    /// Route guidance for the goal bearing, as in the environment the policy was evaluated in.
+    pub route: Option<RouteConfig>,
 }
 
 /// What the observation stage reads.
@@ -52,12 +54,14 @@ pub struct ObserveStage {
     labels: [usize; MAX_PEOPLE],
     first: bool,
     pose: RobotState,
+    route: Option<Route>,
 }
 
 impl ObserveStage {
-    /// The stage for one episode.
-    pub fn new(cfg: ObserveConfig) -> Self {
-        Self {
+    /// The stage for one episode; refuses a route configuration out of range.
+    pub fn new(cfg: ObserveConfig) -> Result<Self, crate::sim::SimError> {
+        let route = cfg.route.map(Route::new).transpose()?;
+        Ok(Self {
             cfg,
             rays: RayCaster::new(),
             scan: Box::default(),
@@ -66,7 +70,8 @@ impl ObserveStage {
             labels: [0; MAX_PEOPLE],
             first: true,
             pose: cfg.start,
-        }
+            route,
+        })
     }
     /// The configuration.
     pub fn config(&self) -> &ObserveConfig {
@@ -164,12 +169,24 @@ impl ObserveStage {
             return Err(StageError::BadInput("more labels than fit"));
         }
         self.rays.scan(&pose, &self.cfg.world, &self.frame, &self.grouping, self.cfg.labels, &mut self.scan);
+        let toward = match self.route.as_mut() {
+            // Cycle k of a run is step k of its episode: the same replanning instants.
+            Some(r) => r.steer(
+                u32::try_from(cycle.k).unwrap_or(u32::MAX),
+                &self.cfg.world,
+                self.frame.people(),
+                [pose.x, pose.y],
+                self.cfg.goal,
+            ),
+            None => self.cfg.goal,
+        };
         out.payload.values[OBS_LEN..].fill(0.0);
         write_observation(
             &self.scan,
             &pose,
             &self.cfg.world,
             self.cfg.goal,
+            toward,
             &mut out.payload.values[..OBS_LEN],
         );
         out.payload.count = OBS_LEN as u32;
@@ -183,43 +200,69 @@ impl ObserveStage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{CrowdSource, Env, EnvConfig, PolicyKind, WorldConfig};
+    use crate::sim::{CrowdSource, Env, EnvConfig, PolicyKind, WorldConfig, OBS_LEN};
     use crate::stage::{SimOutput, SimSource};
 
     /// With odometry equal to the truth (here: none yet, at the start pose) and the ground-truth
-    /// grouping, the stage rebuilds the simulator's own observation bit for bit.
+    /// grouping, the stage rebuilds the simulator's own observation bit for bit, with and without
+    /// route guidance.
     #[test]
     fn at_the_start_the_observation_equals_the_simulators_own() {
-        let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::ps());
-        let mut sim = SimSource::new(cfg, CrowdSource::synthetic(5), 2).unwrap();
-        let mut so = SimOutput::default();
-        let c = Cycle { k: 0, t_ns: 0 };
-        sim.process(c, &Stamped::default(), &mut so).unwrap();
-        let env: &Env = sim.env();
-        let mut input = ObserveInput { people: so.people, ..Default::default() };
-        input.groups.header = c.header();
-        let gt = env.grouping().labels();
-        for (o, &l) in input.groups.payload.labels.iter_mut().zip(gt) {
-            *o = u32::from(l);
+        let governed = RouteConfig::governed(0.56, 0.3);
+        for (seed, route) in [(5, None), (5, Some(governed)), (11, Some(governed))] {
+            let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+            cfg.route = route;
+            let mut sim = SimSource::new(cfg, CrowdSource::synthetic(seed), 2).unwrap();
+            let mut so = SimOutput::default();
+            let c = Cycle { k: 0, t_ns: 0 };
+            sim.process(c, &Stamped::default(), &mut so).unwrap();
+            let env: &Env = sim.env();
+            let mut input = ObserveInput { people: so.people, ..Default::default() };
+            input.groups.header = c.header();
+            let gt = env.grouping().labels();
+            for (o, &l) in input.groups.payload.labels.iter_mut().zip(gt) {
+                *o = u32::from(l);
+            }
+            input.groups.payload.count = gt.len() as u32;
+            input.groups.payload.n_groups = env.grouping().group_count() as u32;
+            let mut st = ObserveStage::new(ObserveConfig {
+                world: *env.world(),
+                goal: env.goal(),
+                start: sim.start(),
+                labels: true,
+                route,
+            })
+            .unwrap();
+            let mut out = Stamped::default();
+            st.process(c, &input, &mut out).unwrap();
+            let want = sim.ground_truth_observation();
+            let got = out.payload.as_slice();
+            let worst = got.iter().zip(want.iter()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            // People go robot frame and back, which rounds; everything else is the same arithmetic.
+            assert!(worst < 1e-4, "seed {seed}, route {route:?}: largest difference {worst}");
+            // Mismatched groups are refused.
+            input.groups.payload.count += 1;
+            assert!(matches!(st.process(c, &input, &mut out), Err(StageError::BadInput(_))));
+            assert!(!out.header.usable());
         }
-        input.groups.payload.count = gt.len() as u32;
-        input.groups.payload.n_groups = env.grouping().group_count() as u32;
-        let mut st = ObserveStage::new(ObserveConfig {
-            world: *env.world(),
-            goal: env.goal(),
-            start: sim.start(),
-            labels: true,
-        });
-        let mut out = Stamped::default();
-        st.process(c, &input, &mut out).unwrap();
-        let want = sim.ground_truth_observation();
-        let got = out.payload.as_slice();
-        let worst = got.iter().zip(want.iter()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-        // People go robot frame and back, which rounds; everything else is the same arithmetic.
-        assert!(worst < 1e-4, "largest difference {worst}");
-        // Mismatched groups are refused.
-        input.groups.payload.count += 1;
-        assert!(matches!(st.process(c, &input, &mut out), Err(StageError::BadInput(_))));
-        assert!(!out.header.usable());
+    }
+
+    /// The route turns the goal bearing where the crowd stands in the way (else the test above
+    /// proves nothing about it).
+    #[test]
+    fn route_guidance_changes_the_bearing_somewhere() {
+        let mut turned = 0;
+        for seed in 0..20 {
+            let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
+            let plain = SimSource::new(cfg, CrowdSource::synthetic(1), seed).unwrap();
+            cfg.route = Some(RouteConfig::governed(0.56, 0.3));
+            let routed = SimSource::new(cfg, CrowdSource::synthetic(1), seed).unwrap();
+            let (a, b) = (plain.ground_truth_observation(), routed.ground_truth_observation());
+            assert_eq!(a[..OBS_LEN - 2], b[..OBS_LEN - 2], "only the bearing may differ");
+            if (a[OBS_LEN - 1] - b[OBS_LEN - 1]).abs() > 0.05 {
+                turned += 1;
+            }
+        }
+        assert!(turned > 0, "the route never turned the bearing in 20 CPP episodes");
     }
 }

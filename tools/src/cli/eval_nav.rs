@@ -53,6 +53,10 @@ pub struct EvalNavArgs {
     /// slowing and stopping for what its protective field holds).
     #[arg(long)]
     pub ungoverned: bool,
+    /// Governed, point the observation's goal bearing at the goal instead of along the route the
+    /// governor lets the robot drive (`sang_drivers::sim::route`; what `sang run` does).
+    #[arg(long)]
+    pub no_route: bool,
     /// Mask every action that would bring the robot's centre closer than this to what the scan
     /// sees, metres (`sang_planner::shield`), instead of the policy's own (its file's, else the
     /// default 0.3 m).
@@ -104,13 +108,15 @@ fn print_summary(label: &str, on: &str, s: &NavSummary) {
         s.min_dist_humans_roomy_m,
         r = ROOMY_PASSAGE_M
     );
+    // A rate over no episodes is NaN: say "none" rather than print it.
+    let pct = |v: f64| if v.is_finite() { format!("{:.1} %", 100.0 * v) } else { "none".to_owned() };
     println!(
-        "passable for the governed robot (free passage >= {:.2} m): {:.1} % of episodes; success there {:.1} %, \
-         elsewhere {:.1} % (only people stepping aside open those)",
+        "passable for the governed robot (free passage >= {:.2} m): {:.1} % of episodes; success there {}, \
+         elsewhere {} (only people stepping aside open those)",
         governed_passage_m(PolicyKind::Sang),
         100.0 * s.passable_rate,
-        100.0 * s.success_rate_passable,
-        100.0 * s.success_rate_impassable
+        pct(s.success_rate_passable),
+        pct(s.success_rate_impassable)
     );
 }
 
@@ -185,6 +191,7 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             episodes: a.episodes,
             seed: a.seed,
             governed: !a.ungoverned,
+            route: !a.no_route,
             shield,
             ..NavEvalOptions::new(kind, a.setting)
         };

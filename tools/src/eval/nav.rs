@@ -18,13 +18,13 @@ use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
 use crate::governed::Governed;
-use crate::pipeline::{actions_of, safety_config};
+use crate::pipeline::{actions_of, governed_clearance_m, governed_route};
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_drivers::sim::{
-    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity,
-    HUMAN_RADIUS_M, N_ACTIONS, OBS_LEN, PASSAGE_CELL_M,
+    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity, N_ACTIONS,
+    OBS_LEN, PASSAGE_CELL_M,
 };
 use sang_drivers::synthetic::CrowdConfig;
 use sang_planner::policy::{LstmState, PolicyNet};
@@ -111,13 +111,10 @@ pub const ROOMY_PASSAGE_M: f64 = 0.6;
 /// diagonal.
 pub const PASSAGE_TOLERANCE_M: f64 = 0.5 * std::f64::consts::SQRT_2 * PASSAGE_CELL_M as f64;
 
-/// The centre distance from everyone that a governed robot must keep to pass a standing person:
-/// the governor's field radius (footprint plus margin, [`safety_config`]) plus a body's radius.
-/// The governor never moves the footprint within its margin of a return it sees, so a crowd whose
-/// free passage is narrower than this (less the grid's tolerance) cannot be crossed under the
-/// governor unless people step aside.
+/// [`governed_clearance_m`] as the bound compares it: a crowd whose free passage is narrower
+/// (less the grid's tolerance) cannot be crossed under the governor unless people step aside.
 pub fn governed_passage_m(kind: PolicyKind) -> f64 {
-    f64::from(safety_config(kind).field_radius() + HUMAN_RADIUS_M)
+    f64::from(governed_clearance_m(kind))
 }
 
 /// What drives the robot.
@@ -219,6 +216,9 @@ pub struct NavEvalOptions {
     pub shield: ShieldChoice,
     /// How the simulated people behave (default: they step aside within 0.65 m).
     pub crowd_params: CrowdParams,
+    /// Governed, the goal bearing follows the route the governor lets the robot drive
+    /// ([`governed_route`]), as in `sang run`; off, it points at the goal.
+    pub route: bool,
 }
 
 impl NavEvalOptions {
@@ -234,6 +234,7 @@ impl NavEvalOptions {
             governed: false,
             shield: ShieldChoice::Stack,
             crowd_params: CrowdParams::default(),
+            route: true,
         }
     }
 }
@@ -420,6 +421,7 @@ pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     let mut config = EnvConfig::new(opts.policy, opts.setting.world());
     config.t_max_steps = opts.t_max_steps;
     config.crowd = opts.crowd_params;
+    config.route = (opts.governed && opts.route).then(|| governed_route(opts.policy));
     let (gen_seed, _) = eval_seeds(opts.seed);
     let source = match &opts.crowd {
         Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,

@@ -35,8 +35,8 @@ use sang_drivers::can::master::{STOP_BUS_OFF, STOP_DRIVE_FAULT, STOP_HEARTBEAT_L
 use sang_drivers::can::BaseConfig;
 use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::{
-    action_table, CrowdSource, Env, EnvConfig, PolicyKind, RobotLimits, RobotState, World, WorldConfig,
-    N_ACTIONS,
+    action_table, CrowdSource, Env, EnvConfig, PolicyKind, RobotLimits, RobotState, RouteConfig, World,
+    WorldConfig, HUMAN_RADIUS_M, N_ACTIONS,
 };
 use sang_drivers::stage::{
     BaseInput, ObserveConfig, ObserveInput, ObserveStage, SimBase, SimBaseOutput, SimOutput, SimSource,
@@ -320,6 +320,21 @@ pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
     })
 }
 
+/// The centre distance from everyone that a governed robot must keep to pass a standing person:
+/// the governor's field radius (footprint plus margin, [`safety_config`]) plus a body's radius.
+/// The governor never moves the footprint within its margin of a return it sees, so a gap
+/// narrower than this cannot be crossed under the governor unless people step aside.
+pub fn governed_clearance_m(kind: PolicyKind) -> f32 {
+    safety_config(kind).field_radius() + HUMAN_RADIUS_M
+}
+
+/// The route the governed stack heads along ([`sang_drivers::sim::route`]): the shortest way to
+/// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
+/// through is what the governor lets it pass.
+pub fn governed_route(kind: PolicyKind) -> RouteConfig {
+    RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
+}
+
 /// The `(v, w)` of each of `kind`'s 14 actions, as the planner's stages and shields take them.
 pub fn actions_of(kind: PolicyKind) -> [(f32, f32); N_ACTIONS] {
     let t = action_table(kind);
@@ -385,6 +400,13 @@ impl RunInfo {
         put("policy_path", self.policy_path.display().to_string());
         put("policy_fnv", format!("{:016x}", self.policy_fnv));
         put("labels", o.labels.to_string());
+        if let Some(r) = &o.route {
+            put("route_clearance_m", bits(r.clearance_m));
+            put("route_robot_radius_m", bits(r.robot_radius_m));
+            put("route_lookahead_m", bits(r.lookahead_m));
+            put("route_replan_steps", r.replan_steps.to_string());
+            put("route_cell_m", bits(r.cell_m));
+        }
         for (k, v) in [
             ("world_x_min", w.x_min),
             ("world_y_min", w.y_min),
@@ -446,6 +468,19 @@ impl RunInfo {
                 goal: [f("goal_x")?, f("goal_y")?],
                 start,
                 labels: get("labels")? == "true",
+                // Recordings made before route guidance steered towards the goal.
+                route: match m.get("route_clearance_m") {
+                    None => None,
+                    Some(_) => Some(RouteConfig {
+                        clearance_m: f("route_clearance_m")?,
+                        robot_radius_m: f("route_robot_radius_m")?,
+                        lookahead_m: f("route_lookahead_m")?,
+                        replan_steps: get("route_replan_steps")?
+                            .parse()
+                            .context("metadata `route_replan_steps`")?,
+                        cell_m: f("route_cell_m")?,
+                    }),
+                },
             },
         })
     }
@@ -529,7 +564,8 @@ impl Stack {
         people: PeopleSource,
     ) -> anyhow::Result<(Box<Self>, RunInfo)> {
         let kind = policy_kind(&policy.net);
-        let env = EnvConfig::new(kind, scenario.world);
+        let mut env = EnvConfig::new(kind, scenario.world);
+        env.route = Some(governed_route(kind));
         let mut sim = SimSource::new(env, CrowdSource::synthetic(scenario.generator_seed), seed)
             .with_context(|| format!("building scenario {} episode {seed}", scenario.name))?;
         if people == PeopleSource::Camera {
@@ -540,6 +576,7 @@ impl Stack {
             goal: sim.env().goal(),
             start: sim.start(),
             labels: kind.sees_group_labels(),
+            route: env.route,
         };
         let info = RunInfo {
             scenario: scenario.name.to_owned(),
@@ -573,7 +610,7 @@ impl Stack {
             source,
             people_stage,
             groups: GroupsStage::new(info.groups.detector()?),
-            observe: ObserveStage::new(info.observe),
+            observe: ObserveStage::new(info.observe).context("the observation stage's route")?,
             policy: PolicyStage::new(net, actions_of(kind)).with_shield(safety),
             safety: SafetyStage::new(gov),
             watchdog: Watchdog::new(WatchdogConfig::default()),

@@ -318,6 +318,8 @@ impl PolicyTrainOptions {
     fn env_config_in(&self, setting: Setting) -> EnvConfig {
         let mut c = EnvConfig::new(self.reward.policy(), setting.world());
         c.t_max_steps = self.t_max_steps;
+        // Governed, the policy learns to follow the route the stack steers it along.
+        c.route = self.governed.then(|| crate::pipeline::governed_route(self.reward.policy()));
         c
     }
 
@@ -788,7 +790,9 @@ fn metadata(
     if o.governed {
         put(
             "governed",
-            "the onboard safety governor (sang_tools::governed) between policy and robot".to_owned(),
+            "the onboard safety governor (sang_tools::governed) between policy and robot, the goal \
+             bearing along its route (sang_tools::pipeline::governed_route)"
+                .to_owned(),
         );
     }
     if let Some(sh) = o.shield {

@@ -1,0 +1,373 @@
+//! Route guidance: the way through the crowd that the governed robot can drive, as a point to head
+//! for.
+//!
+//! The policy observes the goal as a distance and a bearing. Heading straight for the goal, a
+//! governed robot wedges itself into gaps the safety governor will not let it through, and waits
+//! there while a wider way round existed (issue 19's failure analysis: passable timeouts ended
+//! 0.55 m from someone). A [`Route`] finds the shortest way to the goal whose every point keeps
+//! `clearance_m` from every person's centre (the governor's field radius plus a body, so the
+//! governor lets it pass) and the robot's disc inside the walls, and returns the point
+//! `lookahead_m` along it: the observation's bearing points there instead of at the goal (its
+//! distance stays the goal's). Where no such way exists the bearing is the goal's, as without a
+//! route, so a robot in a packed crowd still presses on for people to step aside.
+//!
+//! The cost-to-goal field is rebuilt every `replan_steps` steps (people move slowly; the point to
+//! head for follows the robot every step) by Dijkstra's algorithm on a grid of `cell_m` cells with
+//! octile step costs 5 and 7 (7/5 approximates the diagonal's sqrt 2 within 1 %). Written here
+//! rather than taken from a path-finding crate because those allocate per search; this one owns a
+//! fixed-capacity grid and heap built once, so replanning and stepping allocate nothing, and the
+//! same bits come out for the same inputs. A hall with more cells than [`ROUTE_CELLS`] is searched
+//! on coarser cells.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use sang_perception::Person;
+
+use super::world::World;
+use super::SimError;
+
+/// Capacity of the route grid, cells: a 12.8 x 12.8 m hall at 0.05 m.
+pub const ROUTE_CELLS: usize = 1 << 16;
+
+const STRAIGHT: u32 = 5;
+const DIAGONAL: u32 = 7;
+const UNREACHED: u32 = u32::MAX;
+
+/// How the route is planned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RouteConfig {
+    /// Centre distance from every person that the route keeps, metres.
+    pub clearance_m: f32,
+    /// The robot's radius: its disc stays inside the walls, metres.
+    pub robot_radius_m: f32,
+    /// How far along the route the point to head for lies, metres.
+    pub lookahead_m: f32,
+    /// The route is replanned every this many steps (and at a reset).
+    pub replan_steps: u32,
+    /// Grid cell, metres (coarsened when the hall does not fit [`ROUTE_CELLS`]).
+    pub cell_m: f32,
+}
+
+impl RouteConfig {
+    /// The route a governed robot of `robot_radius_m` can drive: `clearance_m` from everyone,
+    /// heading 1 m ahead, replanned every second on 5 cm cells.
+    pub fn governed(clearance_m: f32, robot_radius_m: f32) -> Self {
+        Self { clearance_m, robot_radius_m, lookahead_m: 1.0, replan_steps: 10, cell_m: 0.05 }
+    }
+
+    pub fn validate(&self) -> Result<(), SimError> {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let radius_ok = self.robot_radius_m.is_finite() && self.robot_radius_m >= 0.0;
+        let sizes_ok = pos(self.clearance_m) && pos(self.lookahead_m) && pos(self.cell_m);
+        if !(sizes_ok && radius_ok && self.replan_steps > 0) {
+            return Err(SimError::Config(format!("route parameters out of range: {self:?}")));
+        }
+        Ok(())
+    }
+}
+
+/// A route planner with its grid (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct Route {
+    cfg: RouteConfig,
+    /// Grid origin (the hall's lower corner), cell size and shape of the current plan.
+    x0: f32,
+    y0: f32,
+    cell: f32,
+    cols: usize,
+    rows: usize,
+    /// The cell may hold the robot's centre.
+    free: Box<[bool]>,
+    /// Cost to the goal in octile units, `UNREACHED` where no route leads.
+    cost: Box<[u32]>,
+    heap: BinaryHeap<Reverse<(u32, u32)>>,
+    goal: [f32; 2],
+    planned: bool,
+}
+
+impl Route {
+    /// A planner; its buffers are allocated here, once.
+    pub fn new(cfg: RouteConfig) -> Result<Self, SimError> {
+        cfg.validate()?;
+        Ok(Self {
+            cfg,
+            x0: 0.0,
+            y0: 0.0,
+            cell: cfg.cell_m,
+            cols: 0,
+            rows: 0,
+            free: vec![false; ROUTE_CELLS].into_boxed_slice(),
+            cost: vec![UNREACHED; ROUTE_CELLS].into_boxed_slice(),
+            // Lazy deletion pushes a cell once per improvement: at most 8 per cell, in practice
+            // well under 2. A full heap ends the search early (cells left unreached), it never grows.
+            heap: BinaryHeap::with_capacity(2 * ROUTE_CELLS),
+            goal: [0.0; 2],
+            planned: false,
+        })
+    }
+
+    pub fn config(&self) -> &RouteConfig {
+        &self.cfg
+    }
+
+    /// Forgets the plan: the next [`Route::steer`] replans.
+    pub fn reset(&mut self) {
+        self.planned = false;
+    }
+
+    /// The point to head for at step `step` of an episode: replans on step multiples of
+    /// `replan_steps` (and when nothing is planned), then [`Route::waypoint`].
+    pub fn steer(
+        &mut self,
+        step: u32,
+        world: &World,
+        people: &[Person],
+        from: [f32; 2],
+        goal: [f32; 2],
+    ) -> [f32; 2] {
+        if !self.planned || step.is_multiple_of(self.cfg.replan_steps) || goal != self.goal {
+            self.plan(world, people, goal);
+        }
+        self.waypoint(from)
+    }
+
+    fn index(&self, x: f32, y: f32) -> Option<usize> {
+        let c = ((x - self.x0) / self.cell).floor();
+        let r = ((y - self.y0) / self.cell).floor();
+        // NaN fails both comparisons.
+        if c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows {
+            Some(r as usize * self.cols + c as usize)
+        } else {
+            None
+        }
+    }
+
+    fn centre(&self, i: usize) -> [f32; 2] {
+        [
+            self.x0 + ((i % self.cols) as f32 + 0.5) * self.cell,
+            self.y0 + ((i / self.cols) as f32 + 0.5) * self.cell,
+        ]
+    }
+
+    /// Rebuilds the cost-to-goal field for the crowd as it stands.
+    pub fn plan(&mut self, world: &World, people: &[Person], goal: [f32; 2]) {
+        self.goal = goal;
+        self.planned = true;
+        let (w, d) = (world.width(), world.depth());
+        let fits = |cell: f32| (w / cell).ceil() * (d / cell).ceil() <= ROUTE_CELLS as f32;
+        let mut cell = self.cfg.cell_m;
+        if !fits(cell) {
+            cell = (w * d / ROUTE_CELLS as f32).sqrt();
+            while !fits(cell) {
+                cell *= 1.01;
+            }
+        }
+        self.cell = cell;
+        self.x0 = world.x_min;
+        self.y0 = world.y_min;
+        let finite = w.is_finite() && d.is_finite() && w > 0.0 && d > 0.0 && cell.is_finite();
+        (self.cols, self.rows) =
+            if finite { ((w / cell).ceil() as usize, (d / cell).ceil() as usize) } else { (0, 0) };
+        let n = self.cols * self.rows;
+        self.cost[..n].fill(UNREACHED);
+        for i in 0..n {
+            let [x, y] = self.centre(i);
+            self.free[i] = world.wall_clearance(x, y) > self.cfg.robot_radius_m;
+        }
+        // Each person blocks the cells within the clearance of its centre.
+        let reach = self.cfg.clearance_m;
+        let span = (reach / cell).ceil() as isize + 1;
+        for p in people.iter().filter(|p| p.x.is_finite() && p.y.is_finite()) {
+            let Some(pc) = self.index(
+                p.x.clamp(world.x_min, world.x_max - 1e-4),
+                p.y.clamp(world.y_min, world.y_max - 1e-4),
+            ) else {
+                continue;
+            };
+            let (pc, pr) = ((pc % self.cols) as isize, (pc / self.cols) as isize);
+            for r in (pr - span).max(0)..(pr + span + 1).min(self.rows as isize) {
+                for c in (pc - span).max(0)..(pc + span + 1).min(self.cols as isize) {
+                    let i = r as usize * self.cols + c as usize;
+                    let [x, y] = self.centre(i);
+                    if (x - p.x).hypot(y - p.y) < reach {
+                        self.free[i] = false;
+                    }
+                }
+            }
+        }
+        // The goal's cell seeds the search even when someone stands near it: the route leads
+        // there, the governor decides how close the robot gets.
+        let Some(g) = self.index(goal[0], goal[1]) else { return };
+        self.heap.clear();
+        self.cost[g] = 0;
+        self.heap.push(Reverse((0, g as u32)));
+        let (cols, rows) = (self.cols as isize, self.rows as isize);
+        while let Some(Reverse((c, i))) = self.heap.pop() {
+            let i = i as usize;
+            if c > self.cost[i] {
+                continue;
+            }
+            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
+            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                let (nc, nr) = (ic + dc, ir + dr);
+                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+                    continue;
+                }
+                let j = nr as usize * self.cols + nc as usize;
+                // No corner cutting: a diagonal step needs both of its side cells free.
+                let diagonal = dc != 0 && dr != 0;
+                if !self.free[j]
+                    || (diagonal
+                        && !(self.free[ir as usize * self.cols + nc as usize]
+                            && self.free[nr as usize * self.cols + ic as usize]))
+                {
+                    continue;
+                }
+                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT };
+                if nc_cost < self.cost[j] && self.heap.len() < self.heap.capacity() {
+                    self.cost[j] = nc_cost;
+                    self.heap.push(Reverse((nc_cost, j as u32)));
+                }
+            }
+        }
+    }
+
+    /// Where the route from `from` enters the grid: `from`'s cell when a route leads from it,
+    /// else the reachable cell within the clearance of `from` that is cheapest counting the
+    /// distance to it (the robot may stand closer to someone than the route keeps).
+    fn entry(&self, from: [f32; 2]) -> Option<usize> {
+        let i = self.index(from[0], from[1])?;
+        if self.cost[i] != UNREACHED {
+            return Some(i);
+        }
+        let span = (self.cfg.clearance_m / self.cell).ceil() as isize;
+        let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
+        let mut best: Option<(u64, usize)> = None;
+        for r in (ir - span).max(0)..(ir + span + 1).min(self.rows as isize) {
+            for c in (ic - span).max(0)..(ic + span + 1).min(self.cols as isize) {
+                let j = r as usize * self.cols + c as usize;
+                if self.cost[j] == UNREACHED {
+                    continue;
+                }
+                let (dc, dr) = ((c - ic).unsigned_abs() as u64, (r - ir).unsigned_abs() as u64);
+                let to = STRAIGHT as u64 * dc.max(dr) + (DIAGONAL - STRAIGHT) as u64 * dc.min(dr);
+                let total = to + u64::from(self.cost[j]);
+                if best.is_none_or(|(b, _)| total < b) {
+                    best = Some((total, j));
+                }
+            }
+        }
+        best.map(|(_, j)| j)
+    }
+
+    /// A route leads from `from` to the goal under the current plan.
+    pub fn reachable(&self, from: [f32; 2]) -> bool {
+        self.planned && self.entry(from).is_some()
+    }
+
+    /// The point `lookahead_m` along the route from `from` (the goal itself when it is nearer),
+    /// or the goal when no route leads from `from`.
+    pub fn waypoint(&self, from: [f32; 2]) -> [f32; 2] {
+        let Some(mut i) = self.planned.then(|| self.entry(from)).flatten() else { return self.goal };
+        // Walk down the field, one cell at a time, to the point the lookahead reaches.
+        let steps = (self.cfg.lookahead_m / self.cell).ceil() as usize;
+        let (cols, rows) = (self.cols as isize, self.rows as isize);
+        for _ in 0..steps {
+            if self.cost[i] == 0 {
+                return self.goal;
+            }
+            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
+            let mut next = i;
+            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                let (nc, nr) = (ic + dc, ir + dr);
+                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+                    continue;
+                }
+                let j = nr as usize * self.cols + nc as usize;
+                let step = if dc != 0 && dr != 0 { DIAGONAL } else { STRAIGHT };
+                // The neighbour the field came from: its cost plus the step equals ours. Among
+                // several, the first in the fixed order (determinism).
+                if self.cost[j] != UNREACHED && self.cost[j] + step == self.cost[i] {
+                    next = j;
+                    break;
+                }
+            }
+            if next == i {
+                break;
+            }
+            i = next;
+        }
+        self.centre(i)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hall() -> World {
+        World::new(0.0, 0.0, 10.0, 4.0, [2.5, 0.5, 7.5, 3.5])
+    }
+
+    fn person(x: f32, y: f32) -> Person {
+        Person::new(0, x, y, 0.0)
+    }
+
+    #[test]
+    fn an_empty_hall_heads_straight_for_the_goal() {
+        let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
+        r.plan(&hall(), &[], [9.0, 2.0]);
+        let p = r.waypoint([1.0, 2.0]);
+        assert!((p[1] - 2.0).abs() < 0.06 && (p[0] - 2.0).abs() < 0.1, "{p:?}");
+        // Within the lookahead of the goal, the goal itself.
+        assert_eq!(r.waypoint([8.5, 2.0]), [9.0, 2.0]);
+    }
+
+    #[test]
+    fn a_wall_of_people_with_one_wide_gap_routes_through_the_gap() {
+        // People across the hall at x = 5 every 0.5 m, except a gap of 1.4 m centred at y = 3.
+        let mut people = Vec::new();
+        let mut y = 0.0;
+        while y <= 4.0 {
+            if (y - 3.0f32).abs() > 0.7 {
+                people.push(person(5.0, y));
+            }
+            y += 0.5;
+        }
+        let mut r = Route::new(RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) }).unwrap();
+        r.plan(&hall(), &people, [9.0, 1.0]);
+        assert!(r.reachable([3.0, 1.0]));
+        let p = r.waypoint([3.0, 1.0]);
+        // Three metres along, the route has climbed towards the gap, not gone straight at the goal.
+        assert!(p[1] > 2.0, "{p:?}");
+        // A clearance wider than the gap's half-width leaves no route: the goal is the waypoint.
+        let mut tight = Route::new(RouteConfig::governed(1.05, 0.3)).unwrap();
+        tight.plan(&hall(), &people, [9.0, 1.0]);
+        assert!(!tight.reachable([3.0, 1.0]));
+        assert_eq!(tight.waypoint([3.0, 1.0]), [9.0, 1.0]);
+    }
+
+    #[test]
+    fn a_robot_closer_to_someone_than_the_clearance_still_finds_the_route() {
+        let people = [person(3.0, 2.0)];
+        let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
+        r.plan(&hall(), &people, [9.0, 2.0]);
+        assert!(r.reachable([3.3, 2.0]));
+        let p = r.waypoint([3.3, 2.0]);
+        assert!(p[0] > 3.3, "{p:?}");
+    }
+
+    #[test]
+    fn bad_input_never_panics() {
+        let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
+        let people = [person(f32::NAN, 1.0), person(1e30, -1e30)];
+        r.plan(&hall(), &people, [f32::NAN, 2.0]);
+        assert_eq!(r.waypoint([f32::INFINITY, 0.0])[1], 2.0);
+        let huge = World::new(0.0, 0.0, 1000.0, 800.0, [0.0; 4]);
+        r.plan(&huge, &people, [900.0, 400.0]);
+        let p = r.waypoint([10.0, 10.0]);
+        assert!(p[0].is_finite() && p[1].is_finite());
+        assert!(Route::new(RouteConfig { cell_m: 0.0, ..RouteConfig::governed(0.5, 0.3) }).is_err());
+    }
+}
