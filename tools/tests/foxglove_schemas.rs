@@ -42,14 +42,16 @@ fn fetch() -> Result<(), String> {
         .arg(&script)
         .output()
         .unwrap_or_else(|e| panic!("cannot run bash {}: {e}", script.display()));
-    let said = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
     match o.status.code() {
         Some(0) => Ok(()),
-        Some(3) => Err(said.trim().to_owned()),
+        // fetch.sh's own explanation is its last line, after npm's.
+        Some(3) => Err(stderr.trim().lines().last().unwrap_or_default().to_owned()),
         _ => panic!(
-            "{} failed ({}), with the registry reachable or not asked:\n{said}",
+            "{} failed ({}); only an unreachable registry (exit status 3) skips this test:\n{}{stderr}",
             script.display(),
-            o.status
+            o.status,
+            String::from_utf8_lossy(&o.stdout)
         ),
     }
 }
