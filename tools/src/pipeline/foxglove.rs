@@ -8,9 +8,12 @@
 //! Foxglove messages are written as JSON with JSON-Schema schemas (Foxglove's documented
 //! `jsonschema`/`json` encodings) through the `mcap` crate the recorder already uses, not with the
 //! `foxglove` SDK crate: the SDK would add its whole dependency tree (protobuf, websocket server) to
-//! the build for what is, here, a handful of message shapes. The schemas below list the fields
-//! written; Foxglove recognises the types by schema name. This sink allocates (JSON text); it is an
-//! I/O sink outside the stages' zero-allocation contract, like the recorder itself.
+//! the build for what is, here, a handful of message shapes. Each channel embeds the official JSON
+//! schema of its type (copied from `@foxglove/schemas`, see `foxglove_schemas/README.md`; Foxglove
+//! reads it, e.g. to decode `RawImage.data` from base64), and every message carries every field that
+//! schema requires: `tools/tests/foxglove_schemas.rs` validates a recording against the official
+//! schemas fetched from the npm registry. This sink allocates (JSON text); it is an I/O sink outside
+//! the stages' zero-allocation contract, like the recorder itself.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -30,97 +33,18 @@ use super::{RunInfo, RUN_METADATA};
 /// Chunk length of recordings, cycles (one second at 10 Hz): a crash loses at most this much.
 pub const FLUSH_EVERY: u64 = 10;
 
-fn num() -> Value {
-    json!({"type": "number"})
-}
-fn time_schema() -> Value {
-    json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}})
-}
-fn vec3() -> Value {
-    json!({"type": "object", "properties": {"x": num(), "y": num(), "z": num()}})
-}
-fn quat() -> Value {
-    json!({"type": "object", "properties": {"x": num(), "y": num(), "z": num(), "w": num()}})
-}
-fn pose_schema() -> Value {
-    json!({"type": "object", "properties": {"position": vec3(), "orientation": quat()}})
-}
-fn color_schema() -> Value {
-    json!({"type": "object", "properties": {"r": num(), "g": num(), "b": num(), "a": num()}})
-}
-fn array_of(items: Value) -> Value {
-    json!({"type": "array", "items": items})
-}
-
-fn laser_scan_schema() -> Value {
-    json!({
-        "title": "foxglove.LaserScan", "type": "object",
-        "properties": {
-            "timestamp": time_schema(), "frame_id": {"type": "string"}, "pose": pose_schema(),
-            "start_angle": num(), "end_angle": num(), "ranges": array_of(num()), "intensities": array_of(num())
-        }
-    })
-}
-
-fn raw_image_schema() -> Value {
-    json!({
-        "title": "foxglove.RawImage", "type": "object",
-        "properties": {
-            "timestamp": time_schema(), "frame_id": {"type": "string"}, "width": {"type": "integer"},
-            "height": {"type": "integer"}, "encoding": {"type": "string"}, "step": {"type": "integer"},
-            "data": {"type": "string", "contentEncoding": "base64"}
-        }
-    })
+/// The official JSON schemas of the Foxglove types written (`@foxglove/schemas` at the version pinned
+/// in `tools/foxglove-schemas/package.json`, less their documentation text; see
+/// `foxglove_schemas/README.md`), embedded in the recording as they are.
+mod schema {
+    pub const LASER_SCAN: &str = include_str!("foxglove_schemas/LaserScan.json");
+    pub const SCENE_UPDATE: &str = include_str!("foxglove_schemas/SceneUpdate.json");
+    pub const FRAME_TRANSFORM: &str = include_str!("foxglove_schemas/FrameTransform.json");
+    pub const RAW_IMAGE: &str = include_str!("foxglove_schemas/RawImage.json");
 }
 
 /// Subsampling of the depth view (every `DEPTH_VIEW_STEP`-th pixel and row).
 const DEPTH_VIEW_STEP: usize = 4;
-
-fn frame_transform_schema() -> Value {
-    json!({
-        "title": "foxglove.FrameTransform", "type": "object",
-        "properties": {
-            "timestamp": time_schema(), "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"}, "translation": vec3(), "rotation": quat()
-        }
-    })
-}
-
-fn scene_update_schema() -> Value {
-    let prim = |extra: Value| {
-        let mut p = json!({"pose": pose_schema(), "color": color_schema()});
-        if let (Some(p), Some(e)) = (p.as_object_mut(), extra.as_object()) {
-            p.extend(e.clone());
-        }
-        json!({"type": "object", "properties": p})
-    };
-    let entity = json!({
-        "type": "object",
-        "properties": {
-            "timestamp": time_schema(), "frame_id": {"type": "string"}, "id": {"type": "string"},
-            "lifetime": time_schema(), "frame_locked": {"type": "boolean"},
-            "metadata": array_of(json!({"type": "object", "properties": {"key": {"type": "string"}, "value": {"type": "string"}}})),
-            "arrows": array_of(prim(json!({"shaft_length": num(), "shaft_diameter": num(), "head_length": num(), "head_diameter": num()}))),
-            "cubes": array_of(prim(json!({"size": vec3()}))),
-            "spheres": array_of(prim(json!({"size": vec3()}))),
-            "cylinders": array_of(prim(json!({"size": vec3(), "bottom_scale": num(), "top_scale": num()}))),
-            "lines": array_of(prim(json!({
-                "type": {"type": "integer"}, "thickness": num(), "scale_invisible": {"type": "boolean"},
-                "points": array_of(vec3()), "colors": array_of(color_schema()), "indices": array_of(json!({"type": "integer"}))
-            }))),
-            "triangles": array_of(json!({"type": "object"})),
-            "texts": array_of(json!({"type": "object"})),
-            "models": array_of(json!({"type": "object"}))
-        }
-    });
-    json!({
-        "title": "foxglove.SceneUpdate", "type": "object",
-        "properties": {
-            "deletions": array_of(json!({"type": "object", "properties": {"timestamp": time_schema(), "type": {"type": "integer"}, "id": {"type": "string"}}})),
-            "entities": array_of(entity)
-        }
-    })
-}
 
 fn stamp(t_ns: u64) -> Value {
     json!({"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000})
@@ -163,7 +87,7 @@ fn line_loop(points: &[(f32, f32)], c: Value, thickness: f32) -> Value {
         pts.push(first);
     }
     json!({
-        "type": 0, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness, "scale_invisible": false,
+        "type": 0, "pose": pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness, "scale_invariant": false,
         "points": pts, "color": c, "colors": [], "indices": []
     })
 }
@@ -222,14 +146,14 @@ impl RunRecorder {
         let mut rec = Recorder::create(path, &topics::ALL, FLUSH_EVERY)
             .with_context(|| format!("creating recording {}", path.display()))?;
         rec.write_metadata(RUN_METADATA, info.to_metadata())?;
-        let mut add = |topic: &str, name: &str, schema: Value| {
-            rec.add_extra_channel(topic, name, "jsonschema", schema.to_string().as_bytes(), "json")
+        let mut add = |topic: &str, name: &str, schema: &str| {
+            rec.add_extra_channel(topic, name, "jsonschema", schema.as_bytes(), "json")
         };
         let ch = Channels {
-            scan: add("/foxglove/scan", "foxglove.LaserScan", laser_scan_schema())?,
-            scene: add("/foxglove/scene", "foxglove.SceneUpdate", scene_update_schema())?,
-            tf: add("/foxglove/tf", "foxglove.FrameTransform", frame_transform_schema())?,
-            depth: add("/foxglove/depth", "foxglove.RawImage", raw_image_schema())?,
+            scan: add("/foxglove/scan", "foxglove.LaserScan", schema::LASER_SCAN)?,
+            scene: add("/foxglove/scene", "foxglove.SceneUpdate", schema::SCENE_UPDATE)?,
+            tf: add("/foxglove/tf", "foxglove.FrameTransform", schema::FRAME_TRANSFORM)?,
+            depth: add("/foxglove/depth", "foxglove.RawImage", schema::RAW_IMAGE)?,
         };
         let depth = bytemuck::zeroed_box();
         let mut me = Self { rec, ch, people: Stamped::default(), depth, foxglove_errors: 0 };
@@ -402,7 +326,22 @@ impl MessageSink for RunRecorder {
 
 #[cfg(test)]
 mod tests {
-    use super::hull;
+    use super::{hull, schema};
+
+    #[test]
+    fn the_embedded_schemas_are_json_of_the_types_their_channels_name() {
+        // The full check against the official schemas (fetched) is tools/tests/foxglove_schemas.rs.
+        for (text, title) in [
+            (schema::LASER_SCAN, "foxglove.LaserScan"),
+            (schema::SCENE_UPDATE, "foxglove.SceneUpdate"),
+            (schema::FRAME_TRANSFORM, "foxglove.FrameTransform"),
+            (schema::RAW_IMAGE, "foxglove.RawImage"),
+        ] {
+            let v: serde_json::Value = serde_json::from_str(text).unwrap();
+            assert_eq!(v["title"], title);
+            assert!(v["required"].as_array().is_some_and(|r| !r.is_empty()), "{title}");
+        }
+    }
 
     #[test]
     fn hull_of_a_square_with_a_centre_point_is_the_square() {
