@@ -4,9 +4,11 @@
 //! The policy observes the goal as a distance and a bearing. Heading straight for the goal, a
 //! governed robot wedges itself into gaps the safety governor will not let it through, and waits
 //! there while a wider way round existed (issue 19's failure analysis: passable timeouts ended
-//! 0.55 m from someone). A [`Route`] finds the shortest way to the goal whose every point keeps
+//! 0.55 m from someone). A [`Route`] finds the cheapest way to the goal whose every point keeps
 //! `clearance_m` from every person's centre (the governor's field radius plus a body, so the
-//! governor lets it pass) and the robot's disc inside the walls, and returns the point
+//! governor lets it pass) and the robot's disc inside the walls, a cell costing its length plus a
+//! comfort cost that falls from `comfort_steps` cells at the clearance to none `comfort_m` beyond
+//! it (the inflation of a navigation costmap: a roomier gap wins unless much longer), and returns the point
 //! `lookahead_m` along it: the observation's bearing points there instead of at the goal (its
 //! distance stays the goal's). Where no such way exists the bearing is the goal's, as without a
 //! route, so a robot in a packed crowd still presses on for people to step aside.
@@ -47,20 +49,41 @@ pub struct RouteConfig {
     pub replan_steps: u32,
     /// Grid cell, metres (coarsened when the hall does not fit [`ROUTE_CELLS`]).
     pub cell_m: f32,
+    /// Beyond the clearance, up to this much farther from a person, a cell costs extra (most at
+    /// the clearance, none at its end), so that of two ways the route takes the roomier one
+    /// unless the other is much shorter, metres; 0 for the shortest way.
+    pub comfort_m: f32,
+    /// The most extra cost of a cell next to the clearance, in straight cell steps.
+    pub comfort_steps: f32,
 }
 
 impl RouteConfig {
     /// The route a governed robot of `robot_radius_m` can drive: `clearance_m` from everyone,
-    /// heading 1 m ahead, replanned every second on 5 cm cells.
+    /// roomier gaps preferred within 0.3 m beyond it, heading 1 m ahead, replanned every second
+    /// on 5 cm cells.
     pub fn governed(clearance_m: f32, robot_radius_m: f32) -> Self {
-        Self { clearance_m, robot_radius_m, lookahead_m: 1.0, replan_steps: 10, cell_m: 0.05 }
+        Self {
+            clearance_m,
+            robot_radius_m,
+            lookahead_m: 1.0,
+            replan_steps: 10,
+            cell_m: 0.05,
+            // Measured on the shipped policy (issue 19, 1000 CPP episodes, seed 0): against the
+            // shortest way, 0.30 m at 2 steps kept the mean closest approach where the passage
+            // allows 0.01 m farther on seeds 0-2 and PS o-space breaches at 0.3 instead of 0.9,
+            // success within noise; 5 steps or 0.5 m cost success.
+            comfort_m: 0.3,
+            comfort_steps: 2.0,
+        }
     }
 
     pub fn validate(&self) -> Result<(), SimError> {
         let pos = |v: f32| v.is_finite() && v > 0.0;
         let radius_ok = self.robot_radius_m.is_finite() && self.robot_radius_m >= 0.0;
         let sizes_ok = pos(self.clearance_m) && pos(self.lookahead_m) && pos(self.cell_m);
-        if !(sizes_ok && radius_ok && self.replan_steps > 0) {
+        let comfort_ok = [self.comfort_m, self.comfort_steps].iter().all(|v| v.is_finite() && *v >= 0.0)
+            && self.comfort_steps <= 1000.0;
+        if !(sizes_ok && radius_ok && comfort_ok && self.replan_steps > 0) {
             return Err(SimError::Config(format!("route parameters out of range: {self:?}")));
         }
         Ok(())
@@ -79,6 +102,8 @@ pub struct Route {
     rows: usize,
     /// The cell may hold the robot's centre.
     free: Box<[bool]>,
+    /// Extra cost of entering the cell (the comfort margin), octile units.
+    extra: Box<[u32]>,
     /// Cost to the goal in octile units, `UNREACHED` where no route leads.
     cost: Box<[u32]>,
     heap: BinaryHeap<Reverse<(u32, u32)>>,
@@ -98,6 +123,7 @@ impl Route {
             cols: 0,
             rows: 0,
             free: vec![false; ROUTE_CELLS].into_boxed_slice(),
+            extra: vec![0; ROUTE_CELLS].into_boxed_slice(),
             cost: vec![UNREACHED; ROUTE_CELLS].into_boxed_slice(),
             // Lazy deletion pushes a cell once per improvement: at most 8 per cell, in practice
             // well under 2. A full heap ends the search early (cells left unreached), it never grows.
@@ -171,13 +197,17 @@ impl Route {
             if finite { ((w / cell).ceil() as usize, (d / cell).ceil() as usize) } else { (0, 0) };
         let n = self.cols * self.rows;
         self.cost[..n].fill(UNREACHED);
+        self.extra[..n].fill(0);
         for i in 0..n {
             let [x, y] = self.centre(i);
             self.free[i] = world.wall_clearance(x, y) > self.cfg.robot_radius_m;
         }
-        // Each person blocks the cells within the clearance of its centre.
+        // Each person blocks the cells within the clearance of its centre and makes those within
+        // the comfort margin beyond it dearer.
         let reach = self.cfg.clearance_m;
-        let span = (reach / cell).ceil() as isize + 1;
+        let comfort = self.cfg.comfort_m;
+        let most = self.cfg.comfort_steps * STRAIGHT as f32;
+        let span = ((reach + comfort) / cell).ceil() as isize + 1;
         for p in people.iter().filter(|p| p.x.is_finite() && p.y.is_finite()) {
             let Some(pc) = self.index(
                 p.x.clamp(world.x_min, world.x_max - 1e-4),
@@ -190,8 +220,12 @@ impl Route {
                 for c in (pc - span).max(0)..(pc + span + 1).min(self.cols as isize) {
                     let i = r as usize * self.cols + c as usize;
                     let [x, y] = self.centre(i);
-                    if (x - p.x).hypot(y - p.y) < reach {
+                    let d = (x - p.x).hypot(y - p.y);
+                    if d < reach {
                         self.free[i] = false;
+                    } else if d < reach + comfort {
+                        let e = (most * (1.0 - (d - reach) / comfort)).round() as u32;
+                        self.extra[i] = self.extra[i].max(e);
                     }
                 }
             }
@@ -224,7 +258,7 @@ impl Route {
                 {
                     continue;
                 }
-                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT };
+                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT } + self.extra[i];
                 if nc_cost < self.cost[j] && self.heap.len() < self.heap.capacity() {
                     self.cost[j] = nc_cost;
                     self.heap.push(Reverse((nc_cost, j as u32)));
@@ -286,9 +320,10 @@ impl Route {
                 }
                 let j = nr as usize * self.cols + nc as usize;
                 let step = if dc != 0 && dr != 0 { DIAGONAL } else { STRAIGHT };
-                // The neighbour the field came from: its cost plus the step equals ours. Among
+                // The neighbour the field came from: its cost plus the step and its comfort
+                // cost (the search charges a cell's when it leaves it) equals ours. Among
                 // several, the first in the fixed order (determinism).
-                if self.cost[j] != UNREACHED && self.cost[j] + step == self.cost[i] {
+                if self.cost[j] != UNREACHED && self.cost[j] + step + self.extra[j] == self.cost[i] {
                     next = j;
                     break;
                 }
@@ -346,6 +381,23 @@ mod tests {
         tight.plan(&hall(), &people, [9.0, 1.0]);
         assert!(!tight.reachable([3.0, 1.0]));
         assert_eq!(tight.waypoint([3.0, 1.0]), [9.0, 1.0]);
+    }
+
+    #[test]
+    fn the_comfort_margin_takes_a_roomier_gap_that_is_not_much_longer() {
+        // A gap of 0.6 m half-width straight ahead (people at y = 1.0 and 2.2), a roomier one
+        // between the person at 2.2 and the wall, about 1.1 m longer to drive.
+        let people = [person(5.0, 0.0), person(5.0, 0.5), person(5.0, 1.0), person(5.0, 2.2)];
+        let shortest = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) };
+        let (from, goal) = ([3.0, 1.6], [9.0, 1.6]);
+        let mut r = Route::new(RouteConfig { comfort_m: 0.0, ..shortest }).unwrap();
+        r.plan(&hall(), &people, goal);
+        let p = r.waypoint(from);
+        assert!((p[1] - 1.6).abs() < 0.2, "the shortest way goes straight through: {p:?}");
+        let mut roomy = Route::new(RouteConfig { comfort_m: 0.3, comfort_steps: 4.0, ..shortest }).unwrap();
+        roomy.plan(&hall(), &people, goal);
+        let p = roomy.waypoint(from);
+        assert!(p[1] > 2.3, "the comfort margin goes round by the wider gap: {p:?}");
     }
 
     #[test]

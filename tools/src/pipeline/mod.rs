@@ -406,6 +406,8 @@ impl RunInfo {
             put("route_lookahead_m", bits(r.lookahead_m));
             put("route_replan_steps", r.replan_steps.to_string());
             put("route_cell_m", bits(r.cell_m));
+            put("route_comfort_m", bits(r.comfort_m));
+            put("route_comfort_steps", bits(r.comfort_steps));
         }
         for (k, v) in [
             ("world_x_min", w.x_min),
@@ -479,6 +481,8 @@ impl RunInfo {
                             .parse()
                             .context("metadata `route_replan_steps`")?,
                         cell_m: f("route_cell_m")?,
+                        comfort_m: f("route_comfort_m")?,
+                        comfort_steps: f("route_comfort_steps")?,
                     }),
                 },
             },
