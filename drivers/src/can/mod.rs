@@ -3,6 +3,9 @@
 //!
 //! - [`frame`]: [`CanFrame`] (our fixed-size `#[repr(C)]` frame) and the [`CanBus`] trait.
 //! - [`canopen`]: NMT, SYNC, EMCY, heartbeat and PDO codecs; the COB-ID table.
+//! - [`sdo`]: the SDO client (and the simulated drive's server), expedited and segmented, with
+//!   typed abort codes and timeouts counted in cycles.
+//! - [`eds`]: EDS/DCF device descriptions (INI) and the boot configuration of a drive.
 //! - [`cia402`]: the drive state machine.
 //! - [`master`]: [`BaseDriver`], the stage that turns `(v, w)` into wheel commands and feedback into
 //!   odometry, with its own 250 ms command timeout.
@@ -19,8 +22,10 @@ pub mod candump;
 pub mod canopen;
 pub mod cia402;
 pub mod drive_sim;
+pub mod eds;
 pub mod frame;
 pub mod master;
+pub mod sdo;
 
 pub use bus_ipc::IpcCanBus;
 pub use bus_mem::{MemBus, MemPort};
