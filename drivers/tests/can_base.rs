@@ -13,6 +13,7 @@ use sang_drivers::can::canopen::{self, Service, EMCY_OVER_CURRENT};
 use sang_drivers::can::cia402::{State, CW_QUICK_STOP};
 use sang_drivers::can::master::{
     CanError, LEFT, RIGHT, STOP_BUS_OFF, STOP_COMMAND_TIMEOUT, STOP_DRIVE_FAULT, STOP_HEARTBEAT_LOST,
+    STOP_NOT_ENABLED,
 };
 use sang_drivers::can::{
     BaseCommand, BaseConfig, BaseDriver, BaseState, CanBus, CanFrame, CandumpWriter, MemBus, SimDrive,
@@ -22,6 +23,9 @@ use sang_drivers::can::{
 const TICK: Duration = Duration::from_millis(10);
 const TICKS_PER_CYCLE: u64 = 10;
 const CYCLE: Duration = Duration::from_millis(100);
+/// Cycles from power-on to both drives in Operation Enabled at most: the boot's 25 SDO transfers
+/// (one per cycle), the boot-up wait and the three-step enable sequence, with a few to spare.
+const BOOT_AND_ENABLE_CYCLES: usize = 35;
 
 struct Rig {
     bus: MemBus,
@@ -76,10 +80,16 @@ impl Rig {
         self.last
     }
 
-    fn enable(&mut self) {
-        self.run(8, Some(BaseCommand::default()));
-        assert!(self.drives.iter().all(|d| d.state() == State::OperationEnabled), "{:?}", self.last);
-        assert_eq!(self.last.stop_flags, 0);
+    /// From power-on: the boot over SDO (one exchange per drive per cycle), NMT start and the
+    /// enable sequence, standing still; returns the cycles it took.
+    fn enable(&mut self) -> usize {
+        for k in 1..=BOOT_AND_ENABLE_CYCLES {
+            self.cycle(Some(BaseCommand::default()));
+            if self.drives.iter().all(|d| d.state() == State::OperationEnabled) && self.last.stop_flags == 0 {
+                return k;
+            }
+        }
+        panic!("not enabled after {BOOT_AND_ENABLE_CYCLES} cycles: {:?}", self.last);
     }
 
     fn log_text(&self) -> String {
@@ -105,12 +115,8 @@ fn cmd(v: f32, w: f32) -> Option<BaseCommand> {
 #[test]
 fn enable_sequence_from_power_on_to_operation_enabled() {
     let mut rig = Rig::new(BaseConfig::default());
-    let mut states = Vec::new();
-    for _ in 0..8 {
-        let s = rig.cycle(cmd(0.0, 0.0));
-        states.push((s.drives[LEFT].state, s.drives[LEFT].controlword));
-    }
-    assert!(rig.drives.iter().all(|d| d.state() == State::OperationEnabled));
+    let cycles = rig.enable();
+    assert!(cycles > 25, "the boot's 25 SDO transfers take a cycle each: {cycles}");
     assert!(rig.drives.iter().all(|d| d.nmt_state() == canopen::NmtState::Operational));
     let s = rig.last;
     assert_eq!(s.stop_flags, 0, "{s:?}");
@@ -324,8 +330,11 @@ fn corrupted_and_unknown_frames_are_counted_not_fatal() {
         rig.bus.port(3).send(&f).unwrap();
         rig.cycle(cmd(0.3, 0.1));
         if rig.last.stopped() {
-            // A corrupted heartbeat or statusword may stop the base; the cause is reported; reset.
-            assert!(rig.master.cause().is_some());
+            // A corrupted heartbeat or statusword, or a lost TPDO1 (stale for a cycle), may stop
+            // the base; the cause is reported, or the drives are re-enabling after a stop that
+            // cleared by itself; reset.
+            let recovering = rig.last.stop_flags == STOP_NOT_ENABLED;
+            assert!(recovering || rig.master.cause().is_some(), "{:?}", rig.last);
             rig.master.request_reset();
         }
     }

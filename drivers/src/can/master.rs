@@ -29,18 +29,40 @@
 //! also quick-stop both drives, and those latch until [`BaseDriver::request_reset`]. A non-zero velocity
 //! is only ever sent while both drives report Operation Enabled, so one wheel never drives alone.
 //!
+//! # Boot
+//! Before anything moves, each drive is booted from its device description ([`super::eds`], a DCF
+//! per node): NMT reset communication, boot-up message, 0x1000 device type (profile 402) and 0x1018
+//! identity read over SDO, then heartbeat producer time, PDO communication and mapping (disabled ->
+//! mapped -> enabled) and mode of operation written over SDO ([`super::boot`]). One SDO exchange per
+//! drive per cycle, both drives in parallel; nothing blocks. Only when every drive is configured does
+//! the master send NMT start, RPDOs and SYNC: until then not a single PDO goes on the bus, and a boot
+//! that fails (SDO abort or timeout, wrong device type or identity, no boot-up message) latches
+//! [`STOP_BOOT`] with the error ([`StopCause::BootFailed`]) and leaves the wheels untouched. A drive
+//! that sends a boot-up message after it was started lost its configuration: both drives are
+//! stopped ([`StopCause::DriveRebooted`], latched), the drive is configured again and started.
+//!
+//! # TPDO freshness
+//! The drives answer every SYNC with TPDO1. A started, operational drive whose TPDO1 did not arrive
+//! since the previous cycle's SYNC is stale: both drives are quick-stopped in that very cycle
+//! ([`STOP_PDO_STALE`], not latched: it clears when the drive answers again), well before its
+//! heartbeat would time out, and also when its heartbeats go on but its process data does not.
+//!
 //! # Why hand-written
 //! There is no mature CANopen master crate for Rust that covers NMT, SYNC, PDO, heartbeat consumption,
-//! EMCY and CiA 402 without allocation and without owning the clock and the socket; the subset the base
-//! needs (a fixed PDO mapping, no SDO configuration at run time) is small, so it is written here.
+//! EMCY, SDO boot-up and CiA 402 without allocation and without owning the clock and the socket
+//! (`canopen-rs` 0.6 is a young single-author protocol stack without timeouts or a master; see
+//! [`super::sdo`]); the subset the base needs is small, so it is written here.
 
 use std::time::Duration;
 
 use thiserror::Error;
 
+use super::boot::{BootError, BootTimeouts, DriveBoot};
 use super::canopen::{self, DecodeError, Emcy, NmtCommand, NmtState, Rpdo1, Service};
 use super::cia402::{self, Goal, State};
+use super::eds::{DeviceConfig, EdsError};
 use super::frame::{BusError, CanBus, CanFrame, ERR_CLASS_BUSOFF};
+use super::sdo::COB_SDO_TX;
 
 /// Most frames one [`BaseDriver::process`] call reads (bounds the cycle's work); the rest wait.
 pub const MAX_FRAMES_PER_CYCLE: usize = 64;
@@ -61,8 +83,14 @@ pub const STOP_BUS_OFF: u32 = 1 << 3;
 pub const STOP_NOT_ENABLED: u32 = 1 << 4;
 /// Stop flag: the owner asked for the drives to be stopped ([`BaseDriver::set_nmt_stop`]).
 pub const STOP_REQUESTED: u32 = 1 << 5;
+/// Stop flag: the drives are being booted (configured over SDO); no PDO has been sent yet.
+pub const STOP_BOOTING: u32 = 1 << 6;
+/// Stop flag (latched): a drive's boot failed, or a started drive rebooted and lost its configuration.
+pub const STOP_BOOT: u32 = 1 << 7;
+/// Stop flag: a started drive did not answer the last SYNC with its TPDO1.
+pub const STOP_PDO_STALE: u32 = 1 << 8;
 /// The latched stop flags.
-pub const STOP_LATCHED: u32 = STOP_HEARTBEAT_LOST | STOP_DRIVE_FAULT | STOP_BUS_OFF;
+pub const STOP_LATCHED: u32 = STOP_HEARTBEAT_LOST | STOP_DRIVE_FAULT | STOP_BUS_OFF | STOP_BOOT;
 
 /// Info flag: this cycle's command was not finite and was ignored.
 pub const INFO_COMMAND_REJECTED: u32 = 1 << 0;
@@ -105,6 +133,8 @@ pub struct BaseConfig {
     pub command_timeout: Duration,
     /// Heartbeat consumer timeout.
     pub heartbeat_timeout: Duration,
+    /// Boot-up and SDO timeouts, in cycles.
+    pub boot: BootTimeouts,
 }
 
 impl Default for BaseConfig {
@@ -123,13 +153,30 @@ impl Default for BaseConfig {
             max_wheel_speed_mps: 1.5,
             command_timeout: Duration::from_millis(250),
             heartbeat_timeout: Duration::from_millis(50),
+            boot: BootTimeouts::default(),
         }
     }
 }
 
 /// A configuration the driver refuses.
-#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[derive(Debug, Clone, PartialEq, Error)]
 pub enum ConfigError {
+    /// A device description that does not parse or cannot be used.
+    #[error("node {node}: device description: {error}")]
+    Description {
+        /// The node.
+        node: u8,
+        /// What is wrong with it.
+        error: EdsError,
+    },
+    /// A device description whose PDO layout or parameters the master cannot work with.
+    #[error("node {node}: device description: {what}")]
+    Layout {
+        /// The node.
+        node: u8,
+        /// What is wrong.
+        what: &'static str,
+    },
     /// A node id outside 1..=127.
     #[error(transparent)]
     NodeId(#[from] canopen::BadNodeId),
@@ -174,7 +221,49 @@ impl BaseConfig {
         if self.heartbeat_timeout.is_zero() {
             return Err(ConfigError::ZeroTimeout("heartbeat_timeout"));
         }
+        if self.boot.boot_up_cycles == 0 || self.boot.sdo_cycles == 0 {
+            return Err(ConfigError::ZeroTimeout("boot timeouts"));
+        }
         Ok(())
+    }
+
+    /// Checks that booting `node` with `dc` gives the PDO layout the master's codec reads
+    /// ([`super::canopen`]) and a heartbeat the consumer can supervise.
+    pub fn check_description(&self, node: u8, dc: &DeviceConfig) -> Result<(), ConfigError> {
+        let bad = |what| Err(ConfigError::Layout { node, what });
+        if dc.device_type & 0xFFFF != u32::from(super::boot::PROFILE_402) {
+            return bad("0x1000 device type is not CiA 402");
+        }
+        let id = u16::from(node);
+        let synchronous = |t: Option<u32>| t.is_some_and(|t| (1..=240).contains(&t));
+        match dc.pdo_with_cob(false, canopen::COB_RPDO1 + id) {
+            Some((_, t, m)) if m[..] == [0x6040_0010, 0x60FF_0020] && synchronous(t) => {}
+            Some(_) => {
+                return bad("the RPDO on 0x200+id must map 0x6040 (16 bit), 0x60FF (32 bit), synchronous")
+            }
+            None => return bad("no valid RPDO on COB-ID 0x200+id"),
+        }
+        match dc.pdo_with_cob(true, canopen::COB_TPDO1 + id) {
+            Some((_, Some(1), m)) if m[..] == [0x6041_0010, 0x606C_0020] => {}
+            Some(_) => {
+                return bad(
+                    "the TPDO on 0x180+id must map 0x6041 (16 bit), 0x606C (32 bit), transmission type 1",
+                )
+            }
+            None => return bad("no valid TPDO on COB-ID 0x180+id"),
+        }
+        match dc.pdo_with_cob(true, canopen::COB_TPDO2 + id) {
+            Some((_, Some(1), m)) if m[..] == [0x6064_0020] => {}
+            Some(_) => return bad("the TPDO on 0x280+id must map 0x6064 (32 bit), transmission type 1"),
+            None => return bad("no valid TPDO on COB-ID 0x280+id"),
+        }
+        if dc.final_value(0x6060, 0) != Some(3) {
+            return bad("0x6060 modes of operation must be set to 3 (profile velocity)");
+        }
+        match dc.final_value(0x1017, 0) {
+            Some(ms) if ms > 0 && u128::from(ms) < self.heartbeat_timeout.as_millis() => Ok(()),
+            _ => bad("0x1017 heartbeat producer time must be set, above 0 and below the consumer timeout"),
+        }
     }
 
     /// Encoder increments per metre of wheel travel.
@@ -259,6 +348,21 @@ pub enum StopCause {
     },
     /// The bus went off.
     BusOff,
+    /// A drive's boot failed: it was not started and no PDO was sent.
+    BootFailed {
+        /// Why (names the node and, for SDO, the object and abort code).
+        error: BootError,
+    },
+    /// A started drive sent a boot-up message: it lost its configuration and is configured again.
+    DriveRebooted {
+        /// The drive's node id.
+        node: u8,
+    },
+    /// A started drive did not answer the last SYNC (its TPDO1 is stale).
+    PdoStale {
+        /// The drive's node id.
+        node: u8,
+    },
 }
 
 /// Pose and velocities integrated from the drives' feedback.
@@ -304,6 +408,12 @@ pub struct CanCounters {
     /// Quick stops sent between cycles because the command lapsed there
     /// ([`BaseDriver::stop_if_command_lapsed`]).
     pub lapse_stops: u64,
+    /// SDO frames received (boot and diagnostics).
+    pub sdo_frames: u64,
+    /// Cycles in which a started drive's TPDO1 was stale.
+    pub stale_cycles: u64,
+    /// Times a started drive rebooted.
+    pub drive_reboots: u64,
 }
 
 /// Per-drive view in [`BaseState`].
@@ -330,6 +440,8 @@ pub struct DriveView {
     pub position_actual: i32,
     /// Last EMCY.
     pub last_emcy: Emcy,
+    /// Configured by the boot (and started once both are).
+    pub configured: bool,
 }
 
 /// What the driver reports every cycle.
@@ -362,6 +474,12 @@ struct Link {
     state_known: bool,
     pos_base: Option<i32>,
     pos_fresh: bool,
+    /// A TPDO1 arrived since the last SYNC.
+    tpdo_since_sync: bool,
+    /// A TPDO1 arrived since the drive was started (freshness is checked from then on).
+    tpdo_armed: bool,
+    /// Configured this cycle: send NMT start now, without waiting for its next heartbeat.
+    start_now: bool,
 }
 
 /// The base driver stage: built once, then [`BaseDriver::process`] every cycle.
@@ -369,6 +487,10 @@ struct Link {
 pub struct BaseDriver {
     cfg: BaseConfig,
     links: [Link; 2],
+    boots: [DriveBoot; 2],
+    started: bool,
+    sync_sent: bool,
+    stale: Option<u8>,
     last_command: Option<(Duration, BaseCommand)>,
     /// [`BaseDriver::stop_if_command_lapsed`] stopped the drives on `last_command`: it stays
     /// lapsed until a new command arrives, even if a late cycle's time still finds it fresh.
@@ -388,15 +510,32 @@ pub struct BaseDriver {
 }
 
 impl BaseDriver {
-    /// Builds the driver.
+    /// Builds the driver for two simulated drives: both booted from the built-in DCF
+    /// ([`super::eds::BASE_DRIVE_DCF`], parsed here).
     pub fn new(cfg: BaseConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
+        let dc =
+            |node| DeviceConfig::sim_drive(node).map_err(|error| ConfigError::Description { node, error });
+        Self::with_devices(cfg, [dc(cfg.left_node)?, dc(cfg.right_node)?])
+    }
+
+    /// Builds the driver with each drive's boot configuration (left, right), e.g. from
+    /// [`DeviceConfig::from_dcf`] of the file the robot configuration names for the node.
+    pub fn with_devices(cfg: BaseConfig, devices: [DeviceConfig; 2]) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        cfg.check_description(cfg.left_node, &devices[LEFT])?;
+        cfg.check_description(cfg.right_node, &devices[RIGHT])?;
         let mut links = [Link::default(); 2];
         links[LEFT].view.node = cfg.left_node;
         links[RIGHT].view.node = cfg.right_node;
+        let [l, r] = devices;
         Ok(Self {
             cfg,
             links,
+            boots: [DriveBoot::new(cfg.left_node, l, cfg.boot), DriveBoot::new(cfg.right_node, r, cfg.boot)],
+            started: false,
+            sync_sent: false,
+            stale: None,
             last_command: None,
             lapsed: false,
             latched: 0,
@@ -422,13 +561,24 @@ impl BaseDriver {
     pub fn state(&self) -> &BaseState {
         &self.state
     }
-    /// Why the base is stopped: the first latched cause, else the command timeout if it holds.
+    /// Why the base is stopped: the first latched cause, else a stale drive, else the command
+    /// timeout if it holds.
     pub fn cause(&self) -> Option<StopCause> {
-        self.cause.or(if self.state.stop_flags & STOP_COMMAND_TIMEOUT != 0 {
-            Some(StopCause::CommandTimeout)
-        } else {
-            None
-        })
+        self.cause.or(self.stale.map(|node| StopCause::PdoStale { node })).or(
+            if self.state.stop_flags & STOP_COMMAND_TIMEOUT != 0 {
+                Some(StopCause::CommandTimeout)
+            } else {
+                None
+            },
+        )
+    }
+    /// The boot of drive `side` ([`LEFT`], [`RIGHT`]).
+    pub fn boot(&self, side: usize) -> &DriveBoot {
+        &self.boots[side.min(1)]
+    }
+    /// Have both drives been configured and started?
+    pub fn started(&self) -> bool {
+        self.started
     }
     /// The most recent counted frame or bus error.
     pub fn last_error(&self) -> Option<CanError> {
@@ -444,6 +594,9 @@ impl BaseDriver {
         self.cause = None;
         self.reset_pending = true;
         self.rearm = true;
+        for b in self.boots.iter_mut().filter(|b| b.error().is_some()) {
+            b.restart();
+        }
     }
 
     /// Asks for the drives to be disabled and put into NMT Stopped (true), or started again (false).
@@ -484,7 +637,7 @@ impl BaseDriver {
         self.latch(STOP_BUS_OFF, StopCause::BusOff);
     }
 
-    fn handle(&mut self, now: Duration, f: &CanFrame) {
+    fn handle<B: CanBus>(&mut self, now: Duration, f: &CanFrame, bus: &mut B) {
         self.counters.rx_frames += 1;
         if f.is_error() {
             if f.id() & ERR_CLASS_BUSOFF != 0 {
@@ -495,6 +648,18 @@ impl BaseDriver {
         }
         if !f.is_standard_data() {
             self.count_error(CanError::Unknown(f.id()));
+            return;
+        }
+        if (0x581..=0x5FF).contains(&f.id()) {
+            match self.side_of((f.id() - u32::from(COB_SDO_TX)) as u8) {
+                Some(side) => {
+                    self.counters.sdo_frames += 1;
+                    if let Some(out) = self.boots[side].on_frame(f) {
+                        self.send(bus, &out);
+                    }
+                }
+                None => self.count_error(CanError::Unknown(f.id())),
+            }
             return;
         }
         let (side, service) = match canopen::classify(f.id()) {
@@ -510,10 +675,27 @@ impl BaseDriver {
         match service {
             Service::Heartbeat(_) => match canopen::decode_heartbeat(f) {
                 Ok(s) => {
+                    if s == NmtState::BootUp && self.links[side].view.configured {
+                        // Started and now booted again: its configuration is gone.
+                        self.counters.drive_reboots += 1;
+                        self.latch(STOP_BOOT, StopCause::DriveRebooted { node });
+                        let l = &mut self.links[side];
+                        l.view.configured = false;
+                        l.last_heartbeat = None;
+                        l.tpdo_armed = false;
+                        l.state_known = false;
+                        if let Some(out) = self.boots[side].reconfigure() {
+                            self.send(bus, &out);
+                        }
+                    } else if let Some(out) = self.boots[side].on_frame(f) {
+                        self.send(bus, &out);
+                    }
                     let l = &mut self.links[side];
                     l.view.nmt = s;
-                    l.view.alive = true;
-                    l.last_heartbeat = Some(now);
+                    if l.view.configured {
+                        l.view.alive = true;
+                        l.last_heartbeat = Some(now);
+                    }
                 }
                 Err(e) => self.count_error(e.into()),
             },
@@ -525,6 +707,8 @@ impl BaseDriver {
                         l.view.state = s;
                         l.view.velocity_actual = p.velocity_actual;
                         l.state_known = true;
+                        l.tpdo_since_sync = true;
+                        l.tpdo_armed = true;
                     }
                     None => self.count_error(CanError::BadStatusword { node, statusword: p.statusword }),
                 },
@@ -630,23 +814,20 @@ impl BaseDriver {
         true
     }
 
-    /// One cycle at time `now` with this cycle's command (`None` if no fresh command arrived): reads
-    /// the bus, supervises heartbeats and faults, and sends RPDO1 to both drives and a SYNC. Never
-    /// blocks, never allocates, never reads a clock.
-    pub fn process<B: CanBus>(&mut self, now: Duration, cmd: Option<BaseCommand>, bus: &mut B) -> BaseState {
-        self.cycle += 1;
-        let mut info = 0;
-        if self.rearm {
-            self.rearm = false;
-            for l in self.links.iter_mut().filter(|l| l.last_heartbeat.is_some()) {
-                l.last_heartbeat = Some(now);
-                l.view.alive = false;
-            }
-        }
+    /// Is a drive still being booted (configured over SDO, no failure yet)?
+    pub fn booting(&self) -> bool {
+        self.links.iter().zip(&self.boots).any(|(l, b)| !l.view.configured && b.error().is_none())
+    }
 
+    /// Reads and handles up to [`MAX_FRAMES_PER_CYCLE`] frames; returns how many.
+    fn read_frames<B: CanBus>(&mut self, now: Duration, bus: &mut B) -> usize {
+        let mut n = 0;
         for _ in 0..MAX_FRAMES_PER_CYCLE {
             match bus.try_recv() {
-                Ok(Some(f)) => self.handle(now, &f),
+                Ok(Some(f)) => {
+                    n += 1;
+                    self.handle(now, &f, bus);
+                }
                 Ok(None) => break,
                 Err(BusError::BusOff) => {
                     self.counters.rx_errors += 1;
@@ -661,11 +842,75 @@ impl BaseDriver {
                 }
             }
         }
+        n
+    }
+
+    /// One cycle at time `now` with this cycle's command (`None` if no fresh command arrived): reads
+    /// the bus, supervises heartbeats and faults, and sends RPDO1 to both drives and a SYNC. Never
+    /// blocks, never allocates, never reads a clock.
+    pub fn process<B: CanBus>(&mut self, now: Duration, cmd: Option<BaseCommand>, bus: &mut B) -> BaseState {
+        self.cycle += 1;
+        let mut info = 0;
+        if self.rearm {
+            self.rearm = false;
+            for l in self.links.iter_mut().filter(|l| l.last_heartbeat.is_some()) {
+                l.last_heartbeat = Some(now);
+                l.view.alive = false;
+            }
+        }
+
+        self.read_frames(now, bus);
         self.integrate_odometry();
+
+        // Boot: one step per drive not yet configured; a failure latches and nothing is started.
+        for side in [LEFT, RIGHT] {
+            if self.links[side].view.configured {
+                continue;
+            }
+            if let Some(out) = self.boots[side].step() {
+                self.send(bus, &out);
+            }
+            if let Some(error) = self.boots[side].error() {
+                self.latch(STOP_BOOT, StopCause::BootFailed { error });
+            } else if self.boots[side].ready() && (self.started || self.boots.iter().all(|b| b.ready())) {
+                // Configured: heartbeat supervision starts now (the drive produces them since
+                // 0x1017 was written).
+                let l = &mut self.links[side];
+                l.view.configured = true;
+                l.last_heartbeat = Some(now);
+                l.tpdo_armed = false;
+                l.start_now = true;
+            }
+        }
+        if !self.started && self.links.iter().all(|l| l.view.configured) {
+            self.started = true;
+        }
+
+        // TPDO freshness: every started, operational drive answered the last SYNC.
+        self.stale = None;
+        for side in [LEFT, RIGHT] {
+            let l = &mut self.links[side];
+            let checked = self.started
+                && l.view.configured
+                && l.tpdo_armed
+                && self.sync_sent
+                && !self.nmt_stop
+                && l.view.nmt == NmtState::Operational;
+            if checked && !l.tpdo_since_sync && self.stale.is_none() {
+                self.stale = Some(l.view.node);
+            }
+            l.tpdo_since_sync = false;
+        }
+        if self.stale.is_some() {
+            self.counters.stale_cycles += 1;
+        }
 
         for side in [LEFT, RIGHT] {
             let l = self.links[side];
             let node = l.view.node;
+            if !l.view.configured {
+                continue;
+            }
             if let Some(t) = l.last_heartbeat {
                 if now.saturating_sub(t) > self.cfg.heartbeat_timeout {
                     self.latch(STOP_HEARTBEAT_LOST, StopCause::HeartbeatLost { node });
@@ -703,6 +948,13 @@ impl BaseDriver {
         let both_enabled =
             self.links.iter().all(|l| l.view.alive && l.state_known && l.view.state.is_enabled());
         let mut stop = self.latched;
+        let booting = !(self.started && self.links.iter().all(|l| l.view.configured));
+        if booting {
+            stop |= STOP_BOOTING;
+        }
+        if self.stale.is_some() {
+            stop |= STOP_PDO_STALE;
+        }
         if fresh.is_none() {
             stop |= STOP_COMMAND_TIMEOUT;
             self.counters.timeout_cycles += 1;
@@ -737,12 +989,20 @@ impl BaseDriver {
         for side in [LEFT, RIGHT] {
             let l = self.links[side];
             let node = l.view.node;
-            if l.view.alive
+            if !(self.started && l.view.configured) {
+                // Never a PDO to a drive that is not configured.
+                let v = &mut self.links[side].view;
+                v.controlword = 0;
+                v.target_velocity = 0;
+                continue;
+            }
+            if (l.view.alive || l.start_now)
                 && !self.nmt_stop
                 && matches!(l.view.nmt, NmtState::BootUp | NmtState::PreOperational)
             {
                 self.send(bus, &canopen::encode_nmt(NmtCommand::Start, node));
             }
+            self.links[side].start_now = false;
             let state = if l.state_known { l.view.state } else { State::SwitchOnDisabled };
             let controlword = cia402::next_controlword(state, goal, self.cycle);
             let p = Rpdo1 { controlword, target_velocity: targets[side] };
@@ -754,7 +1014,12 @@ impl BaseDriver {
             v.controlword = controlword;
             v.target_velocity = targets[side];
         }
-        self.send(bus, &canopen::encode_sync());
+        self.sync_sent = false;
+        if self.started {
+            let tx = self.counters.tx_frames;
+            self.send(bus, &canopen::encode_sync());
+            self.sync_sent = self.counters.tx_frames > tx;
+        }
 
         // A send may have found the bus off.
         stop |= self.latched;

@@ -6,6 +6,8 @@
 //! - [`sdo`]: the SDO client (and the simulated drive's server), expedited and segmented, with
 //!   typed abort codes and timeouts counted in cycles.
 //! - [`eds`]: EDS/DCF device descriptions (INI) and the boot configuration of a drive.
+//! - [`boot`]: the boot-up of one drive over NMT and SDO, stepped by the master.
+//! - [`drive_od`]: the simulated drive's object dictionary.
 //! - [`cia402`]: the drive state machine.
 //! - [`master`]: [`BaseDriver`], the stage that turns `(v, w)` into wheel commands and feedback into
 //!   odometry, with its own 250 ms command timeout.
@@ -14,6 +16,7 @@
 //!   `bus_socketcan` (feature `socketcan`): Linux SocketCAN.
 //! - [`candump`]: a logging bus wrapper and a parser for candump log lines.
 
+pub mod boot;
 pub mod bus_ipc;
 pub mod bus_mem;
 #[cfg(feature = "socketcan")]
@@ -21,6 +24,7 @@ pub mod bus_socketcan;
 pub mod candump;
 pub mod canopen;
 pub mod cia402;
+pub mod drive_od;
 pub mod drive_sim;
 pub mod eds;
 pub mod frame;

@@ -434,12 +434,37 @@ mod tests {
     use super::*;
     use crate::can::master::STOP_COMMAND_TIMEOUT;
 
+    /// Most cycles from power-on to both drives enabled: the boot's 25 SDO transfers, one a cycle,
+    /// the boot-up wait, NMT start and the enable sequence.
+    const BOOT_CYCLES: u64 = 35;
+
+    /// Runs cycles from power-on, each with a fresh zero command and watchdog status, until both
+    /// drives are booted and enabled; returns the next cycle number.
+    fn boot(b: &mut SimBase) -> u64 {
+        let mut out = SimBaseOutput::default();
+        let mut input = BaseInput::default();
+        for k in 0..BOOT_CYCLES {
+            let c = Cycle { k, t_ns: k * 100_000_000 };
+            input.safe = Stamped::new(c.header(), SafeCommand::default());
+            input.watchdog.header = c.header();
+            b.process(c, &input, &mut out).unwrap();
+            if b.drives().iter().all(|d| d.state() == crate::can::cia402::State::OperationEnabled)
+                && out.state.payload.stop_flags == 0
+            {
+                assert!(b.driver().started());
+                return k + 1;
+            }
+        }
+        panic!("not booted after {BOOT_CYCLES} cycles: {:?}", out.state.payload);
+    }
+
     #[test]
     fn the_base_enables_follows_a_command_and_stops_on_its_own_timeout() {
         let mut b = SimBase::new(BaseConfig::default(), Duration::from_millis(100), 10).unwrap();
         let mut out = SimBaseOutput::default();
         let mut cmd = BaseInput::default();
-        for k in 0..30u64 {
+        let k0 = boot(&mut b);
+        for k in k0..k0 + 30 {
             let c = Cycle { k, t_ns: k * 100_000_000 };
             cmd.safe.header = c.header();
             cmd.safe.payload = SafeCommand { v: 0.4, w: 0.2, flags: 0, reserved: 0 };
@@ -451,7 +476,7 @@ mod tests {
         assert!((m.v - 0.4).abs() < 1e-3 && (m.w - 0.2).abs() < 1e-3, "{m:?}");
         assert!(out.state.payload.x > 0.5, "odometry moved: {:?}", out.state.payload);
         // The commander goes silent (a stale message is not a command): the driver stops by itself.
-        for k in 30..36u64 {
+        for k in k0 + 30..k0 + 36 {
             b.process(Cycle { k, t_ns: k * 100_000_000 }, &cmd, &mut out).unwrap();
         }
         assert_ne!(out.state.payload.stop_flags & STOP_COMMAND_TIMEOUT, 0);
@@ -498,23 +523,24 @@ mod tests {
                 }
                 b.process(c, input, out).unwrap();
             };
-        for k in 0..20 {
+        let k0 = boot(&mut b);
+        for k in k0..k0 + 20 {
             step(&mut b, &mut input, &mut out, k, true, false);
         }
         let log = || String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
-        let t = |k: u64| Duration::from_millis(100 * k);
+        let t = |k: u64| Duration::from_millis(100 * (k0 + k));
         assert!(rpdo_targets(&log(), t(19)).iter().all(|&(_, v)| v > 0), "{:?}", rpdo_targets(&log(), t(19)));
-        step(&mut b, &mut input, &mut out, 20, true, true);
+        step(&mut b, &mut input, &mut out, k0 + 20, true, true);
         assert_eq!(rpdo_targets(&log(), t(20)), vec![(0x201, 0), (0x202, 0)]);
         assert_eq!(b.watchdog_stops(), 1);
         // Watchdog back to healthy, then silent: the driver's timeout stops 250 ms after the last
         // authorised command.
-        step(&mut b, &mut input, &mut out, 21, true, false);
+        step(&mut b, &mut input, &mut out, k0 + 21, true, false);
         assert!(rpdo_targets(&log(), t(21)).iter().all(|&(_, v)| v > 0));
-        step(&mut b, &mut input, &mut out, 22, false, false);
-        step(&mut b, &mut input, &mut out, 23, false, false);
+        step(&mut b, &mut input, &mut out, k0 + 22, false, false);
+        step(&mut b, &mut input, &mut out, k0 + 23, false, false);
         assert!(rpdo_targets(&log(), t(23)).iter().all(|&(_, v)| v > 0), "200 ms: within the timeout");
-        step(&mut b, &mut input, &mut out, 24, false, false);
+        step(&mut b, &mut input, &mut out, k0 + 24, false, false);
         assert_eq!(rpdo_targets(&log(), t(24)), vec![(0x201, 0), (0x202, 0)]);
     }
 
@@ -527,6 +553,7 @@ mod tests {
         let mut input = BaseInput::default();
         let log = || String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
         let ms = Duration::from_millis;
+        let k0 = boot(&mut b);
         let mut cycle = |b: &mut SimBase, k: u64, watchdog: bool| {
             let c = Cycle { k, t_ns: k * 100_000_000 };
             input.safe = Stamped::new(c.header(), SafeCommand { v: 0.5, w: 0.0, flags: 0, reserved: 0 });
@@ -535,27 +562,29 @@ mod tests {
             }
             b.process(c, &input, &mut out).unwrap();
         };
-        for k in 0..=20u64 {
-            cycle(&mut b, k, true);
-            if k >= 10 {
-                assert_eq!(b.driver().command_lapses_at(), Some(ms(100 * k + 250)), "cycle {k}");
+        // Booted at cycle k0; cycle k0 + j runs at `at(j, 0)`.
+        let at = |j: u64, plus_ms: u64| ms(100 * (k0 + j) + plus_ms);
+        for j in 0..=20u64 {
+            cycle(&mut b, k0 + j, true);
+            if j >= 10 {
+                assert_eq!(b.driver().command_lapses_at(), Some(at(j, 250)), "cycle {j}");
             }
         }
         // The watchdog goes silent: cycle 21 carries no fresh command, the last one is cycle 20's.
-        cycle(&mut b, 21, false);
-        assert!(rpdo_targets(&log(), ms(2100)).iter().all(|&(_, v)| v > 0), "within the timeout");
-        assert_eq!(b.driver().command_lapses_at(), Some(ms(2250)));
-        assert!(!b.stop_if_command_lapsed(ms(2249)), "1 ms early");
-        assert!(rpdo_targets(&log(), ms(2249)).is_empty());
-        assert!(b.stop_if_command_lapsed(ms(2250)));
-        assert_eq!(rpdo_targets(&log(), ms(2250)), vec![(0x201, 0), (0x202, 0)]);
+        cycle(&mut b, k0 + 21, false);
+        assert!(rpdo_targets(&log(), at(21, 0)).iter().all(|&(_, v)| v > 0), "within the timeout");
+        assert_eq!(b.driver().command_lapses_at(), Some(at(22, 50)));
+        assert!(!b.stop_if_command_lapsed(at(22, 49)), "1 ms early");
+        assert!(rpdo_targets(&log(), at(22, 49)).is_empty());
+        assert!(b.stop_if_command_lapsed(at(22, 50)));
+        assert_eq!(rpdo_targets(&log(), at(22, 50)), vec![(0x201, 0), (0x202, 0)]);
         assert_eq!(b.driver().command_lapses_at(), None, "standing still: nothing left to lapse");
-        assert!(!b.stop_if_command_lapsed(ms(2260)), "sent once");
+        assert!(!b.stop_if_command_lapsed(at(22, 60)), "sent once");
         assert_eq!(b.driver().state().counters.lapse_stops, 0, "counted in the next cycle's report");
-        // Cycle 22 runs late (its inputs came after 2250 ms on the wall clock) but sees its scheduled
-        // time, at which cycle 20's command would still be fresh: the lapse holds.
-        cycle(&mut b, 22, false);
-        assert_eq!(rpdo_targets(&log(), ms(2200)), vec![(0x201, 0), (0x202, 0)]);
+        // Cycle 22 runs late (its inputs came after its lapse on the wall clock) but sees its
+        // scheduled time, at which cycle 20's command would still be fresh: the lapse holds.
+        cycle(&mut b, k0 + 22, false);
+        assert_eq!(rpdo_targets(&log(), at(22, 0)), vec![(0x201, 0), (0x202, 0)]);
         assert_ne!(out.state.payload.stop_flags & STOP_COMMAND_TIMEOUT, 0);
         assert_eq!(b.driver().state().counters.lapse_stops, 1);
     }
