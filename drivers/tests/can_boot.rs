@@ -528,6 +528,25 @@ fn the_master_boots_both_drives_over_sdo_then_drives_them() {
         assert!(at((0x1600, 0, 2)) < at((0x1400, 1, 0x200 + n)));
     }
     assert_eq!(rig.drives.iter().map(|d| d.stats().sdo_requests).sum::<u64>(), 2 * 25);
+
+    // The boot-up on the wire, up to the first cycle that commands motion, as a fixture readable
+    // by python-can (drivers/tests/fixtures/can/boot_two_sim_drives.log); the run is deterministic.
+    let text = String::from_utf8(rig.log.writer().clone()).unwrap();
+    let moving = frames
+        .iter()
+        .position(|(_, f)| f.id() == 0x201 && canopen::decode_rpdo1(f).is_ok_and(|p| p.target_velocity != 0))
+        .unwrap();
+    let boot: String = text.lines().take(moving + 1).map(|l| format!("{l}\n")).collect();
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/can/boot_two_sim_drives.log");
+    if std::env::var("SANG_WRITE_FIXTURES").is_ok_and(|v| v == "1") {
+        std::fs::write(&fixture, &boot).unwrap();
+    }
+    assert!(
+        std::fs::read_to_string(&fixture).unwrap_or_default() == boot,
+        "{} differs from this boot",
+        fixture.display()
+    );
 }
 
 /// Runs a boot with `inject` applied to the right drive before power-on, for 80 cycles of "go";

@@ -14,6 +14,8 @@
 //! - [`drive_sim`]: [`SimDrive`], a simulated drive node with fault injection.
 //! - [`bus_mem`]: the in-memory bus; [`bus_ipc`]: the iceoryx2 shared-memory bus between processes;
 //!   `bus_socketcan` (feature `socketcan`): Linux SocketCAN.
+//! - [`bus_socketcand`]: a socketcand-compatible CAN-over-TCP server on loopback, for peers such as
+//!   python-can and python `canopen`.
 //! - [`candump`]: a logging bus wrapper and a parser for candump log lines.
 
 pub mod boot;
@@ -21,6 +23,7 @@ pub mod bus_ipc;
 pub mod bus_mem;
 #[cfg(feature = "socketcan")]
 pub mod bus_socketcan;
+pub mod bus_socketcand;
 pub mod candump;
 pub mod canopen;
 pub mod cia402;
