@@ -35,6 +35,8 @@ proptest! {
         let mut gov = SafetyGovernor::new(cfg).unwrap();
         let base_cfg = BaseConfig::default();
         let mut base = SimBase::new(base_cfg, Duration::from_millis(100), 10).unwrap();
+        // Booted before the mission, as the stack does: every cycle below can reach the wheels.
+        base.boot().unwrap();
         let log = SharedLog::default();
         base.set_candump(Some(CandumpWriter::new(CandumpSink(Box::new(log.clone())), "vcan0")));
         let scan = ScanInput::from_ranges(&[30.0; 240], -2.09, 0.0175, 0.05).unwrap();

@@ -5,6 +5,23 @@
 //! during the last period and sends this cycle's RPDOs and SYNC; then the drives run for the coming
 //! period in `ticks` steps (10 ms by default), and the wheel travel they produced is handed to the
 //! simulator as a [`PlantMotion`] so the simulated robot moves by what the drives did.
+//!
+//! # Boot before the mission
+//! A robot's drives boot when it is powered on, and its mission starts once the base reports ready;
+//! booting over SDO (25 transfers from the DCF, one per drive per cycle) takes about 3 s. So the base
+//! has a boot phase of its own, run before the executor's cycle 0 ([`SimBase::boot`]; split over two
+//! processes, [`MasterBase::boot_cycle`] and [`DriveRig::boot_cycle`]): boot cycles `b = 0, 1, ...`
+//! on the base's power-on clock, with no command and nothing else of the world running (the
+//! simulator stands still, no message is published or recorded), until the master has configured
+//! and started both drives, or until the boot fails, which is then an error before any motion. The
+//! mission's cycle `k` then runs at power-on time `mission_start + t_k`, so heartbeats, timeouts and
+//! the drives' own clocks run on without a jump, and the mission's cycle 0 finds the base started
+//! (the CiA 402 enable sequence then takes its two or three cycles, as it did before the boot went
+//! over SDO). Why not faster boots between cycles: answering SDOs at the drives' tick would need a
+//! handshake per tick across processes to keep the in-process base and master + drives over the
+//! shared-memory bus bit-for-bit equal; boot cycles are the cycles they already agree on, only
+//! before the mission. The boot is a function of the configuration alone, so a replay boots the same
+//! way in the same number of cycles (and checks that it does). Candump stamps are the power-on clock.
 
 use std::io::Write;
 use std::time::Duration;
@@ -74,6 +91,80 @@ pub struct SimBase {
     missing_commands: u64,
     watchdog_stops: u64,
     candump: Option<CandumpWriter<CandumpSink>>,
+    /// Where the mission's time zero is on the base's power-on clock (zero without a boot phase).
+    mission_start: Duration,
+    /// Boot cycles run before the mission.
+    boot_cycles: u64,
+}
+
+/// Most boot cycles before the mission: the boot's own timeouts (20 cycles for the boot-up
+/// message, 3 per SDO transfer) end a boot that goes wrong well before this.
+pub const MAX_BOOT_CYCLES: u64 = 200;
+
+/// A base that did not become ready in its boot phase: the mission does not start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum BaseBootError {
+    /// A drive's boot failed (names the node and, for SDO, the object and the abort code).
+    #[error("the base did not boot (boot cycle {cycle}): {error}")]
+    Failed {
+        /// The boot cycle the failure showed in.
+        cycle: u64,
+        /// Why.
+        error: crate::can::boot::BootError,
+    },
+    /// The master latched another stop during the boot (bus off, a drive in fault).
+    #[error("the base did not boot (boot cycle {cycle}): {cause:?}")]
+    Stopped {
+        /// The boot cycle.
+        cycle: u64,
+        /// The master's stop cause.
+        cause: crate::can::StopCause,
+    },
+    /// Neither ready nor failed after [`MAX_BOOT_CYCLES`].
+    #[error("the base was not ready after {0} boot cycles")]
+    NotReady(u64),
+}
+
+/// How a boot cycle left the base.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BootProgress {
+    /// Still booting.
+    Booting,
+    /// Started: the mission can begin; the boot took `cycles` cycles.
+    Ready {
+        /// Boot cycles run.
+        cycles: u64,
+    },
+    /// Failed.
+    Failed(BaseBootError),
+}
+
+/// The master's side of boot cycle `b` at power-on time `now`: no command (the drives are not
+/// started yet; the master sends SDOs, NMT and nothing else).
+fn master_boot_cycle<B: CanBus>(
+    master: &mut BaseDriver,
+    candump: Option<&mut CandumpWriter<CandumpSink>>,
+    b: u64,
+    now: Duration,
+    bus: B,
+) -> BootProgress {
+    run_master(master, candump, now, None, bus);
+    if master.started() {
+        return BootProgress::Ready { cycles: b + 1 };
+    }
+    match master.cause() {
+        Some(crate::can::StopCause::BootFailed { error }) => {
+            BootProgress::Failed(BaseBootError::Failed { cycle: b, error })
+        }
+        Some(crate::can::StopCause::CommandTimeout) | None => {
+            if b + 1 >= MAX_BOOT_CYCLES {
+                BootProgress::Failed(BaseBootError::NotReady(b + 1))
+            } else {
+                BootProgress::Booting
+            }
+        }
+        Some(cause) => BootProgress::Failed(BaseBootError::Stopped { cycle: b, cause }),
+    }
 }
 
 impl SimBase {
@@ -95,7 +186,48 @@ impl SimBase {
             missing_commands: 0,
             watchdog_stops: 0,
             candump: None,
+            mission_start: Duration::ZERO,
+            boot_cycles: 0,
         })
+    }
+    /// The boot phase, before the mission's cycle 0 (see the module documentation): boot cycles
+    /// from power-on, the master's with no command and then the drives' period, until the master
+    /// has started both drives; returns how many it took. The mission's cycles then run after them
+    /// on the base's clock. A failed boot is an error and nothing was commanded.
+    pub fn boot(&mut self) -> Result<u64, BaseBootError> {
+        let mut motion = Stamped::<PlantMotion>::default();
+        for b in 0..MAX_BOOT_CYCLES {
+            let now = self.tick * self.ticks * u32::try_from(b).unwrap_or(u32::MAX);
+            let progress =
+                master_boot_cycle(&mut self.master, self.candump.as_mut(), b, now, self.bus.port(0));
+            let bus = &mut self.bus;
+            let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut bus.port(j + 1));
+            let c = Cycle { k: b, t_ns: 0 };
+            run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, c, now, step, &mut motion);
+            match progress {
+                BootProgress::Booting => {}
+                BootProgress::Ready { cycles } => {
+                    self.boot_cycles = cycles;
+                    self.mission_start = now + self.tick * self.ticks;
+                    return Ok(cycles);
+                }
+                BootProgress::Failed(e) => return Err(e),
+            }
+        }
+        Err(BaseBootError::NotReady(MAX_BOOT_CYCLES))
+    }
+    /// Boot cycles run before the mission (0 without [`SimBase::boot`]).
+    pub fn boot_cycles(&self) -> u64 {
+        self.boot_cycles
+    }
+    /// The mission's time zero on the base's power-on clock (the boot's duration).
+    pub fn mission_start(&self) -> Duration {
+        self.mission_start
+    }
+    /// When the command the drives move on lapses, in the stage's (mission) time; see
+    /// [`BaseDriver::command_lapses_at`].
+    pub fn command_lapses_at(&self) -> Option<Duration> {
+        self.master.command_lapses_at().map(|t| t.saturating_sub(self.mission_start))
     }
     /// Logs every frame on the bus (the master's endpoint: everything it sends and reads) in candump
     /// format to `log`. The writer should not allocate per line (a `BufWriter` over a file does not).
@@ -142,6 +274,7 @@ impl SimBase {
     /// (see [`BaseDriver::stop_if_command_lapsed`]); true if it sent the stop. The simulated drives
     /// read it with the next cycle's frames (they already ran this period).
     pub fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
+        let now = self.mission_start + now;
         stop_if_lapsed(&mut self.master, self.candump.as_mut(), now, self.bus.port(0))
     }
 }
@@ -240,18 +373,20 @@ fn travel_m(cfg: &BaseConfig, side: usize, before: f64, after: f64) -> f64 {
     }
 }
 
-/// Runs the drives for the coming period in `ticks` steps of `tick` (`step(drive, j, t)` runs drive
-/// `j` at `t` on its bus port) and writes the body motion their true travel gives.
+/// Runs the drives for the coming period, from power-on time `now`, in `ticks` steps of `tick`
+/// (`step(drive, j, t)` runs drive `j` at `t` on its bus port) and writes the body motion their true
+/// travel gives, stamped with `cycle`.
+#[allow(clippy::too_many_arguments)]
 fn run_drives(
     cfg: &BaseConfig,
     drives: &mut [SimDrive; 2],
     ticks: u32,
     tick: Duration,
     cycle: Cycle,
+    now: Duration,
     mut step: impl FnMut(&mut SimDrive, usize, Duration),
     out: &mut Stamped<PlantMotion>,
 ) {
-    let now = Duration::from_nanos(cycle.t_ns);
     let before = [drives[0].position(), drives[1].position()];
     for i in 0..ticks {
         let t = now + tick * i;
@@ -286,14 +421,15 @@ impl Stage for SimBase {
         input: &Self::Input,
         out: &mut Self::Output,
     ) -> Result<(), StageError> {
-        let now = Duration::from_nanos(cycle.t_ns);
+        let now = self.mission_start + Duration::from_nanos(cycle.t_ns);
         let (cmd, fresh, wd_stop) = take_command(cycle, input);
         self.watchdog_stops += u64::from(wd_stop);
         self.missing_commands += u64::from(!fresh);
         let s = run_master(&mut self.master, self.candump.as_mut(), now, cmd, self.bus.port(0));
         let bus = &mut self.bus;
         let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut bus.port(j + 1));
-        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, cycle, step, &mut out.motion);
+        let (ticks, tick) = (self.ticks, self.tick);
+        run_drives(&self.cfg, &mut self.drives, ticks, tick, cycle, now, step, &mut out.motion);
         base_state(&self.cfg, &s, cycle, fresh, &input.safe, &mut out.state);
         Ok(())
     }
@@ -310,11 +446,13 @@ pub struct MasterBase<B: CanBus> {
     missing_commands: u64,
     watchdog_stops: u64,
     candump: Option<CandumpWriter<CandumpSink>>,
+    period: Duration,
+    mission_start: Duration,
 }
 
 impl<B: CanBus> MasterBase<B> {
-    /// The master with `cfg` on `bus`.
-    pub fn new(cfg: BaseConfig, bus: B) -> Result<Self, ConfigError> {
+    /// The master with `cfg` on `bus`, cycles of `period`.
+    pub fn new(cfg: BaseConfig, bus: B, period: Duration) -> Result<Self, ConfigError> {
         Ok(Self {
             cfg,
             master: BaseDriver::new(cfg)?,
@@ -322,7 +460,28 @@ impl<B: CanBus> MasterBase<B> {
             missing_commands: 0,
             watchdog_stops: 0,
             candump: None,
+            period,
+            mission_start: Duration::ZERO,
         })
+    }
+    /// The master's half of boot cycle `b` ([`SimBase::boot`]): the drives' half
+    /// ([`DriveRig::boot_cycle`]) runs after it, and the master's next boot cycle after that. Once
+    /// ready, the mission's cycles run after the boot's.
+    pub fn boot_cycle(&mut self, b: u64) -> BootProgress {
+        let now = self.period * u32::try_from(b).unwrap_or(u32::MAX);
+        let p = master_boot_cycle(&mut self.master, self.candump.as_mut(), b, now, &mut self.bus);
+        if let BootProgress::Ready { .. } = p {
+            self.mission_start = now + self.period;
+        }
+        p
+    }
+    /// The mission's time zero on the base's power-on clock.
+    pub fn mission_start(&self) -> Duration {
+        self.mission_start
+    }
+    /// When the command lapses, in mission time (see [`SimBase::command_lapses_at`]).
+    pub fn command_lapses_at(&self) -> Option<Duration> {
+        self.master.command_lapses_at().map(|t| t.saturating_sub(self.mission_start))
     }
     /// Logs every frame the master sends and reads (see [`SimBase::set_candump`]).
     pub fn set_candump(&mut self, log: Option<CandumpWriter<CandumpSink>>) {
@@ -347,6 +506,7 @@ impl<B: CanBus> MasterBase<B> {
     /// Between cycles, at `now` (the stage's time base): stops the drives if their command lapsed
     /// (see [`BaseDriver::stop_if_command_lapsed`]); true if it sent the stop.
     pub fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
+        let now = self.mission_start + now;
         stop_if_lapsed(&mut self.master, self.candump.as_mut(), now, &mut self.bus)
     }
 }
@@ -365,7 +525,7 @@ impl<B: CanBus + core::fmt::Debug> Stage for MasterBase<B> {
         input: &Self::Input,
         out: &mut Self::Output,
     ) -> Result<(), StageError> {
-        let now = Duration::from_nanos(cycle.t_ns);
+        let now = self.mission_start + Duration::from_nanos(cycle.t_ns);
         let (cmd, fresh, wd_stop) = take_command(cycle, input);
         self.watchdog_stops += u64::from(wd_stop);
         self.missing_commands += u64::from(!fresh);
@@ -385,6 +545,7 @@ pub struct DriveRig<B: CanBus> {
     ports: [B; 2],
     ticks: u32,
     tick: Duration,
+    mission_start: Duration,
 }
 
 impl<B: CanBus> DriveRig<B> {
@@ -401,6 +562,21 @@ impl<B: CanBus> DriveRig<B> {
             ports,
             ticks,
             tick: period / ticks,
+            mission_start: Duration::ZERO,
+        }
+    }
+    /// The drives' half of boot cycle `b` (after the master's, [`MasterBase::boot_cycle`]): one
+    /// period from power-on time `b` periods. `ready`: the master reported ready in this boot cycle,
+    /// so the mission's cycles run after it.
+    pub fn boot_cycle(&mut self, b: u64, ready: bool) {
+        let now = self.tick * self.ticks * u32::try_from(b).unwrap_or(u32::MAX);
+        let ports = &mut self.ports;
+        let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut ports[j]);
+        let mut motion = Stamped::<PlantMotion>::default();
+        let c = Cycle { k: b, t_ns: 0 };
+        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, c, now, step, &mut motion);
+        if ready {
+            self.mission_start = now + self.tick * self.ticks;
         }
     }
     /// The drives.
@@ -422,9 +598,10 @@ impl<B: CanBus + core::fmt::Debug> Stage for DriveRig<B> {
     }
 
     fn process(&mut self, cycle: Cycle, _: &(), out: &mut Self::Output) -> Result<(), StageError> {
+        let now = self.mission_start + Duration::from_nanos(cycle.t_ns);
         let ports = &mut self.ports;
         let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut ports[j]);
-        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, cycle, step, out);
+        run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, cycle, now, step, out);
         Ok(())
     }
 }
@@ -434,16 +611,22 @@ mod tests {
     use super::*;
     use crate::can::master::STOP_COMMAND_TIMEOUT;
 
-    /// Most cycles from power-on to both drives enabled: the boot's 25 SDO transfers, one a cycle,
-    /// the boot-up wait, NMT start and the enable sequence.
-    const BOOT_CYCLES: u64 = 35;
+    /// Most boot cycles from power-on to the drives started: the boot's 25 SDO transfers, one a
+    /// cycle, the boot-up wait and NMT start.
+    const BOOT_CYCLES: u64 = 32;
+    /// Most mission cycles from there to both drives enabled (the CiA 402 enable sequence).
+    const ENABLE_CYCLES: u64 = 4;
 
-    /// Runs cycles from power-on, each with a fresh zero command and watchdog status, until both
-    /// drives are booted and enabled; returns the next cycle number.
+    /// Boots the base, then runs mission cycles, each with a fresh zero command and watchdog
+    /// status, until both drives are enabled; returns the next cycle number.
     fn boot(b: &mut SimBase) -> u64 {
+        let cycles = b.boot().unwrap();
+        assert!(cycles <= BOOT_CYCLES, "{cycles} boot cycles");
+        assert!(b.driver().started());
+        assert_eq!(b.mission_start(), Duration::from_millis(100 * cycles));
         let mut out = SimBaseOutput::default();
         let mut input = BaseInput::default();
-        for k in 0..BOOT_CYCLES {
+        for k in 0..ENABLE_CYCLES {
             let c = Cycle { k, t_ns: k * 100_000_000 };
             input.safe = Stamped::new(c.header(), SafeCommand::default());
             input.watchdog.header = c.header();
@@ -455,7 +638,7 @@ mod tests {
                 return k + 1;
             }
         }
-        panic!("not booted after {BOOT_CYCLES} cycles: {:?}", out.state.payload);
+        panic!("not enabled {ENABLE_CYCLES} cycles after the boot: {:?}", out.state.payload);
     }
 
     #[test]
@@ -528,7 +711,9 @@ mod tests {
             step(&mut b, &mut input, &mut out, k, true, false);
         }
         let log = || String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
-        let t = |k: u64| Duration::from_millis(100 * (k0 + k));
+        // The log is stamped on the base's power-on clock: the boot came first.
+        let start = b.mission_start();
+        let t = |k: u64| start + Duration::from_millis(100 * (k0 + k));
         assert!(rpdo_targets(&log(), t(19)).iter().all(|&(_, v)| v > 0), "{:?}", rpdo_targets(&log(), t(19)));
         step(&mut b, &mut input, &mut out, k0 + 20, true, true);
         assert_eq!(rpdo_targets(&log(), t(20)), vec![(0x201, 0), (0x202, 0)]);
@@ -562,31 +747,71 @@ mod tests {
             }
             b.process(c, &input, &mut out).unwrap();
         };
-        // Booted at cycle k0; cycle k0 + j runs at `at(j, 0)`.
+        // Booted at cycle k0; cycle k0 + j runs at `at(j, 0)` (mission time); the log and the
+        // driver are on the power-on clock, `start` later.
         let at = |j: u64, plus_ms: u64| ms(100 * (k0 + j) + plus_ms);
+        let start = b.mission_start();
+        assert!(start > Duration::ZERO);
         for j in 0..=20u64 {
             cycle(&mut b, k0 + j, true);
             if j >= 10 {
-                assert_eq!(b.driver().command_lapses_at(), Some(at(j, 250)), "cycle {j}");
+                assert_eq!(b.command_lapses_at(), Some(at(j, 250)), "cycle {j}");
+                assert_eq!(b.driver().command_lapses_at(), Some(start + at(j, 250)), "cycle {j}");
             }
         }
         // The watchdog goes silent: cycle 21 carries no fresh command, the last one is cycle 20's.
         cycle(&mut b, k0 + 21, false);
-        assert!(rpdo_targets(&log(), at(21, 0)).iter().all(|&(_, v)| v > 0), "within the timeout");
-        assert_eq!(b.driver().command_lapses_at(), Some(at(22, 50)));
+        assert!(rpdo_targets(&log(), start + at(21, 0)).iter().all(|&(_, v)| v > 0), "within the timeout");
+        assert_eq!(b.command_lapses_at(), Some(at(22, 50)));
         assert!(!b.stop_if_command_lapsed(at(22, 49)), "1 ms early");
-        assert!(rpdo_targets(&log(), at(22, 49)).is_empty());
+        assert!(rpdo_targets(&log(), start + at(22, 49)).is_empty());
         assert!(b.stop_if_command_lapsed(at(22, 50)));
-        assert_eq!(rpdo_targets(&log(), at(22, 50)), vec![(0x201, 0), (0x202, 0)]);
-        assert_eq!(b.driver().command_lapses_at(), None, "standing still: nothing left to lapse");
+        assert_eq!(rpdo_targets(&log(), start + at(22, 50)), vec![(0x201, 0), (0x202, 0)]);
+        assert_eq!(b.command_lapses_at(), None, "standing still: nothing left to lapse");
         assert!(!b.stop_if_command_lapsed(at(22, 60)), "sent once");
         assert_eq!(b.driver().state().counters.lapse_stops, 0, "counted in the next cycle's report");
         // Cycle 22 runs late (its inputs came after its lapse on the wall clock) but sees its
         // scheduled time, at which cycle 20's command would still be fresh: the lapse holds.
         cycle(&mut b, k0 + 22, false);
-        assert_eq!(rpdo_targets(&log(), at(22, 0)), vec![(0x201, 0), (0x202, 0)]);
+        assert_eq!(rpdo_targets(&log(), start + at(22, 0)), vec![(0x201, 0), (0x202, 0)]);
         assert_ne!(out.state.payload.stop_flags & STOP_COMMAND_TIMEOUT, 0);
         assert_eq!(b.driver().state().counters.lapse_stops, 1);
+    }
+
+    #[test]
+    fn the_boot_runs_before_the_mission_and_a_failed_one_is_an_error_with_the_wheels_untouched() {
+        let mut b = SimBase::new(BaseConfig::default(), Duration::from_millis(100), 10).unwrap();
+        let cycles = b.boot().unwrap();
+        // 25 SDO transfers a drive, one a cycle, plus the boot-up wait and NMT start.
+        assert!((25..=BOOT_CYCLES).contains(&cycles), "{cycles}");
+        assert_eq!(b.boot_cycles(), cycles);
+        assert!(b.drives().iter().all(|d| d.nmt_state() == crate::can::canopen::NmtState::Operational
+            || d.nmt_state() == crate::can::canopen::NmtState::PreOperational));
+
+        let buf = Shared::default();
+        let mut b = SimBase::new(BaseConfig::default(), Duration::from_millis(100), 10).unwrap();
+        b.set_candump(Some(CandumpWriter::new(CandumpSink(Box::new(buf.clone())), "can0")));
+        b.drives_mut()[1].set_device_type(0x0001_0191);
+        let e = b.boot().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                BaseBootError::Failed {
+                    error: crate::can::boot::BootError::WrongDeviceType { node: 2, .. },
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("node 2"), "{e}");
+        let log = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+        let pdo = log
+            .lines()
+            .filter_map(|l| crate::can::candump::parse_line(l).ok())
+            .filter(|e| (0x201..=0x202).contains(&e.frame.id()) || e.frame.id() == 0x080)
+            .count();
+        assert_eq!(pdo, 0, "no RPDO nor SYNC after a failed boot:\n{log}");
+        assert!(b.drives().iter().all(|d| d.velocity() == 0.0));
     }
 
     #[test]
@@ -595,9 +820,28 @@ mod tests {
         let period = Duration::from_millis(100);
         let bus = format!("test-rig-{}", std::process::id());
         let mut sim = SimBase::new(BaseConfig::default(), period, 10).unwrap();
-        let mut master = MasterBase::new(BaseConfig::default(), IpcCanBus::open(&bus, 0).unwrap()).unwrap();
+        let mut master =
+            MasterBase::new(BaseConfig::default(), IpcCanBus::open(&bus, 0).unwrap(), period).unwrap();
         let ports = [IpcCanBus::open(&bus, 1).unwrap(), IpcCanBus::open(&bus, 2).unwrap()];
         let mut rig = DriveRig::new(BaseConfig::default(), ports, period, 10);
+        // Both boot before the mission, the split base one half-cycle at a time.
+        let cycles = sim.boot().unwrap();
+        let mut split = None;
+        for b in 0..MAX_BOOT_CYCLES {
+            let p = master.boot_cycle(b);
+            let ready = matches!(p, BootProgress::Ready { .. });
+            rig.boot_cycle(b, ready);
+            match p {
+                BootProgress::Booting => {}
+                BootProgress::Ready { cycles } => {
+                    split = Some(cycles);
+                    break;
+                }
+                BootProgress::Failed(e) => panic!("{e}"),
+            }
+        }
+        assert_eq!(split, Some(cycles), "the same boot");
+        assert_eq!(master.mission_start(), sim.mission_start());
         let (mut a, mut state, mut motion) =
             (SimBaseOutput::default(), Stamped::<BaseState>::default(), Stamped::<PlantMotion>::default());
         let mut input = BaseInput::default();

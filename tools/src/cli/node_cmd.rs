@@ -45,6 +45,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use hdrhistogram::Histogram;
 use sang_drivers::can::{BaseConfig, CandumpWriter, IpcCanBus};
+use sang_drivers::stage::base::{BootProgress, MAX_BOOT_CYCLES};
 use sang_drivers::stage::{BaseInput, CandumpSink, DriveRig, MasterBase};
 use sang_runtime::executor::{Digest, MessageSink};
 use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber, IpcWake, Woken};
@@ -382,9 +383,19 @@ impl Runner {
     /// When the base's command lapses (stage time), if this node runs the base and its drives move.
     fn command_lapses_at(&self, stack: &Stack) -> Option<Duration> {
         match self {
-            Self::Stack(stage_idx::BASE) => stack.base().driver().command_lapses_at(),
-            Self::Master(m) => m.driver().command_lapses_at(),
+            Self::Stack(stage_idx::BASE) => stack.base().command_lapses_at(),
+            Self::Master(m) => m.command_lapses_at(),
             _ => None,
+        }
+    }
+
+    /// Where the mission's time zero is on the base's power-on clock (the candump log's), if this
+    /// node runs the base.
+    fn mission_start(&self, stack: &Stack) -> Duration {
+        match self {
+            Self::Stack(_) => stack.base().mission_start(),
+            Self::Master(m) => m.mission_start(),
+            Self::Drives(_) => Duration::ZERO,
         }
     }
 
@@ -432,9 +443,10 @@ fn lapse_due(runner: &mut Runner, stack: &mut Stack, anchor: Option<(Instant, u6
         return Some(due);
     }
     let stage_now = t0 + now.duration_since(at);
+    let on_base_clock = runner.mission_start(stack) + stage_now;
     if let Some(log) = runner.candump(stack) {
         // Stamped with the wall clock now, as a cycle's frames are with the instant it ran.
-        log.set_epoch(wall_since_epoch().saturating_sub(stage_now));
+        log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
     }
     if runner.stop_if_command_lapsed(stack, stage_now) {
         if let Some(log) = runner.candump(stack) {
@@ -443,6 +455,83 @@ fn lapse_due(runner: &mut Runner, stack: &mut Stack, anchor: Option<(Instant, u6
         }
     }
     None
+}
+
+/// The boot phase of a base split over two nodes: the master here and the drives in the drives node,
+/// over the shared-memory CAN bus; nothing for any other node (an in-process base booted when the
+/// stack was built). Before either node takes part in the mission, they run the boot cycles of
+/// `SimBase::boot` in the same order, the master's half of boot cycle `b` and then the drives',
+/// each telling the other on `<prefix>/boot/<side>` that its half is done (what the mission's
+/// cycles do with the base state and plant motion topics), so the bus carries the same frames in
+/// the same order as in-process and the two bases stay bit-for-bit equal. The launcher does not
+/// tick before every node has its clock subscriber, which these two make only after the boot: the
+/// mission's cycle 0 finds the base ready. A failed boot ends the master node with the boot error
+/// (and so the run) before anything moved. False: interrupted.
+fn boot_split_base(
+    runner: &mut Runner,
+    node: &IpcNode,
+    wake: &IpcWake,
+    prefix: &str,
+) -> anyhow::Result<bool> {
+    let (mine, theirs) = match runner {
+        Runner::Master(_) => ("master", "drives"),
+        Runner::Drives(_) => ("drives", "master"),
+        Runner::Stack(_) => return Ok(true),
+    };
+    let tx = node.publisher::<ClockTick>(&format!("{prefix}/boot/{mine}"))?;
+    let rx = node.subscriber::<ClockTick>(&format!("{prefix}/boot/{theirs}"))?;
+    // A message sent before its subscriber exists is lost: each node waits for the other's.
+    let t0 = Instant::now();
+    while tx.subscribers() == 0 {
+        if t0.elapsed() > CLOCK_SILENCE {
+            bail!("boot: the {theirs} node did not connect within {CLOCK_SILENCE:?}");
+        }
+        if wake.wait(node, Duration::from_millis(2))? == Woken::Interrupted {
+            return Ok(false);
+        }
+    }
+    let waiter = Waiter { node, wake, strict: true };
+    let mut buf = Vec::with_capacity(64);
+    let period = Duration::from_nanos(CYCLE_NS);
+    for b in 0..MAX_BOOT_CYCLES {
+        let t = period * u32::try_from(b).unwrap_or(u32::MAX);
+        let mut ready = false;
+        if let Runner::Master(m) = runner {
+            if let Some(log) = m.candump_mut() {
+                log.set_epoch(wall_since_epoch().saturating_sub(t));
+            }
+            match m.boot_cycle(b) {
+                BootProgress::Booting => {}
+                BootProgress::Ready { .. } => ready = true,
+                BootProgress::Failed(e) => {
+                    if let Some(log) = m.candump_mut() {
+                        let _ = std::io::Write::flush(log.writer_mut());
+                    }
+                    bail!("node {mine}: {e}");
+                }
+            }
+            let period_ns = if ready { 0 } else { CYCLE_NS };
+            tx.send(&Stamped::new(Header::valid(b, b * CYCLE_NS), ClockTick { period_ns }))?;
+            wake.notify()?;
+        }
+        match waiter.wait_for(&rx, b, &mut buf, Instant::now() + CLOCK_SILENCE, "boot")? {
+            Input::Arrived => {}
+            Input::Missing { .. } => {
+                bail!("boot cycle {b}: nothing from the {theirs} node within {CLOCK_SILENCE:?}")
+            }
+            Input::Interrupted => return Ok(false),
+        }
+        if let Runner::Drives(d) = runner {
+            ready = Stamped::<ClockTick>::from_bytes(&buf)?.payload.period_ns == 0;
+            d.boot_cycle(b, ready);
+            tx.send(&Stamped::new(Header::valid(b, b * CYCLE_NS), ClockTick { period_ns: CYCLE_NS }))?;
+            wake.notify()?;
+        }
+        if ready {
+            return Ok(true);
+        }
+    }
+    bail!("boot: the base was not ready after {MAX_BOOT_CYCLES} boot cycles")
 }
 
 /// Counters a node prints when it ends (stderr), for diagnosis.
@@ -502,7 +591,8 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let mut runner = match (id, &a.can_bus) {
         (stage_idx::BASE, Some(bus)) => {
             let port = IpcCanBus::open(bus, 0)?;
-            let mut m = MasterBase::new(BaseConfig::default(), port).context("base configuration")?;
+            let period = Duration::from_nanos(CYCLE_NS);
+            let mut m = MasterBase::new(BaseConfig::default(), port, period).context("base configuration")?;
             m.set_candump(candump);
             Runner::Master(Box::new(m))
         }
@@ -542,8 +632,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         .iter()
         .map(|&t| Ok((t, publisher(&node, &a.prefix, t)?)))
         .collect::<anyhow::Result<_>>()?;
+    if !boot_split_base(&mut runner, &node, &wake, &a.prefix)? {
+        return Ok(());
+    }
     // The clock subscriber comes last: the launcher starts ticking once every node has one, by which
-    // time every other port of every node exists.
+    // time every other port of every node exists (and a base split over two nodes has booted).
     let clock = node.subscriber::<ClockTick>(&format!("{}/{}", a.prefix, topics::CLOCK))?;
     let unit = input_unit(a.realtime, people);
     let budget = unit * depth;
@@ -632,10 +725,11 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
                 injected = true;
             }
         }
+        let on_base_clock = runner.mission_start(&stack) + Duration::from_nanos(cycle.t_ns);
         if let Some(log) = runner.candump(&mut stack) {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
-            // sets the scheduled time, to which this epoch is added).
-            log.set_epoch(wall_since_epoch().saturating_sub(Duration::from_nanos(cycle.t_ns)));
+            // sets the scheduled time on the base's power-on clock, to which this epoch is added).
+            log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
         }
         // Errors show as FAULT headers in the outputs, exactly as in-process.
         runner.run(&mut stack, cycle);

@@ -232,7 +232,7 @@ impl RunReport {
             "ending": self.ending.explain(self.done), "passage_clearance_m": self.ending.passage_clearance_m,
             "passable": self.ending.passable, "governor_held_cycles": self.ending.governor_held_cycles,
             "min_human_distance_m": self.min_human_distance_m, "goal_distance_m": self.goal_distance_m,
-            "base_stopped_cycles": self.stopped_cycles,
+            "base_stopped_cycles": self.stopped_cycles, "base_boot_cycles": self.info.base_boot_cycles,
             "overruns": l.deadline_misses, "deadline_misses": l.deadline_misses,
             "allocs_per_cycle": l.allocs_per_cycle, "stages": l.stages_json(),
             "e2e_p50_us": l.e2e_p50_us, "e2e_p99_us": l.e2e_p99_us,
@@ -419,6 +419,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         report.goal_distance_m,
         report.stopped_cycles
     );
+    if let Some(b) = report.info.base_boot_cycles {
+        println!(
+            "base: booted over SDO in {b} cycles ({:.1} s) before the mission's cycle 0, the world standing still",
+            b as f64 * 0.1
+        );
+    }
     println!(
         "why: {}; the governor stopped the robot in {} cycles",
         report.ending.explain(report.done),

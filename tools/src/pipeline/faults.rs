@@ -304,7 +304,8 @@ pub fn run_fault(
             }
         }
     }
-    let t_fault = Duration::from_nanos(fault_cycle * CYCLE_NS);
+    // The log is stamped on the base's power-on clock, on which the mission began after the boot.
+    let t_fault = stack.base().mission_start() + Duration::from_nanos(fault_cycle * CYCLE_NS);
     let zero = |v: &[Option<i32>; 2]| v.iter().all(|x| *x == Some(0));
     // The first zero pair after which every pair stays zero.
     let mut stop = None;

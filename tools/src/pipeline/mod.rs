@@ -358,6 +358,9 @@ pub struct RunInfo {
     pub policy_fnv: u64,
     /// The observation stage's map, goal and start pose.
     pub observe: ObserveConfig,
+    /// Boot cycles the base took before the mission's cycle 0 ([`SimBase::boot`]; `None` in
+    /// recordings made before the boot phase). A replay boots again and must take as many.
+    pub base_boot_cycles: Option<u64>,
 }
 
 /// Metadata record name of a run.
@@ -400,6 +403,9 @@ impl RunInfo {
         put("policy_path", self.policy_path.display().to_string());
         put("policy_fnv", format!("{:016x}", self.policy_fnv));
         put("labels", o.labels.to_string());
+        if let Some(b) = self.base_boot_cycles {
+            put("base_boot_cycles", b.to_string());
+        }
         if let Some(r) = &o.route {
             put("route_clearance_m", bits(r.clearance_m));
             put("route_robot_radius_m", bits(r.robot_radius_m));
@@ -481,6 +487,10 @@ impl RunInfo {
                         cell_m: f("route_cell_m")?,
                     }),
                 },
+            },
+            base_boot_cycles: match m.get("base_boot_cycles") {
+                None => None,
+                Some(s) => Some(s.parse().context("metadata `base_boot_cycles`")?),
             },
         })
     }
@@ -586,22 +596,39 @@ impl Stack {
             policy_path: policy.path.clone(),
             policy_fnv: policy.fnv,
             observe,
+            base_boot_cycles: None,
         };
         let stack = Self::build(Source::Sim(Box::new(sim)), &info, policy.net.clone())?;
+        let info = RunInfo { base_boot_cycles: Some(stack.base.boot_cycles()), ..info };
         Ok((stack, info))
     }
 
     /// A replay of a recording made with `info`, feeding `source`.
     pub fn replayed(source: ReplaySource, info: &RunInfo, net: PolicyNet) -> anyhow::Result<Box<Self>> {
-        Self::build(Source::Replay(source), info, net)
+        let stack = Self::build(Source::Replay(source), info, net)?;
+        if let Some(b) = info.base_boot_cycles.filter(|&b| b != stack.base.boot_cycles()) {
+            bail!(
+                "the base booted in {} cycles, the recording's in {b}: its base is not this one",
+                stack.base.boot_cycles()
+            );
+        }
+        Ok(stack)
     }
 
+    /// The stack with its base booted. The drives boot at power-on and the mission starts when
+    /// the base reports ready: the boot phase runs here, before the executor's cycle 0, on the
+    /// base's own clock with the world standing still (nothing is published or recorded; the
+    /// recording's metadata and `sang run`'s summary say how many cycles it took). A boot that
+    /// fails is this error, before any motion. The alternative, boot cycles as the mission's
+    /// first cycles, stood every episode still for 2.9 s of its time limit while the crowd moved;
+    /// see `sang_drivers::stage::base` for why the boot is not made faster instead.
     fn build(source: Source, info: &RunInfo, net: PolicyNet) -> anyhow::Result<Box<Self>> {
         let kind = policy_kind(&net);
         let safety = safety_config(kind);
         let gov = SafetyGovernor::new(safety).context("safety configuration")?;
-        let base = SimBase::new(BaseConfig::default(), Duration::from_nanos(CYCLE_NS), 10)
+        let mut base = SimBase::new(BaseConfig::default(), Duration::from_nanos(CYCLE_NS), 10)
             .context("base configuration")?;
+        base.boot().context("booting the base before the mission")?;
         let people_stage = match info.people {
             PeopleSource::Camera => Some(Box::new(people_stage()?)),
             PeopleSource::GroundTruth => None,
