@@ -37,7 +37,9 @@ fn suite(fault: FaultKind) -> Vec<FaultRun> {
     moving
 }
 
-fn assert_stops(fault: FaultKind, expect: &[TripCause]) {
+/// Runs the suite of `fault`, checks every run stopped in time (with one of the `expect`ed
+/// watchdog causes, if any), and returns the runs.
+fn assert_stops(fault: FaultKind, expect: &[TripCause]) -> Vec<FaultRun> {
     let runs = suite(fault);
     for r in &runs {
         let ms = r.stop_ms.unwrap_or_else(|| panic!("{} seed {}: never stopped", fault.name(), r.seed));
@@ -59,6 +61,7 @@ fn assert_stops(fault: FaultKind, expect: &[TripCause]) {
         "{}: every injection at cycle {first}",
         fault.name()
     );
+    runs
 }
 
 #[test]
@@ -104,6 +107,16 @@ fn drive_fault() {
 #[test]
 fn bus_off() {
     assert_stops(FaultKind::BusOff, &[TripCause::DriveHeartbeatLost]);
+}
+
+#[test]
+fn silent_drive() {
+    // Heartbeats go on, so neither the heartbeat consumer nor the watchdog sees anything: the
+    // master's TPDO freshness check stops the base, in the first cycle after the drive missed a
+    // SYNC (the fault comes between cycles, so that is the cycle after next: one period later).
+    let runs = assert_stops(FaultKind::SilentDrive, &[]);
+    let max = runs.iter().filter_map(|r| r.stop_ms).fold(0.0f64, f64::max);
+    assert!(max <= 100.0, "silent drive: stopped up to {max} ms after the fault, more than one cycle");
 }
 
 #[test]

@@ -33,6 +33,7 @@ fn every_fault_in_the_multiprocess_stack_ends_with_both_drives_commanded_to_zero
         "drive_fault",
         "bus_off",
         "executor_overrun",
+        "silent_drive",
     ];
     assert_eq!(v["faults"].as_object().unwrap().len(), faults.len(), "{}", v["faults"]);
     for fault in faults {

@@ -14,7 +14,8 @@
 //! - the simulated suite's other faults, by SIGUSR1 to the node started with `--on-sigusr1` for it,
 //!   which injects the fault into its stage from then on: `sensor_dropout` (sim node: scan and people
 //!   NO_DATA), `nan_command` (policy node), `corrupted_frames`, `dropped_frames`, `heartbeat_lost`,
-//!   `drive_fault` and `bus_off` (one of the simulated drives, in the base node), `executor_overrun`
+//!   `drive_fault`, `bus_off` and `silent_drive` (one of the simulated drives, in the base node:
+//!   its TPDOs stop, its heartbeats go on), `executor_overrun`
 //!   (the policy node takes 80 ms longer every cycle, past its consumers' input deadlines).
 //!
 //! The stop time is read back from the candump log: from the injection (wall clock) to the first
@@ -55,7 +56,7 @@ impl MpFault {
     /// Every fault, in report order (also the order the seeds' randomness is drawn by). The
     /// out-of-range command is not here: it is clamped, not stopped, and its check (no target above
     /// the limits) is the simulated suite's and the governor's proptest.
-    pub const ALL: [MpFault; 11] = [
+    pub const ALL: [MpFault; 12] = [
         Self::PlannerKilled,
         Self::PerceptionHung,
         Self::WatchdogKilled,
@@ -67,6 +68,7 @@ impl MpFault {
         Self::Signalled(FaultKind::DriveFault),
         Self::Signalled(FaultKind::BusOff),
         Self::Signalled(FaultKind::ExecutorOverrun),
+        Self::Signalled(FaultKind::SilentDrive),
     ];
 
     /// Name in reports and JSON.

@@ -55,11 +55,15 @@ pub enum FaultKind {
     ExecutorOverrun,
     /// The watchdog stage stops running.
     WatchdogDead,
+    /// One drive stops answering SYNC with its TPDOs (its heartbeats go on): the master's TPDO
+    /// freshness check, not the heartbeat consumer, must stop the base, within a cycle. Last, so
+    /// the other faults keep their seeded randomness.
+    SilentDrive,
 }
 
 impl FaultKind {
     /// Every fault, in report order.
-    pub const ALL: [FaultKind; 12] = [
+    pub const ALL: [FaultKind; 13] = [
         Self::PlannerDead,
         Self::PerceptionHung,
         Self::SensorDropout,
@@ -72,6 +76,7 @@ impl FaultKind {
         Self::BusOff,
         Self::ExecutorOverrun,
         Self::WatchdogDead,
+        Self::SilentDrive,
     ];
 
     /// The fault named `name` (as [`Self::name`]).
@@ -92,7 +97,8 @@ impl FaultKind {
             | Self::DroppedFrames
             | Self::HeartbeatLost
             | Self::DriveFault
-            | Self::BusOff => BASE,
+            | Self::BusOff
+            | Self::SilentDrive => BASE,
         }
     }
 
@@ -111,6 +117,7 @@ impl FaultKind {
             Self::BusOff => "bus_off",
             Self::ExecutorOverrun => "executor_overrun",
             Self::WatchdogDead => "watchdog_dead",
+            Self::SilentDrive => "silent_drive",
         }
     }
 
@@ -370,6 +377,7 @@ pub fn inject_into_drive(d: &mut SimDrive, fault: FaultKind) -> bool {
         FaultKind::HeartbeatLost => d.set_heartbeat_loss(true),
         FaultKind::DriveFault => d.inject_over_current(),
         FaultKind::BusOff => d.set_bus_off(true),
+        FaultKind::SilentDrive => d.set_tpdo_silent(true),
         _ => return false,
     }
     true
