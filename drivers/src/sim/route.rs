@@ -58,9 +58,8 @@ pub struct RouteConfig {
 }
 
 impl RouteConfig {
-    /// The route a governed robot of `robot_radius_m` can drive: `clearance_m` from everyone,
-    /// roomier gaps preferred within 0.3 m beyond it, heading 1 m ahead, replanned every second
-    /// on 5 cm cells.
+    /// The route a governed robot of `robot_radius_m` can drive: the shortest way keeping
+    /// `clearance_m` from everyone, heading 1 m ahead, replanned every second on 5 cm cells.
     pub fn governed(clearance_m: f32, robot_radius_m: f32) -> Self {
         Self {
             clearance_m,
@@ -68,12 +67,14 @@ impl RouteConfig {
             lookahead_m: 1.0,
             replan_steps: 10,
             cell_m: 0.05,
-            // Measured on the shipped policy (issue 19, 1000 CPP episodes, seed 0): against the
-            // shortest way, 0.30 m at 2 steps kept the mean closest approach where the passage
-            // allows 0.01 m farther on seeds 0-2 and PS o-space breaches at 0.3 instead of 0.9,
-            // success within noise; 5 steps or 0.5 m cost success.
-            comfort_m: 0.3,
-            comfort_steps: 2.0,
+            // The shortest way. Measured with the shipped policies (issue 19): 0.30 m at 2 steps
+            // kept the closest approach where the passage allows 0.01 m farther on synthetic CPP
+            // (seeds 0-2) and PS o-space breaches at 0.3 instead of 0.9 steps, success within
+            // noise, but on the thesis protocol (SALSA-CPP's held-out half, seeds 0-4, 200
+            // each) it touched people twice in 1000 episodes where the shortest way never did;
+            // 5 steps or 0.5 m cost synthetic CPP success.
+            comfort_m: 0.0,
+            comfort_steps: 0.0,
         }
     }
 
