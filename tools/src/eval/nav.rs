@@ -821,10 +821,12 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          file names, else the default, 0.3 m) and the governor's shield, the robot driving through \
          the onboard safety governor (`sang_planner::safety`: at most 1 m/s, no reverse, the \
          acceleration bound, slowing and stopping for what its protective field along the commanded \
-         arc holds). *Passable*: the scene's free passage admits the governed robot (at least the \
+         arc holds), its goal bearing pointed 1 m along the shortest way that keeps the governed \
+         clearance from everyone (`sang_drivers::sim::route`). *Passable*: the scene's free passage admits the governed robot (at least the \
          governor's field radius plus a body, 0.54 m, less the grid's 0.018 m), the bound that does \
          not depend on the policy; elsewhere only people stepping aside let a robot through. \
-         *Ungoverned*: the same file behind its clearance shield only (`--ungoverned`); *network \
+         *Ungoverned*: the same file behind its clearance shield only, heading for the goal \
+         (`--ungoverned`); *network \
          alone*: its greedy actions without any shield.\n\n",
     );
     for (cname, setting, _) in &crowds {
