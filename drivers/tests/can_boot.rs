@@ -210,6 +210,26 @@ impl ObjectDictionary for Scratch {
     }
 }
 
+/// Runs a transfer from its first request `f` to its end, the server answering every frame;
+/// returns how it ended and how many requests the client sent.
+fn exchange(
+    c: &mut SdoClient,
+    server: &mut SdoServer,
+    od: &mut Scratch,
+    mut f: CanFrame,
+) -> (Result<(), SdoError>, usize) {
+    let mut frames = 0;
+    loop {
+        frames += 1;
+        let resp = server.handle(od, &f).expect("a response");
+        let s = c.on_frame(&resp);
+        if let Some(d) = s.done {
+            return (d, frames);
+        }
+        f = s.send.unwrap();
+    }
+}
+
 #[test]
 fn sdo_segmented_download_and_upload_round_trip_through_a_server() {
     for len in [5usize, 7, 8, 14, 15, 32] {
@@ -217,30 +237,14 @@ fn sdo_segmented_download_and_upload_round_trip_through_a_server() {
         let mut od = Scratch::default();
         let mut server = SdoServer::new(9);
         let mut c = SdoClient::new(9, 2);
-        let mut f = c.download(0x2000, 0, &data).unwrap();
+        let f = c.download(0x2000, 0, &data).unwrap();
         assert_eq!(f.data()[0], 0x21, "segmented, size indicated");
-        let mut frames = 0;
-        let done = loop {
-            frames += 1;
-            let resp = server.handle(&mut od, &f).expect("a response");
-            let s = c.on_frame(&resp);
-            if let Some(d) = s.done {
-                break d;
-            }
-            f = s.send.unwrap();
-        };
+        let (done, frames) = exchange(&mut c, &mut server, &mut od, f);
         assert_eq!(done, Ok(()));
         assert_eq!(frames, 1 + len.div_ceil(7), "len {len}");
         assert_eq!(od.0, data);
-        let mut f = c.upload(0x2000, 0).unwrap();
-        let done = loop {
-            let resp = server.handle(&mut od, &f).expect("a response");
-            let s = c.on_frame(&resp);
-            if let Some(d) = s.done {
-                break d;
-            }
-            f = s.send.unwrap();
-        };
+        let f = c.upload(0x2000, 0).unwrap();
+        let (done, _) = exchange(&mut c, &mut server, &mut od, f);
         assert_eq!(done, Ok(()));
         assert_eq!(c.data(), &data[..]);
     }

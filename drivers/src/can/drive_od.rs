@@ -237,32 +237,22 @@ const PROFILE_OBJECTS: [ObjectInfo; 8] = [
 
 const fn build() -> [ObjectInfo; N_OBJECTS] {
     let mut out = [COMM_OBJECTS[0]; N_OBJECTS];
-    let mut n = 0;
-    let mut i = 0;
-    while i < COMM_OBJECTS.len() {
-        out[n] = COMM_OBJECTS[i];
-        n += 1;
-        i += 1;
-    }
-    i = 0;
-    while i < RPDO_OBJECTS.len() {
-        out[n] = RPDO_OBJECTS[i];
-        n += 1;
-        i += 1;
-    }
-    i = 0;
-    while i < TPDO_OBJECTS.len() {
-        out[n] = TPDO_OBJECTS[i];
-        n += 1;
-        i += 1;
-    }
-    i = 0;
-    while i < PROFILE_OBJECTS.len() {
-        out[n] = PROFILE_OBJECTS[i];
-        n += 1;
-        i += 1;
-    }
+    let mut n = append(&mut out, 0, &COMM_OBJECTS);
+    n = append(&mut out, n, &RPDO_OBJECTS);
+    n = append(&mut out, n, &TPDO_OBJECTS);
+    append(&mut out, n, &PROFILE_OBJECTS);
     out
+}
+
+/// Copies `from` into `out` at `n` (a const fn cannot use `copy_from_slice`); returns the end.
+const fn append(out: &mut [ObjectInfo; N_OBJECTS], mut n: usize, from: &[ObjectInfo]) -> usize {
+    let mut i = 0;
+    while i < from.len() {
+        out[n] = from[i];
+        n += 1;
+        i += 1;
+    }
+    n
 }
 
 /// Entries in the dictionary.

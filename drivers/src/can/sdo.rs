@@ -234,6 +234,20 @@ pub enum SdoError {
 }
 
 /// The first eight bytes of an SDO frame, the command byte and the multiplexer.
+/// The next segment of a segmented transfer (CiA 301 7.2.4.3.4 / .3.7: the same layout for a
+/// client's download and a server's upload, only the command specifier differs): up to 7 bytes of
+/// `buf` from `*pos`, which it advances. Returns the frame's data and whether it is the last.
+fn next_segment(cs: u8, toggle: bool, buf: &[u8], pos: &mut usize) -> ([u8; 8], bool) {
+    let rest = buf.len() - *pos;
+    let n = rest.min(7);
+    let last = rest <= 7;
+    let mut b = [0u8; 8];
+    b[0] = (cs << 5) | if toggle { 0x10 } else { 0 } | (((7 - n) as u8) << 1) | u8::from(last);
+    b[1..1 + n].copy_from_slice(&buf[*pos..*pos + n]);
+    *pos += n;
+    (b, last)
+}
+
 fn sdo_frame(cob: u16, data: [u8; 8]) -> CanFrame {
     // COB-IDs here are at most 0x67F: cannot fail.
     CanFrame::new(cob, &data).unwrap_or_default()
@@ -565,16 +579,7 @@ impl SdoClient {
     }
 
     fn next_download_segment(&mut self, toggle: bool) -> SdoStep {
-        let rest = self.buf.len() - self.pos;
-        let n = rest.min(7);
-        let last = rest <= 7;
-        let mut b = [0u8; 8];
-        b[0] = (CCS_DOWNLOAD_SEGMENT << 5)
-            | if toggle { 0x10 } else { 0 }
-            | (((7 - n) as u8) << 1)
-            | u8::from(last);
-        b[1..1 + n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
-        self.pos += n;
+        let (b, _) = next_segment(CCS_DOWNLOAD_SEGMENT, toggle, &self.buf, &mut self.pos);
         self.phase = Phase::DownloadSegment { toggle };
         self.send(b)
     }
@@ -689,16 +694,7 @@ impl SdoServer {
                     let (i, s) = (self.index, self.sub);
                     return self.abort(i, s, AbortCode::TOGGLE_BIT);
                 }
-                let rest = self.buf.len() - self.pos;
-                let n = rest.min(7);
-                let last = rest <= 7;
-                let mut b = [0u8; 8];
-                b[0] = (SCS_UPLOAD_SEGMENT << 5)
-                    | if toggle { 0x10 } else { 0 }
-                    | (((7 - n) as u8) << 1)
-                    | u8::from(last);
-                b[1..1 + n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
-                self.pos += n;
+                let (b, last) = next_segment(SCS_UPLOAD_SEGMENT, toggle, &self.buf, &mut self.pos);
                 self.phase = if last { ServerPhase::Idle } else { ServerPhase::Upload { toggle: !toggle } };
                 Some(sdo_frame(self.cob(), b))
             }
