@@ -7,6 +7,9 @@
 
 use std::time::Duration;
 
+mod common;
+use common::Rig;
+
 use proptest::prelude::*;
 use sang_drivers::can::candump::parse_line;
 use sang_drivers::can::canopen::{self, Service, EMCY_OVER_CURRENT};
@@ -15,71 +18,14 @@ use sang_drivers::can::master::{
     CanError, LEFT, RIGHT, STOP_BUS_OFF, STOP_COMMAND_TIMEOUT, STOP_DRIVE_FAULT, STOP_HEARTBEAT_LOST,
     STOP_NOT_ENABLED,
 };
-use sang_drivers::can::{
-    BaseCommand, BaseConfig, BaseDriver, BaseState, CanBus, CanFrame, CandumpWriter, MemBus, SimDrive,
-    SimDriveConfig, StopCause,
-};
+use sang_drivers::can::{BaseCommand, BaseConfig, BaseDriver, CanBus, CanFrame, MemBus, StopCause};
 
-const TICK: Duration = Duration::from_millis(10);
-const TICKS_PER_CYCLE: u64 = 10;
 const CYCLE: Duration = Duration::from_millis(100);
 /// Cycles from power-on to both drives in Operation Enabled at most: the boot's 25 SDO transfers
 /// (one per cycle), the boot-up wait and the three-step enable sequence, with a few to spare.
 const BOOT_AND_ENABLE_CYCLES: usize = 35;
 
-struct Rig {
-    bus: MemBus,
-    master: BaseDriver,
-    drives: [SimDrive; 2],
-    log: CandumpWriter<Vec<u8>>,
-    tick: u64,
-    last: BaseState,
-}
-
 impl Rig {
-    fn new(cfg: BaseConfig) -> Self {
-        Self {
-            // Port 0 master, 1 left, 2 right, 3 a foreign node for injecting frames.
-            bus: MemBus::new(4, 64),
-            master: BaseDriver::new(cfg).unwrap(),
-            drives: [
-                SimDrive::new(SimDriveConfig::new(cfg.left_node)),
-                SimDrive::new(SimDriveConfig::new(cfg.right_node)),
-            ],
-            log: CandumpWriter::new(Vec::with_capacity(1 << 20), "can0"),
-            tick: 0,
-            last: BaseState::default(),
-        }
-    }
-
-    fn now(&self) -> Duration {
-        TICK * self.tick as u32
-    }
-
-    /// One 100 ms cycle: the master with `cmd`, then ten 10 ms drive ticks.
-    fn cycle(&mut self, cmd: Option<BaseCommand>) -> BaseState {
-        let now = self.now();
-        self.log.set_time(now);
-        let mut port = self.bus.port(0);
-        let mut logged = self.log.wrap(&mut port);
-        self.last = self.master.process(now, cmd, &mut logged);
-        for _ in 0..TICKS_PER_CYCLE {
-            let t = self.now();
-            for (i, d) in self.drives.iter_mut().enumerate() {
-                d.process(t, &mut self.bus.port(i + 1));
-            }
-            self.tick += 1;
-        }
-        self.last
-    }
-
-    fn run(&mut self, cycles: usize, cmd: Option<BaseCommand>) -> BaseState {
-        for _ in 0..cycles {
-            self.cycle(cmd);
-        }
-        self.last
-    }
-
     /// From power-on: the boot over SDO (one exchange per drive per cycle), NMT start and the
     /// enable sequence, standing still; returns the cycles it took.
     fn enable(&mut self) -> usize {
@@ -90,10 +36,6 @@ impl Rig {
             }
         }
         panic!("not enabled after {BOOT_AND_ENABLE_CYCLES} cycles: {:?}", self.last);
-    }
-
-    fn log_text(&self) -> String {
-        String::from_utf8(self.log.writer().clone()).unwrap()
     }
 }
 

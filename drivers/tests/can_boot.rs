@@ -6,8 +6,10 @@
 
 use std::time::Duration;
 
+mod common;
+use common::{Rig, TICK};
+
 use sang_drivers::can::boot::{BootError, BootPhase};
-use sang_drivers::can::candump::parse_line;
 use sang_drivers::can::canopen::{self, NmtState, Service};
 use sang_drivers::can::cia402::State;
 use sang_drivers::can::drive_od::{self, Access, DefaultValue, Mapping};
@@ -19,11 +21,8 @@ use sang_drivers::can::sdo::{
     self, AbortCode, Direction, ObjectDictionary, SdoClient, SdoError, SdoServer, SdoStep,
 };
 use sang_drivers::can::{
-    BaseCommand, BaseConfig, BaseDriver, BaseState, CanBus, CanFrame, CandumpWriter, MemBus, SimDrive,
-    SimDriveConfig, StopCause,
+    BaseCommand, BaseConfig, BaseDriver, CanBus, CanFrame, MemBus, SimDrive, SimDriveConfig, StopCause,
 };
-
-const TICK: Duration = Duration::from_millis(10);
 
 // ---------------------------------------------------------------------------------------------
 // SDO client against the simulated drive's server.
@@ -400,55 +399,7 @@ fn a_description_the_master_cannot_drive_is_refused_at_start_up() {
 // ---------------------------------------------------------------------------------------------
 // The master's boot.
 
-struct Rig {
-    bus: MemBus,
-    master: BaseDriver,
-    drives: [SimDrive; 2],
-    log: CandumpWriter<Vec<u8>>,
-    tick: u64,
-    last: BaseState,
-}
-
 impl Rig {
-    fn new() -> Self {
-        let cfg = BaseConfig::default();
-        Self {
-            bus: MemBus::new(4, 64),
-            master: BaseDriver::new(cfg).unwrap(),
-            drives: [SimDrive::new(SimDriveConfig::new(1)), SimDrive::new(SimDriveConfig::new(2))],
-            log: CandumpWriter::new(Vec::with_capacity(1 << 20), "can0"),
-            tick: 0,
-            last: BaseState::default(),
-        }
-    }
-    fn cycle(&mut self, cmd: Option<BaseCommand>) -> BaseState {
-        let now = TICK * self.tick as u32;
-        self.log.set_time(now);
-        let mut port = self.bus.port(0);
-        self.last = self.master.process(now, cmd, &mut self.log.wrap(&mut port));
-        for _ in 0..10 {
-            let t = TICK * self.tick as u32;
-            for (i, d) in self.drives.iter_mut().enumerate() {
-                d.process(t, &mut self.bus.port(i + 1));
-            }
-            self.tick += 1;
-        }
-        self.last
-    }
-    fn run(&mut self, n: usize, cmd: Option<BaseCommand>) -> BaseState {
-        for _ in 0..n {
-            self.cycle(cmd);
-        }
-        self.last
-    }
-    fn frames(&self) -> Vec<(Duration, CanFrame)> {
-        String::from_utf8(self.log.writer().clone())
-            .unwrap()
-            .lines()
-            .map(|l| parse_line(l).unwrap())
-            .map(|e| (e.time, e.frame))
-            .collect()
-    }
     /// PDOs the master sent (RPDO1 of either drive), and RPDOs the drives took over.
     fn pdos_sent(&self) -> usize {
         self.frames()
@@ -465,7 +416,7 @@ fn go() -> Option<BaseCommand> {
 
 #[test]
 fn the_master_boots_both_drives_over_sdo_then_drives_them() {
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(BaseConfig::default());
     let mut booted_at = None;
     for k in 0..60 {
         let s = rig.cycle(go());
@@ -556,7 +507,7 @@ fn the_master_boots_both_drives_over_sdo_then_drives_them() {
 /// Runs a boot with `inject` applied to the right drive before power-on, for 80 cycles of "go";
 /// checks that it failed and that not one PDO (nor SYNC) was sent and no drive moved.
 fn failed_boot(inject: impl FnOnce(&mut SimDrive)) -> (Rig, BootError) {
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(BaseConfig::default());
     inject(&mut rig.drives[RIGHT]);
     let s = rig.run(80, go());
     assert_ne!(s.stop_flags & STOP_BOOT, 0, "{s:?}");
@@ -642,7 +593,7 @@ fn a_failed_boot_is_retried_on_request_and_then_drives() {
 
 #[test]
 fn a_drive_that_reboots_while_driving_stops_the_base_and_is_configured_again() {
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(BaseConfig::default());
     rig.run(40, go());
     assert_eq!(rig.last.stop_flags, 0);
     // Something else on the bus resets the left drive's communication.
@@ -663,7 +614,7 @@ fn a_drive_that_reboots_while_driving_stops_the_base_and_is_configured_again() {
 
 #[test]
 fn a_drive_whose_tpdos_fall_silent_stops_the_base_at_the_first_unanswered_sync() {
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(BaseConfig::default());
     rig.run(40, go());
     assert_eq!(rig.last.stop_flags, 0);
     assert_eq!(rig.last.counters.stale_cycles, 0, "a healthy run is never stale");
