@@ -35,6 +35,9 @@ pub const ROUTE_CELLS: usize = 1 << 16;
 const STRAIGHT: u32 = 5;
 const DIAGONAL: u32 = 7;
 const UNREACHED: u32 = u32::MAX;
+/// The eight grid neighbours, straight ones first (the fixed order keeps the walk deterministic).
+const NEIGHBOURS: [(isize, isize); 8] =
+    [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
 /// How the route is planned.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -244,7 +247,7 @@ impl Route {
                 continue;
             }
             let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
-            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (dc, dr) in NEIGHBOURS {
                 let (nc, nr) = (ic + dc, ir + dr);
                 if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
                     continue;
@@ -314,7 +317,7 @@ impl Route {
             }
             let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
             let mut next = i;
-            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (dc, dr) in NEIGHBOURS {
                 let (nc, nr) = (ic + dc, ir + dr);
                 if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
                     continue;
