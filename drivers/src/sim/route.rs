@@ -10,8 +10,14 @@
 //! comfort cost that falls from `comfort_steps` cells at the clearance to none `comfort_m` beyond
 //! it (the inflation of a navigation costmap: a roomier gap wins unless much longer), and returns the point
 //! `lookahead_m` along it: the observation's bearing points there instead of at the goal (its
-//! distance stays the goal's). Where no such way exists the bearing is the goal's, as without a
-//! route, so a robot in a packed crowd still presses on for people to step aside.
+//! distance stays the goal's).
+//!
+//! Where no such way leads from the robot, the clearance is lowered in steps of
+//! `fallback_step_m` down to `fallback_min_m` and the first clearance at which a way exists is
+//! planned: the robot heads for the widest gap there is (within a step), where people have the most
+//! room to step aside, instead of pressing straight at the goal through whoever stands in line.
+//! The governor still keeps its clearance, so the robot waits there until people make way. Below
+//! the lowest step (or with the fallback off) the bearing is the goal's, as without a route.
 //!
 //! The cost-to-goal field is rebuilt every `replan_steps` steps (people move slowly; the point to
 //! head for follows the robot every step) by Dijkstra's algorithm on a grid of `cell_m` cells with
@@ -58,6 +64,11 @@ pub struct RouteConfig {
     pub comfort_m: f32,
     /// The most extra cost of a cell next to the clearance, in straight cell steps.
     pub comfort_steps: f32,
+    /// Where no way keeps `clearance_m`, the clearance is lowered by this much at a time, metres;
+    /// 0 turns the fallback off.
+    pub fallback_step_m: f32,
+    /// The lowest clearance the fallback tries, metres.
+    pub fallback_min_m: f32,
 }
 
 impl RouteConfig {
@@ -78,6 +89,8 @@ impl RouteConfig {
             // 5 steps or 0.5 m cost synthetic CPP success.
             comfort_m: 0.0,
             comfort_steps: 0.0,
+            fallback_step_m: 0.04,
+            fallback_min_m: 0.30,
         }
     }
 
@@ -87,7 +100,13 @@ impl RouteConfig {
         let sizes_ok = pos(self.clearance_m) && pos(self.lookahead_m) && pos(self.cell_m);
         let comfort_ok = [self.comfort_m, self.comfort_steps].iter().all(|v| v.is_finite() && *v >= 0.0)
             && self.comfort_steps <= 1000.0;
-        if !(sizes_ok && radius_ok && comfort_ok && self.replan_steps > 0) {
+        // A step of at least a millimetre bounds the searches per replan.
+        let fallback_ok = (self.fallback_step_m == 0.0 || self.fallback_step_m >= 1e-3)
+            && self.fallback_step_m.is_finite()
+            && self.fallback_min_m.is_finite()
+            && self.fallback_min_m >= 0.0
+            && (self.fallback_step_m == 0.0 || self.fallback_min_m <= self.clearance_m);
+        if !(sizes_ok && radius_ok && comfort_ok && fallback_ok && self.replan_steps > 0) {
             return Err(SimError::Config(format!("route parameters out of range: {self:?}")));
         }
         Ok(())
@@ -104,14 +123,15 @@ pub struct Route {
     cell: f32,
     cols: usize,
     rows: usize,
-    /// The cell may hold the robot's centre.
-    free: Box<[bool]>,
-    /// Extra cost of entering the cell (the comfort margin), octile units.
-    extra: Box<[u32]>,
+    /// Distance from the cell's centre to the nearest person (infinite beyond the clearance and
+    /// comfort margin of everyone), negative infinity where the robot's disc meets a wall.
+    room: Box<[f32]>,
     /// Cost to the goal in octile units, `UNREACHED` where no route leads.
     cost: Box<[u32]>,
     heap: BinaryHeap<Reverse<(u32, u32)>>,
     goal: [f32; 2],
+    /// The clearance the current plan keeps (lower than configured after a fallback).
+    clearance: f32,
     planned: bool,
 }
 
@@ -126,13 +146,13 @@ impl Route {
             cell: cfg.cell_m,
             cols: 0,
             rows: 0,
-            free: vec![false; ROUTE_CELLS].into_boxed_slice(),
-            extra: vec![0; ROUTE_CELLS].into_boxed_slice(),
+            room: vec![f32::NEG_INFINITY; ROUTE_CELLS].into_boxed_slice(),
             cost: vec![UNREACHED; ROUTE_CELLS].into_boxed_slice(),
             // Lazy deletion pushes a cell once per improvement: at most 8 per cell, in practice
             // well under 2. A full heap ends the search early (cells left unreached), it never grows.
             heap: BinaryHeap::with_capacity(2 * ROUTE_CELLS),
             goal: [0.0; 2],
+            clearance: cfg.clearance_m,
             planned: false,
         })
     }
@@ -141,13 +161,19 @@ impl Route {
         &self.cfg
     }
 
+    /// The clearance the current plan keeps from everyone: the configured one, or the one the
+    /// fallback settled on.
+    pub fn clearance(&self) -> f32 {
+        self.clearance
+    }
+
     /// Forgets the plan: the next [`Route::steer`] replans.
     pub fn reset(&mut self) {
         self.planned = false;
     }
 
-    /// The point to head for at step `step` of an episode: replans on step multiples of
-    /// `replan_steps` (and when nothing is planned), then [`Route::waypoint`].
+    /// The point to head for at step `step` of an episode: replans from `from` on step multiples
+    /// of `replan_steps` (and when nothing is planned), then [`Route::waypoint`].
     pub fn steer(
         &mut self,
         step: u32,
@@ -157,7 +183,7 @@ impl Route {
         goal: [f32; 2],
     ) -> [f32; 2] {
         if !self.planned || step.is_multiple_of(self.cfg.replan_steps) || goal != self.goal {
-            self.plan(world, people, goal);
+            self.plan(world, people, from, goal);
         }
         self.waypoint(from)
     }
@@ -180,10 +206,26 @@ impl Route {
         ]
     }
 
-    /// Rebuilds the cost-to-goal field for the crowd as it stands.
-    pub fn plan(&mut self, world: &World, people: &[Person], goal: [f32; 2]) {
+    /// Rebuilds the cost-to-goal field for the crowd as it stands, at the configured clearance
+    /// or, where no way keeps it from `from`, at the highest fallback clearance that has one.
+    pub fn plan(&mut self, world: &World, people: &[Person], from: [f32; 2], goal: [f32; 2]) {
         self.goal = goal;
         self.planned = true;
+        self.measure_room(world, people);
+        let mut clearance = self.cfg.clearance_m;
+        self.search(clearance);
+        let step = self.cfg.fallback_step_m;
+        if step > 0.0 {
+            // Validated: the step is at least 1 mm, so this ends.
+            while self.entry(from).is_none() && clearance - step >= self.cfg.fallback_min_m {
+                clearance -= step;
+                self.search(clearance);
+            }
+        }
+    }
+
+    /// Lays the grid over `world` and fills [`Route::room`] from the walls and `people`.
+    fn measure_room(&mut self, world: &World, people: &[Person]) {
         let (w, d) = (world.width(), world.depth());
         let fits = |cell: f32| (w / cell).ceil() * (d / cell).ceil() <= ROUTE_CELLS as f32;
         let mut cell = self.cfg.cell_m;
@@ -200,18 +242,14 @@ impl Route {
         (self.cols, self.rows) =
             if finite { ((w / cell).ceil() as usize, (d / cell).ceil() as usize) } else { (0, 0) };
         let n = self.cols * self.rows;
-        self.cost[..n].fill(UNREACHED);
-        self.extra[..n].fill(0);
         for i in 0..n {
             let [x, y] = self.centre(i);
-            self.free[i] = world.wall_clearance(x, y) > self.cfg.robot_radius_m;
+            let wall_ok = world.wall_clearance(x, y) > self.cfg.robot_radius_m;
+            self.room[i] = if wall_ok { f32::INFINITY } else { f32::NEG_INFINITY };
         }
-        // Each person blocks the cells within the clearance of its centre and makes those within
-        // the comfort margin beyond it dearer.
-        let reach = self.cfg.clearance_m;
-        let comfort = self.cfg.comfort_m;
-        let most = self.cfg.comfort_steps * STRAIGHT as f32;
-        let span = ((reach + comfort) / cell).ceil() as isize + 1;
+        // Each person sets the room of the cells within the clearance and comfort margin of its
+        // centre; no plan looks farther.
+        let span = ((self.cfg.clearance_m + self.cfg.comfort_m) / cell).ceil() as isize + 1;
         for p in people.iter().filter(|p| p.x.is_finite() && p.y.is_finite()) {
             let Some(pc) = self.index(
                 p.x.clamp(world.x_min, world.x_max - 1e-4),
@@ -224,19 +262,36 @@ impl Route {
                 for c in (pc - span).max(0)..(pc + span + 1).min(self.cols as isize) {
                     let i = r as usize * self.cols + c as usize;
                     let [x, y] = self.centre(i);
-                    let d = (x - p.x).hypot(y - p.y);
-                    if d < reach {
-                        self.free[i] = false;
-                    } else if d < reach + comfort {
-                        let e = (most * (1.0 - (d - reach) / comfort)).round() as u32;
-                        self.extra[i] = self.extra[i].max(e);
-                    }
+                    self.room[i] = self.room[i].min((x - p.x).hypot(y - p.y));
                 }
             }
         }
+    }
+
+    /// The cell may hold the robot's centre under the current plan's clearance.
+    fn free(&self, i: usize) -> bool {
+        self.room[i] >= self.clearance
+    }
+
+    /// Extra cost of leaving the cell (the comfort margin beyond the current clearance), octile units.
+    fn extra(&self, i: usize) -> u32 {
+        let beyond = self.room[i] - self.clearance;
+        let comfort = self.cfg.comfort_m;
+        if comfort > 0.0 && (0.0..comfort).contains(&beyond) {
+            (self.cfg.comfort_steps * STRAIGHT as f32 * (1.0 - beyond / comfort)).round() as u32
+        } else {
+            0
+        }
+    }
+
+    /// The cost-to-goal field for routes keeping `clearance` from everyone.
+    fn search(&mut self, clearance: f32) {
+        self.clearance = clearance;
+        let n = self.cols * self.rows;
+        self.cost[..n].fill(UNREACHED);
         // The goal's cell seeds the search even when someone stands near it: the route leads
         // there, the governor decides how close the robot gets.
-        let Some(g) = self.index(goal[0], goal[1]) else { return };
+        let Some(g) = self.index(self.goal[0], self.goal[1]) else { return };
         self.heap.clear();
         self.cost[g] = 0;
         self.heap.push(Reverse((0, g as u32)));
@@ -246,6 +301,7 @@ impl Route {
             if c > self.cost[i] {
                 continue;
             }
+            let leave = self.extra(i);
             let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
             for (dc, dr) in NEIGHBOURS {
                 let (nc, nr) = (ic + dc, ir + dr);
@@ -255,14 +311,14 @@ impl Route {
                 let j = nr as usize * self.cols + nc as usize;
                 // No corner cutting: a diagonal step needs both of its side cells free.
                 let diagonal = dc != 0 && dr != 0;
-                if !self.free[j]
+                if !self.free(j)
                     || (diagonal
-                        && !(self.free[ir as usize * self.cols + nc as usize]
-                            && self.free[nr as usize * self.cols + ic as usize]))
+                        && !(self.free(ir as usize * self.cols + nc as usize)
+                            && self.free(nr as usize * self.cols + ic as usize)))
                 {
                     continue;
                 }
-                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT } + self.extra[i];
+                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT } + leave;
                 if nc_cost < self.cost[j] && self.heap.len() < self.heap.capacity() {
                     self.cost[j] = nc_cost;
                     self.heap.push(Reverse((nc_cost, j as u32)));
@@ -327,7 +383,7 @@ impl Route {
                 // The neighbour the field came from: its cost plus the step and its comfort
                 // cost (the search charges a cell's when it leaves it) equals ours. Among
                 // several, the first in the fixed order (determinism).
-                if self.cost[j] != UNREACHED && self.cost[j] + step + self.extra[j] == self.cost[i] {
+                if self.cost[j] != UNREACHED && self.cost[j] + step + self.extra(j) == self.cost[i] {
                     next = j;
                     break;
                 }
@@ -356,7 +412,7 @@ mod tests {
     #[test]
     fn an_empty_hall_heads_straight_for_the_goal() {
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
-        r.plan(&hall(), &[], [9.0, 2.0]);
+        r.plan(&hall(), &[], [1.0, 2.0], [9.0, 2.0]);
         let p = r.waypoint([1.0, 2.0]);
         assert!((p[1] - 2.0).abs() < 0.06 && (p[0] - 2.0).abs() < 0.1, "{p:?}");
         // Within the lookahead of the goal, the goal itself.
@@ -365,7 +421,7 @@ mod tests {
 
     #[test]
     fn a_wall_of_people_with_one_wide_gap_routes_through_the_gap() {
-        // People across the hall at x = 5 every 0.5 m, except a gap of 1.4 m centred at y = 3.
+        // People across the hall at x = 5 every 0.5 m, except between y = 2 and y = 4.
         let mut people = Vec::new();
         let mut y = 0.0;
         while y <= 4.0 {
@@ -375,16 +431,48 @@ mod tests {
             y += 0.5;
         }
         let mut r = Route::new(RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) }).unwrap();
-        r.plan(&hall(), &people, [9.0, 1.0]);
+        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
         assert!(r.reachable([3.0, 1.0]));
+        assert_eq!(r.clearance(), 0.56);
         let p = r.waypoint([3.0, 1.0]);
         // Three metres along, the route has climbed towards the gap, not gone straight at the goal.
         assert!(p[1] > 2.0, "{p:?}");
-        // A clearance wider than the gap's half-width leaves no route: the goal is the waypoint.
-        let mut tight = Route::new(RouteConfig::governed(1.05, 0.3)).unwrap();
-        tight.plan(&hall(), &people, [9.0, 1.0]);
-        assert!(!tight.reachable([3.0, 1.0]));
-        assert_eq!(tight.waypoint([3.0, 1.0]), [9.0, 1.0]);
+        // A clearance wider than the gap's half-width leaves no route: without the fallback the
+        // goal is the waypoint.
+        let tight = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(1.05, 0.3) };
+        let mut r = Route::new(RouteConfig { fallback_step_m: 0.0, ..tight }).unwrap();
+        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
+        assert!(!r.reachable([3.0, 1.0]));
+        assert_eq!(r.waypoint([3.0, 1.0]), [9.0, 1.0]);
+        // With it, the route keeps what the gap allows and still leads there.
+        let mut r = Route::new(tight).unwrap();
+        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
+        assert!(r.reachable([3.0, 1.0]));
+        // The gap between the people at y = 2 and y = 4 keeps 1 m at its centre.
+        assert!(r.clearance() < 1.0 && r.clearance() > 0.9, "{}", r.clearance());
+        assert!(r.waypoint([3.0, 1.0])[1] > 2.0);
+    }
+
+    #[test]
+    fn where_no_gap_keeps_the_clearance_the_route_heads_for_the_widest() {
+        // People across the hall every 0.6 m, but for one gap of 0.9 m centred at y = 3.05, far
+        // from the straight line at y = 1: no way keeps 0.54 m, the gap keeps 0.45 m.
+        let people: Vec<Person> = [0.2, 0.8, 1.4, 2.0, 2.6, 3.5].iter().map(|&y| person(5.0, y)).collect();
+        let cfg = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.54, 0.25) };
+        let mut r = Route::new(cfg).unwrap();
+        r.plan(&hall(), &people, [2.0, 1.0], [8.0, 1.0]);
+        assert!(
+            r.clearance() < 0.45 && r.clearance() >= 0.45 - cfg.fallback_step_m - 0.04,
+            "{}",
+            r.clearance()
+        );
+        let p = r.waypoint([2.0, 1.0]);
+        assert!(p[1] > 2.0, "heads for the gap, not straight at the goal: {p:?}");
+        // Below the lowest fallback clearance there is no route: the goal again.
+        let mut r = Route::new(RouteConfig { fallback_min_m: 0.46, ..cfg }).unwrap();
+        r.plan(&hall(), &people, [2.0, 1.0], [8.0, 1.0]);
+        assert!(!r.reachable([2.0, 1.0]));
+        assert_eq!(r.waypoint([2.0, 1.0]), [8.0, 1.0]);
     }
 
     #[test]
@@ -395,11 +483,11 @@ mod tests {
         let shortest = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) };
         let (from, goal) = ([3.0, 1.6], [9.0, 1.6]);
         let mut r = Route::new(RouteConfig { comfort_m: 0.0, ..shortest }).unwrap();
-        r.plan(&hall(), &people, goal);
+        r.plan(&hall(), &people, from, goal);
         let p = r.waypoint(from);
         assert!((p[1] - 1.6).abs() < 0.2, "the shortest way goes straight through: {p:?}");
         let mut roomy = Route::new(RouteConfig { comfort_m: 0.3, comfort_steps: 4.0, ..shortest }).unwrap();
-        roomy.plan(&hall(), &people, goal);
+        roomy.plan(&hall(), &people, from, goal);
         let p = roomy.waypoint(from);
         assert!(p[1] > 2.3, "the comfort margin goes round by the wider gap: {p:?}");
     }
@@ -408,7 +496,7 @@ mod tests {
     fn a_robot_closer_to_someone_than_the_clearance_still_finds_the_route() {
         let people = [person(3.0, 2.0)];
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
-        r.plan(&hall(), &people, [9.0, 2.0]);
+        r.plan(&hall(), &people, [3.3, 2.0], [9.0, 2.0]);
         assert!(r.reachable([3.3, 2.0]));
         let p = r.waypoint([3.3, 2.0]);
         assert!(p[0] > 3.3, "{p:?}");
@@ -418,12 +506,16 @@ mod tests {
     fn bad_input_never_panics() {
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
         let people = [person(f32::NAN, 1.0), person(1e30, -1e30)];
-        r.plan(&hall(), &people, [f32::NAN, 2.0]);
+        r.plan(&hall(), &people, [0.5, f32::NAN], [f32::NAN, 2.0]);
         assert_eq!(r.waypoint([f32::INFINITY, 0.0])[1], 2.0);
         let huge = World::new(0.0, 0.0, 1000.0, 800.0, [0.0; 4]);
-        r.plan(&huge, &people, [900.0, 400.0]);
+        r.plan(&huge, &people, [10.0, 10.0], [900.0, 400.0]);
         let p = r.waypoint([10.0, 10.0]);
         assert!(p[0].is_finite() && p[1].is_finite());
         assert!(Route::new(RouteConfig { cell_m: 0.0, ..RouteConfig::governed(0.5, 0.3) }).is_err());
+        let looping = RouteConfig { fallback_step_m: 1e-9, ..RouteConfig::governed(0.5, 0.3) };
+        assert!(Route::new(looping).is_err());
+        let above = RouteConfig { fallback_min_m: 0.6, ..RouteConfig::governed(0.5, 0.3) };
+        assert!(Route::new(above).is_err());
     }
 }

@@ -414,6 +414,8 @@ impl RunInfo {
             put("route_cell_m", bits(r.cell_m));
             put("route_comfort_m", bits(r.comfort_m));
             put("route_comfort_steps", bits(r.comfort_steps));
+            put("route_fallback_step_m", bits(r.fallback_step_m));
+            put("route_fallback_min_m", bits(r.fallback_min_m));
         }
         for (k, v) in [
             ("world_x_min", w.x_min),
@@ -489,6 +491,14 @@ impl RunInfo {
                         cell_m: f("route_cell_m")?,
                         comfort_m: f("route_comfort_m")?,
                         comfort_steps: f("route_comfort_steps")?,
+                        // Recordings made before the fallback headed for the goal where no way
+                        // kept the clearance.
+                        fallback_step_m: m
+                            .get("route_fallback_step_m")
+                            .map_or(Ok(0.0), |_| f("route_fallback_step_m"))?,
+                        fallback_min_m: m
+                            .get("route_fallback_min_m")
+                            .map_or(Ok(0.0), |_| f("route_fallback_min_m"))?,
                     }),
                 },
             },
