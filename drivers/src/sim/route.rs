@@ -128,6 +128,8 @@ pub struct Route {
     room: Box<[f32]>,
     /// Cost to the goal in octile units, `UNREACHED` where no route leads.
     cost: Box<[u32]>,
+    /// The fallback's field: the largest clearance at which the cell is reached from the goal.
+    widest: Box<[f32]>,
     heap: BinaryHeap<Reverse<(u32, u32)>>,
     goal: [f32; 2],
     /// The clearance the current plan keeps (lower than configured after a fallback).
@@ -148,6 +150,7 @@ impl Route {
             rows: 0,
             room: vec![f32::NEG_INFINITY; ROUTE_CELLS].into_boxed_slice(),
             cost: vec![UNREACHED; ROUTE_CELLS].into_boxed_slice(),
+            widest: vec![f32::NEG_INFINITY; ROUTE_CELLS].into_boxed_slice(),
             // Lazy deletion pushes a cell once per improvement: at most 8 per cell, in practice
             // well under 2. A full heap ends the search early (cells left unreached), it never grows.
             heap: BinaryHeap::with_capacity(2 * ROUTE_CELLS),
@@ -212,16 +215,79 @@ impl Route {
         self.goal = goal;
         self.planned = true;
         self.measure_room(world, people);
-        let mut clearance = self.cfg.clearance_m;
-        self.search(clearance);
+        self.search(self.cfg.clearance_m);
         let step = self.cfg.fallback_step_m;
-        if step > 0.0 {
-            // Validated: the step is at least 1 mm, so this ends.
-            while self.entry(from).is_none() && clearance - step >= self.cfg.fallback_min_m {
-                clearance -= step;
-                self.search(clearance);
+        if step == 0.0 || self.entry(from).is_some() {
+            return;
+        }
+        // The widest way from `from` bounds the fallback: of the clearances the step walks down to,
+        // the first it allows is the first a search would reach `from` at (a way at one clearance
+        // is a way at any lower one), so one search follows instead of one per step, which keeps
+        // the observe stage's worst case at three passes over the grid.
+        let widest = self.widest_from(from);
+        let mut clearance = self.cfg.clearance_m;
+        // Validated: the step is at least 1 mm, so this ends.
+        while clearance - step >= self.cfg.fallback_min_m {
+            clearance -= step;
+            if clearance <= widest {
+                break;
             }
         }
+        self.search(clearance);
+    }
+
+    /// Fills [`Route::widest`] with, per cell, the largest clearance at which a search reaches it
+    /// from the goal (Dijkstra's order with "the smallest room so far" in place of a summed cost,
+    /// the same steps as [`Route::search`]), and returns the largest within the entry span of
+    /// `from` (negative infinity where none is reached).
+    fn widest_from(&mut self, from: [f32; 2]) -> f32 {
+        let n = self.cols * self.rows;
+        self.widest[..n].fill(f32::NEG_INFINITY);
+        let (Some(g), Some(f)) = (self.index(self.goal[0], self.goal[1]), self.index(from[0], from[1]))
+        else {
+            return f32::NEG_INFINITY;
+        };
+        // Widths are >= 0 (distances) or +inf, whose bits order as the floats do: the heap's
+        // smallest key is the widest cell.
+        let key = |w: f32| u32::MAX - w.to_bits();
+        self.heap.clear();
+        self.widest[g] = f32::INFINITY;
+        self.heap.push(Reverse((key(f32::INFINITY), g as u32)));
+        let (cols, rows) = (self.cols as isize, self.rows as isize);
+        while let Some(Reverse((k, i))) = self.heap.pop() {
+            let i = i as usize;
+            if k > key(self.widest[i]) {
+                continue;
+            }
+            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
+            for (dc, dr) in NEIGHBOURS {
+                let (nc, nr) = (ic + dc, ir + dr);
+                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
+                    continue;
+                }
+                let j = nr as usize * self.cols + nc as usize;
+                let mut through = self.widest[i].min(self.room[j]);
+                if dc != 0 && dr != 0 {
+                    // A diagonal step needs both of its side cells free, as in the search.
+                    through = through
+                        .min(self.room[ir as usize * self.cols + nc as usize])
+                        .min(self.room[nr as usize * self.cols + ic as usize]);
+                }
+                if through >= 0.0 && through > self.widest[j] && self.heap.len() < self.heap.capacity() {
+                    self.widest[j] = through;
+                    self.heap.push(Reverse((key(through), j as u32)));
+                }
+            }
+        }
+        let span = (self.cfg.clearance_m / self.cell).ceil() as isize;
+        let (fc, fr) = ((f % self.cols) as isize, (f / self.cols) as isize);
+        let mut best = f32::NEG_INFINITY;
+        for r in (fr - span).max(0)..(fr + span + 1).min(rows) {
+            for c in (fc - span).max(0)..(fc + span + 1).min(cols) {
+                best = best.max(self.widest[r as usize * self.cols + c as usize]);
+            }
+        }
+        best
     }
 
     /// Lays the grid over `world` and fills [`Route::room`] from the walls and `people`.
@@ -500,6 +566,41 @@ mod tests {
         assert!(r.reachable([3.3, 2.0]));
         let p = r.waypoint([3.3, 2.0]);
         assert!(p[0] > 3.3, "{p:?}");
+    }
+
+    #[test]
+    fn the_fallback_settles_on_the_highest_step_a_search_reaches_the_robot_at() {
+        // Against the definition: plain routes (no fallback) at each clearance the step walks
+        // down to, the first that reaches the robot. Random crowds from a fixed generator.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let cfg = RouteConfig::governed(0.54, 0.25);
+        let (from, goal) = ([1.0, 2.0], [9.0, 2.0]);
+        let mut fell_back = 0;
+        for _ in 0..40 {
+            let people: Vec<Person> = (0..14).map(|_| person(3.0 + 4.0 * next(), 4.0 * next())).collect();
+            let mut r = Route::new(cfg).unwrap();
+            r.plan(&hall(), &people, from, goal);
+            let mut expected = cfg.clearance_m;
+            loop {
+                let mut plain =
+                    Route::new(RouteConfig { clearance_m: expected, fallback_step_m: 0.0, ..cfg }).unwrap();
+                plain.plan(&hall(), &people, from, goal);
+                if plain.reachable(from) || expected - cfg.fallback_step_m < cfg.fallback_min_m {
+                    break;
+                }
+                expected -= cfg.fallback_step_m;
+            }
+            assert_eq!(r.clearance(), expected);
+            fell_back += usize::from(expected < cfg.clearance_m);
+        }
+        // The crowds exercise the fallback, not only the plain route.
+        assert!(fell_back >= 5, "{fell_back}");
     }
 
     #[test]
