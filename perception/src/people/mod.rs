@@ -10,6 +10,7 @@
 //! - [`place`]: detections placed on the floor, fragments of one person merged.
 //! - [`project`]: the thesis's top-down projection and the metric one through the camera.
 //! - [`onnx`]: the detector and the orientation network run with tract at a fixed input size.
+//! - [`worker`]: a network run on a dedicated thread, so the cycle thread allocates nothing.
 //! - [`geometric`]: the model-free fallback detector from LiDAR leg clusters.
 //! - [`stage`]: the people stage of the cycle: depth image and scan -> people.
 
@@ -21,6 +22,7 @@ pub mod onnx;
 pub mod place;
 pub mod project;
 pub mod stage;
+pub mod worker;
 
 pub use boxes::{Detections, PixelBox};
 pub use project::{CameraModel, Pose2};

@@ -2,10 +2,31 @@
 //!
 //! Both are plain ONNX files (written by `sang train detector|orientation`, readable by onnxruntime)
 //! whose metadata says how they were trained. A network is parsed, typed to its fixed input shape,
-//! optimised and planned once; each call copies the input into a tensor and runs the plan's kept
-//! state. tract allocates its tensors per run (its API has no caller-owned output buffers), so these
-//! two stages are the exception to "no allocation per cycle": a bounded number of allocations of
-//! fixed sizes per call, which does not make the latency depend on the scene.
+//! optimised and planned once ([`InThreadNet`]); each run copies the input into a tensor and runs
+//! the plan's kept state.
+//!
+//! Allocation: tract allocates every run, and cannot be made not to. Its operators' `eval` takes
+//! and returns fresh `TVec<TValue>`s (there are no caller-owned outputs in tract 0.23's API, nor an
+//! arena), so reusing the `SimpleState` and the plan, as this module does, leaves the per-run tensors.
+//! Measured with the counting allocator (tract 0.23.10, the shipped networks, after the first runs;
+//! `run_plan_with_eval` with an `eval` that counts per node):
+//!
+//! | call | detector `[1,1,120,160]` | orientation `[20,1,64,32]` |
+//! | --- | --- | --- |
+//! | `Tensor::from_shape` (the input) | 1 | 1 |
+//! | `tvec!` of the input | 1 | 1 |
+//! | `SimpleState::run`: the plan's own bookkeeping (inputs of each node, outputs) | 48 | 25 |
+//! | `SimpleState::run`: the operators' `eval` | 94-100 | 335-347 |
+//! | of which `Im2col` / `LazyIm2col` | 18 | 309 (103 per node: one per image) |
+//! | of which `DirectSpatialConv`, `OptMatMul`, `Pad`, `OptMaxPool`, `OptMaxByScalar`, `IntoShape` | 76-82 | 26-38 |
+//! | reading the output (`try_as_plain_ram`, `as_slice`) | 0 | 0 |
+//!
+//! So [`OnnxNet`] runs its [`InThreadNet`] on a dedicated worker thread ([`super::worker`]): the
+//! cycle thread hands it the input in a buffer allocated once and takes the output from another,
+//! and allocates nothing itself. The worker's allocations are bounded by the table (at most
+//! [`DETECTOR_RUN_ALLOCATIONS_MAX`] and [`ORIENTATION_RUN_ALLOCATIONS_MAX`] per run, asserted by
+//! `perception/tests/people_alloc.rs`), all of fixed sizes, so they do not make the latency depend
+//! on the scene. Its output is bit-identical to an in-thread run of the same plan.
 //!
 //! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs
 //! once per image on a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero). People beyond the
@@ -23,6 +44,7 @@ use super::encode::{
     decode_detections, detector_input, orientation_from_biternion, orientation_input, DecodeConfig,
     DET_CHANNELS, DET_H, DET_W, GRID_CELLS, ORIENT_H, ORIENT_W,
 };
+use super::worker::{Inference, InferenceWorker, WorkerStats};
 
 /// Metadata key naming what a network is (`sang-detector-v2`, `sang-orientation-v2`).
 pub const FORMAT_KEY: &str = "format";
@@ -43,27 +65,46 @@ pub enum OnnxError {
     Run(String),
     #[error("ONNX output has {got} values, expected {expected}")]
     OutputSize { got: usize, expected: usize },
+    #[error("depth image shorter than {width}x{height}")]
+    ImageSize { width: usize, height: usize },
+    #[error("ONNX input has {got} values, expected {expected}")]
+    InputSize { got: usize, expected: usize },
+    #[error("inference worker could not start: {0}")]
+    WorkerStart(String),
+    #[error("inference worker gave no answer within {waited_ms} ms")]
+    WorkerTimeout { waited_ms: u64 },
+    #[error("inference worker still runs a request an earlier call gave up on")]
+    WorkerBusy,
+    #[error("inference worker died")]
+    WorkerDied,
 }
+
+/// The most heap allocations one detector run makes on the worker thread (the table in the module
+/// note: 144-150 measured, with margin for tract's first runs).
+pub const DETECTOR_RUN_ALLOCATIONS_MAX: u64 = 300;
+/// The most heap allocations one orientation run makes on the worker thread (362-374 measured).
+pub const ORIENTATION_RUN_ALLOCATIONS_MAX: u64 = 500;
 
 type Plan = Arc<TypedRunnableModel>;
 
-/// One network with a fixed input shape `[1, 1, h, w]` and a fixed output length.
+/// One network planned for a fixed input shape `[n, 1, h, w]` and a fixed output length, run on the
+/// calling thread (allocating, see the module note).
 #[derive(Debug)]
-pub struct OnnxNet {
+pub struct InThreadNet {
     state: SimpleState<TypedFact, Box<dyn TypedOp>>,
     shape: [usize; 4],
     output_len: usize,
-    metadata: BTreeMap<String, String>,
 }
 
-impl OnnxNet {
-    /// Parses `bytes`, checks its `format` metadata, and plans it for input `shape`.
+impl InThreadNet {
+    /// Parses `bytes`, checks its `format` metadata, and plans it for input `shape`; returns the net
+    /// and the model's metadata.
     pub fn from_bytes(
         bytes: &[u8],
         format: &'static str,
         shape: [usize; 4],
         output_len: usize,
-    ) -> Result<Self, OnnxError> {
+    ) -> Result<(Self, BTreeMap<String, String>), OnnxError> {
         let load = |e: TractError| OnnxError::Load(format!("{e:#}"));
         let onnx = tract_onnx::onnx();
         let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(load)?;
@@ -80,17 +121,22 @@ impl OnnxNet {
             .and_then(|m| m.into_runnable())
             .map_err(load)?;
         let state = plan.spawn().map_err(load)?;
-        let mut net = Self { state, shape, output_len, metadata };
+        let mut net = Self { state, shape, output_len };
         // One run at load checks the output size, so a mismatched model fails here, not in the loop.
-        let zeros = vec![0.0; shape.iter().product()];
+        let zeros = vec![0.0; net.input_len()];
         let mut out = vec![0.0; output_len];
         net.run(&zeros, &mut out)?;
-        Ok(net)
+        Ok((net, metadata))
     }
 
-    /// The model's metadata (how it was trained).
-    pub fn metadata(&self) -> &BTreeMap<String, String> {
-        &self.metadata
+    /// Values in one input.
+    pub fn input_len(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    /// Values in one output.
+    pub fn output_len(&self) -> usize {
+        self.output_len
     }
 
     /// Runs on `input` (length of the input shape) into `output` (the fixed output length).
@@ -105,6 +151,76 @@ impl OnnxNet {
         }
         output.copy_from_slice(view);
         Ok(())
+    }
+}
+
+impl Inference for InThreadNet {
+    fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), OnnxError> {
+        InThreadNet::run(self, input, output)
+    }
+}
+
+/// Warm-up runs on the worker at load: tract's first runs allocate more than later ones (246, 148,
+/// then 142-150 for the detector), so the loop starts in the steady state.
+const WARM_UP_RUNS: usize = 2;
+
+/// One network with a fixed input shape and output length, run on its own worker thread: the
+/// caller allocates nothing (see the module note).
+#[derive(Debug)]
+pub struct OnnxNet {
+    worker: InferenceWorker,
+    metadata: BTreeMap<String, String>,
+}
+
+impl OnnxNet {
+    /// Parses `bytes`, checks its `format` metadata, plans it for input `shape` and starts its
+    /// worker.
+    pub fn from_bytes(
+        bytes: &[u8],
+        format: &'static str,
+        shape: [usize; 4],
+        output_len: usize,
+    ) -> Result<Self, OnnxError> {
+        let (net, metadata) = InThreadNet::from_bytes(bytes, format, shape, output_len)?;
+        let input_len = net.input_len();
+        let name = match format {
+            DETECTOR_FORMAT => "sang-detector",
+            ORIENTATION_FORMAT => "sang-orientation",
+            _ => "sang-onnx",
+        };
+        let mut net = Self { worker: InferenceWorker::spawn(name, net, input_len, output_len)?, metadata };
+        let zeros = vec![0.0; input_len];
+        let mut out = vec![0.0; output_len];
+        for _ in 0..WARM_UP_RUNS {
+            net.run(&zeros, &mut out)?;
+        }
+        Ok(net)
+    }
+
+    /// The model's metadata (how it was trained).
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        &self.metadata
+    }
+
+    /// Runs on `input` (length of the input shape) into `output` (the fixed output length), on the
+    /// worker; allocates nothing on the calling thread.
+    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), OnnxError> {
+        self.worker.run(input, output)
+    }
+
+    /// The worker (its statistics, timeout and thread).
+    pub fn worker(&self) -> &InferenceWorker {
+        &self.worker
+    }
+
+    /// The worker, to set its timeout.
+    pub fn worker_mut(&mut self) -> &mut InferenceWorker {
+        &mut self.worker
+    }
+
+    /// The worker's statistics.
+    pub fn stats(&self) -> WorkerStats {
+        self.worker.stats()
     }
 }
 
@@ -138,6 +254,16 @@ impl PersonDetector {
         self.net.metadata()
     }
 
+    /// The network (its worker).
+    pub fn net(&self) -> &OnnxNet {
+        &self.net
+    }
+
+    /// The network, to set its worker's timeout.
+    pub fn net_mut(&mut self) -> &mut OnnxNet {
+        &mut self.net
+    }
+
     /// Detects people in a `width x height` depth image (mm).
     pub fn detect(
         &mut self,
@@ -148,7 +274,7 @@ impl PersonDetector {
     ) -> Result<(), OnnxError> {
         out.clear();
         if !detector_input(depth_mm, width, height, &mut self.input) {
-            return Err(OnnxError::Run(format!("depth image shorter than {width}x{height}")));
+            return Err(OnnxError::ImageSize { width, height });
         }
         self.net.run(&self.input[..], &mut self.raw[..])?;
         self.bad_cells += decode_detections(&self.raw, width, height, &self.decode, out) as u64;
@@ -202,6 +328,16 @@ impl OrientationEstimator {
 
     pub fn metadata(&self) -> &BTreeMap<String, String> {
         self.net.metadata()
+    }
+
+    /// The network (its worker).
+    pub fn net(&self) -> &OnnxNet {
+        &self.net
+    }
+
+    /// The network, to set its worker's timeout.
+    pub fn net_mut(&mut self) -> &mut OnnxNet {
+        &mut self.net
     }
 
     /// Orientation of the person in box `b`, seen along world `bearing`; `None` when the box holds

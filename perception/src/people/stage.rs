@@ -11,15 +11,18 @@
 //! camera's people beyond the orientation network's fixed batch (`ORIENT_BATCH`, counted). When the
 //! detector fails in a cycle, the leg detector covers the camera's view too (counted).
 //!
-//! Allocation: tract allocates its tensors per network run (see [`super::onnx`]); everything else is
-//! fixed-capacity. Ids are per cycle (detection order); nothing is tracked across cycles.
+//! Allocation: none on the cycle thread. tract allocates its tensors per network run, so both
+//! networks run on their own worker threads ([`super::worker`]; measured counts and bounds in
+//! [`super::onnx`]); everything else is fixed-capacity. A worker that is late or dead fails the
+//! camera's part of the cycle (counted in [`PeopleCounters::network_late`]) and the LiDAR serves.
+//! Ids are per cycle (detection order); nothing is tracked across cycles.
 
 use glam::Vec2;
 use sang_runtime::message::{DepthImage, LidarScan, People, PersonMsg, Stamped};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use super::geometric::{people_from_scan, LegDetectorConfig};
-use super::onnx::{OrientationEstimate, OrientationEstimator, PersonDetector};
+use super::onnx::{OnnxError, OrientationEstimate, OrientationEstimator, PersonDetector};
 use super::place::{Placements, MIN_PERSON_SEPARATION_M};
 use super::project::{CameraModel, Pose2};
 use super::Detections;
@@ -71,6 +74,9 @@ pub struct PeopleCounters {
     pub depth_unavailable: u64,
     /// Cycles the detector or orientation network failed (the LiDAR alone served).
     pub network_errors: u64,
+    /// Of those, cycles a network's worker thread timed out, was still busy with a late run, or had
+    /// died.
+    pub network_late: u64,
 }
 
 /// Depth image and scan -> people (see the module note).
@@ -126,22 +132,40 @@ impl PeopleStage {
         rel.x > 0.0 && rel.y.atan2(rel.x).abs() <= half_fov
     }
 
+    /// The detector.
+    pub fn detector(&self) -> &PersonDetector {
+        &self.detector
+    }
+    /// The orientation network.
+    pub fn orientation(&self) -> &OrientationEstimator {
+        &self.orientation
+    }
+
+    /// A network's error as the stage's, counting a late or dead worker.
+    fn network_fault(&mut self, e: OnnxError, what: &'static str) -> StageError {
+        if matches!(e, OnnxError::WorkerTimeout { .. } | OnnxError::WorkerBusy | OnnxError::WorkerDied) {
+            self.counters.network_late += 1;
+        }
+        StageError::Fault(what)
+    }
+
     /// The camera's people into `out`; `Err` when a network fails.
     fn camera_people(&mut self, depth: &DepthImage, out: &mut Stamped<People>) -> Result<(), StageError> {
         let (w, h) = (depth.width as usize, depth.height as usize);
         let pixels = &depth.depth_mm[..w * h];
-        self.detector
-            .detect(pixels, w, h, &mut self.dets)
-            .map_err(|_| StageError::Fault("person detector"))?;
+        if let Err(e) = self.detector.detect(pixels, w, h, &mut self.dets) {
+            return Err(self.network_fault(e, "person detector"));
+        }
         let placed = &mut self.placements;
         placed.place(&self.camera, Pose2::default(), pixels, w, h, &self.dets, MIN_PERSON_SEPARATION_M);
         self.counters.unplaced += placed.unplaced as u64;
         self.counters.merged += placed.merged as u64;
         let n = placed.len();
-        let estimated = self
-            .orientation
-            .estimate_batch(pixels, w, h, placed.items(), &mut self.estimates[..n])
-            .map_err(|_| StageError::Fault("orientation"))?;
+        let estimated =
+            match self.orientation.estimate_batch(pixels, w, h, placed.items(), &mut self.estimates[..n]) {
+                Ok(estimated) => estimated,
+                Err(e) => return Err(self.network_fault(e, "orientation")),
+            };
         self.counters.orientation_unestimated += (n - estimated) as u64;
         for (k, (p, est)) in placed.floor().iter().zip(&self.estimates[..n]).enumerate() {
             let (flags, theta) = match est {
