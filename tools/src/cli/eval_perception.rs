@@ -101,7 +101,7 @@ pub fn run(a: &EvalPerceptionArgs) -> anyhow::Result<()> {
          detector boxes before the floor merge: precision {:.3}, recall {:.3}, {:.1} merged per frame\n\
          orientation: mean absolute error {:.1} deg over {} people (crops from true boxes: {:.1} deg); \
          median {:.1} deg, {:.1} % read facing the other way (error > 135 deg), the rest {:.1} deg\n\
-         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us; in thread CPU time p50 {:.0} us, \
+         detection + orientation per frame: p50 {:.0} us, p99 {:.0} us, max {:.0} us; in CPU time (cycle thread + workers) p50 {:.0} us, \
          p99 {:.0} us, max {:.0} us (detector p50 {:.0} / p99 {:.0} us; \
          placement + orientation p50 {:.0} / p99 {:.0} us; {:.1} people placed per frame, at most {})\n\
          groups (AHC default), F1@2/3: from raw sensors {:.3} (missed people kept: {:.3}), from ground truth {:.3}",
@@ -191,9 +191,15 @@ pub fn bench(a: &PerceptionBenchArgs) -> anyhow::Result<()> {
         b.p50_us, b.p99_us, b.max_us, b.p99_over_p50
     );
     println!(
-        "thread CPU time: p50 {:.0} us, p99 {:.0} us, max {:.0} us, p99/p50 {:.2}",
+        "CPU time (cycle thread + network workers): p50 {:.0} us, p99 {:.0} us, max {:.0} us, p99/p50 {:.2}",
         b.cpu_p50_us, b.cpu_p99_us, b.cpu_max_us, b.cpu_p99_over_p50
     );
+    for s in &b.sections {
+        println!(
+            "  {:<20} CPU p50 {:>6.0} us  p99 {:>6.0} us  max {:>6.0} us  p99/p50 {:.2}",
+            s.name, s.p50_us, s.p99_us, s.max_us, s.p99_over_p50
+        );
+    }
     if a.json {
         println!("{}", serde_json::to_string(&b)?);
     }

@@ -69,8 +69,9 @@ pub struct PerceptionEvaluation {
     pub latency_p50_us: f64,
     pub latency_p99_us: f64,
     pub latency_max_us: f64,
-    /// The same work in this thread's CPU time: what the code costs, without the time the thread
-    /// waited while other processes ran (on a virtual machine, time the host took is still in it).
+    /// The same work in CPU time (the cycle thread and both networks' worker threads): what the code
+    /// costs, without the time the threads waited while other processes ran (on a virtual machine,
+    /// time the host took is still in it).
     pub latency_cpu_p50_us: f64,
     pub latency_cpu_p99_us: f64,
     pub latency_cpu_max_us: f64,
@@ -103,6 +104,28 @@ pub(crate) fn thread_cpu_time() -> std::time::Duration {
     std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
 }
 
+/// CPU time another thread of this process has used (its POSIX CPU-time clock); zero if it cannot
+/// be read (the thread has ended).
+pub(crate) fn pthread_cpu_time(thread: std::os::unix::thread::RawPthread) -> std::time::Duration {
+    let mut clock: libc::clockid_t = 0;
+    // SAFETY: `thread` is a thread of this process that has not been joined (the caller holds its
+    // worker); the call only writes `clock`.
+    if unsafe { libc::pthread_getcpuclockid(thread as libc::pthread_t, &mut clock) } != 0 {
+        return std::time::Duration::ZERO;
+    }
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `t` is a valid, writable timespec; the call only writes it.
+    if unsafe { libc::clock_gettime(clock, &mut t) } != 0 {
+        return std::time::Duration::ZERO;
+    }
+    std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
+}
+
+/// CPU time of a network's worker thread so far (zero without one).
+fn worker_cpu_time(net: &sang_perception::people::onnx::OnnxNet) -> Duration {
+    net.worker().pthread().map_or(Duration::ZERO, pthread_cpu_time)
+}
+
 /// A latency histogram, 1 us to 60 s.
 fn latency_histogram() -> anyhow::Result<Histogram<u64>> {
     Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram")
@@ -116,9 +139,18 @@ fn record_us(h: &mut Histogram<u64>, d: Duration) {
 struct PeopleWorkTime {
     /// Detection alone, wall clock.
     detect: Duration,
-    /// Detection, placement and the orientation run: wall clock and this thread's CPU time.
+    /// Detection, placement and the orientation run: wall clock, and CPU time of this thread and
+    /// both networks' worker threads.
     total: Duration,
     total_cpu: Duration,
+    /// CPU time of this (the cycle) thread: detect (input, decoding, hand-over), place, orient (crops,
+    /// decoding, hand-over).
+    cycle_detect_cpu: Duration,
+    cycle_place_cpu: Duration,
+    cycle_orient_cpu: Duration,
+    /// CPU time of the detector's and the orientation network's worker threads.
+    detector_worker_cpu: Duration,
+    orientation_worker_cpu: Duration,
     /// Placed people the orientation network estimated (at most its batch).
     estimated: usize,
 }
@@ -138,16 +170,26 @@ fn timed_people_work(
     thetas: &mut [Option<OrientationEstimate>],
 ) -> anyhow::Result<PeopleWorkTime> {
     let (w, h) = (camera.width, camera.height);
+    let (det0, orient0) = (worker_cpu_time(detector.net()), worker_cpu_time(orientation.net()));
     let (start, start_cpu) = (Instant::now(), thread_cpu_time());
     detector.detect(depth, w, h, dets)?;
-    let detect = start.elapsed();
+    let (detect, detect_cpu) = (start.elapsed(), thread_cpu_time());
     placements.place(camera, pose, depth, w, h, dets, separation);
+    let place_cpu = thread_cpu_time();
     let estimated =
         orientation.estimate_batch(depth, w, h, placements.items(), &mut thetas[..placements.len()])?;
+    let (total, end_cpu) = (start.elapsed(), thread_cpu_time());
+    let detector_worker_cpu = worker_cpu_time(detector.net()).saturating_sub(det0);
+    let orientation_worker_cpu = worker_cpu_time(orientation.net()).saturating_sub(orient0);
     Ok(PeopleWorkTime {
         detect,
-        total: start.elapsed(),
-        total_cpu: thread_cpu_time().saturating_sub(start_cpu),
+        total,
+        total_cpu: end_cpu.saturating_sub(start_cpu) + detector_worker_cpu + orientation_worker_cpu,
+        cycle_detect_cpu: detect_cpu.saturating_sub(start_cpu),
+        cycle_place_cpu: place_cpu.saturating_sub(detect_cpu),
+        cycle_orient_cpu: end_cpu.saturating_sub(place_cpu),
+        detector_worker_cpu,
+        orientation_worker_cpu,
         estimated,
     })
 }
@@ -427,13 +469,26 @@ pub struct PeopleLatencyBench {
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
-    /// The same in the thread's CPU time.
+    /// The same in CPU time: the cycle thread's and both networks' worker threads' together.
     pub cpu_p50_us: f64,
     pub cpu_p99_us: f64,
     pub cpu_max_us: f64,
     /// p99 / p50, wall clock and CPU time (the fixed-latency target: at most 1.2).
     pub p99_over_p50: f64,
     pub cpu_p99_over_p50: f64,
+    /// Where the CPU time goes, each section apart: the cycle thread (the whole of it, then its
+    /// detect, place and orient sections) and each network's worker thread.
+    pub sections: Vec<SectionLatency>,
+}
+
+/// One section's CPU time per run in `sang bench perception`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SectionLatency {
+    pub name: &'static str,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    pub p99_over_p50: f64,
 }
 
 /// Renders `render` held-out synthetic scenes (generator seed `seed`), keeps the `keep` with the
@@ -459,6 +514,15 @@ pub fn bench_people_latency(
     scenes.sort_by_key(|s| std::cmp::Reverse(s.0));
     scenes.truncate(keep);
     let (mut wall, mut cpu) = (latency_histogram()?, latency_histogram()?);
+    const SECTIONS: [&str; 6] = [
+        "cycle thread",
+        "cycle: detect",
+        "cycle: place",
+        "cycle: orient",
+        "detector worker",
+        "orientation worker",
+    ];
+    let mut sections = SECTIONS.map(|_| latency_histogram());
     let mut dets = Detections::default();
     let mut placements = Placements::default();
     let mut thetas = [None; sang_perception::MAX_PEOPLE];
@@ -481,12 +545,36 @@ pub fn bench_people_latency(
         )?;
         record_us(&mut wall, t.total);
         record_us(&mut cpu, t.total_cpu);
+        let parts = [
+            t.cycle_detect_cpu + t.cycle_place_cpu + t.cycle_orient_cpu,
+            t.cycle_detect_cpu,
+            t.cycle_place_cpu,
+            t.cycle_orient_cpu,
+            t.detector_worker_cpu,
+            t.orientation_worker_cpu,
+        ];
+        for (h, d) in sections.iter_mut().zip(parts) {
+            if let Ok(h) = h {
+                record_us(h, d);
+            }
+        }
         placed_sum += placements.len();
         placed_max = placed_max.max(placements.len());
         bar.inc(1);
     }
     bar.finish_and_clear();
     let q = |h: &Histogram<u64>, x: f64| h.value_at_quantile(x) as f64;
+    let mut section_latency = Vec::with_capacity(SECTIONS.len());
+    for (name, h) in SECTIONS.into_iter().zip(sections) {
+        let h = h?;
+        section_latency.push(SectionLatency {
+            name,
+            p50_us: q(&h, 0.5),
+            p99_us: q(&h, 0.99),
+            max_us: h.max() as f64,
+            p99_over_p50: q(&h, 0.99) / q(&h, 0.5).max(1.0),
+        });
+    }
     Ok(PeopleLatencyBench {
         scenes: scenes.len(),
         scenes_rendered: render,
@@ -503,5 +591,6 @@ pub fn bench_people_latency(
         cpu_max_us: cpu.max() as f64,
         p99_over_p50: q(&wall, 0.99) / q(&wall, 0.5).max(1.0),
         cpu_p99_over_p50: q(&cpu, 0.99) / q(&cpu, 0.5).max(1.0),
+        sections: section_latency,
     })
 }
