@@ -67,13 +67,44 @@ fn worker_output_is_bit_identical_to_an_in_thread_run() {
     }
 }
 
+/// The orientation estimator's plan: one crop at a time over the batch, the same bits as the plan of
+/// the whole batch.
+#[test]
+fn per_image_runs_give_the_bits_of_one_batch_run() {
+    let mut per_image =
+        OnnxNet::per_image(ORIENTATION, ORIENTATION_FORMAT, [1, 1, ORIENT_H, ORIENT_W], 2, ORIENT_BATCH)
+            .unwrap();
+    let (mut batch, _) =
+        InThreadNet::from_bytes(ORIENTATION, ORIENTATION_FORMAT, ORIENT_SHAPE, ORIENT_OUT).unwrap();
+    let (mut a, mut b) = (vec![0.0; ORIENT_OUT], vec![f32::NAN; ORIENT_OUT]);
+    for k in 0..20 {
+        let mut x = input(batch.input_len(), ORIENT_W, k);
+        // Unused slots are zero, as the estimator leaves them.
+        x[(k % ORIENT_BATCH) * ORIENT_W * ORIENT_H..].fill(0.0);
+        per_image.run(&x, &mut a).unwrap();
+        batch.run(&x, &mut b).unwrap();
+        assert!(same_bits(&a, &b), "run {k}: per-image runs differ from the batch run");
+    }
+    assert_eq!(
+        OnnxNet::per_image(ORIENTATION, ORIENTATION_FORMAT, [2, 1, ORIENT_H, ORIENT_W], 2, 10)
+            .err()
+            .map(|e| matches!(e, OnnxError::Load(_))),
+        Some(true)
+    );
+}
+
 #[test]
 fn the_caller_allocates_nothing_and_the_worker_stays_within_its_bound() {
-    for (bytes, format, shape, out_len, runs, bound) in [
-        (DETECTOR, DETECTOR_FORMAT, DET_SHAPE, DET_OUT, 2000, DETECTOR_RUN_ALLOCATIONS_MAX),
-        (ORIENTATION, ORIENTATION_FORMAT, ORIENT_SHAPE, ORIENT_OUT, 300, ORIENTATION_RUN_ALLOCATIONS_MAX),
+    for (format, shape, out_len, runs, bound) in [
+        (DETECTOR_FORMAT, DET_SHAPE, DET_OUT, 2000, DETECTOR_RUN_ALLOCATIONS_MAX),
+        (ORIENTATION_FORMAT, ORIENT_SHAPE, ORIENT_OUT, 300, ORIENTATION_RUN_ALLOCATIONS_MAX),
     ] {
-        let mut net = OnnxNet::from_bytes(bytes, format, shape, out_len).unwrap();
+        let mut net = match format {
+            DETECTOR_FORMAT => OnnxNet::from_bytes(DETECTOR, format, shape, out_len),
+            // As the orientation estimator plans it.
+            _ => OnnxNet::per_image(ORIENTATION, format, [1, 1, ORIENT_H, ORIENT_W], 2, ORIENT_BATCH),
+        }
+        .unwrap();
         let len: usize = shape.iter().product();
         let inputs: Vec<Vec<f32>> = (0..8).map(|k| input(len, shape[3], k)).collect();
         let mut out = vec![0.0; out_len];
@@ -89,6 +120,7 @@ fn the_caller_allocates_nothing_and_the_worker_stays_within_its_bound() {
         assert!(checksum.is_finite());
         assert_eq!(allocs, 0, "{format}: {allocs} allocations on the calling thread over {runs} runs");
         let after = net.stats();
+        eprintln!("{format}: worker {after:?}");
         assert_eq!(after.runs - before.runs, runs as u64);
         assert_eq!(after.failed, 0);
         // Every run allocates on the worker (tract), within the documented bound.

@@ -8,25 +8,29 @@
 //! Allocation: tract allocates every run, and cannot be made not to. Its operators' `eval` takes
 //! and returns fresh `TVec<TValue>`s (there are no caller-owned outputs in tract 0.23's API, nor an
 //! arena), so reusing the `SimpleState` and the plan, as this module does, leaves the per-run tensors.
-//! Measured with the counting allocator (tract 0.23.10, the shipped networks, after the first runs;
-//! `run_plan_with_eval` with an `eval` that counts per node):
+//! Measured with the counting allocator (tract 0.23.10, the shipped networks, release build, from the
+//! third run on; the first two allocate up to twice as much; `run_plan_with_eval` with an `eval`
+//! that counts per node):
 //!
-//! | call | detector `[1,1,120,160]` | orientation `[20,1,64,32]` |
-//! | --- | --- | --- |
-//! | `Tensor::from_shape` (the input) | 1 | 1 |
-//! | `tvec!` of the input | 1 | 1 |
-//! | `SimpleState::run`: the plan's own bookkeeping (inputs of each node, outputs) | 48 | 25 |
-//! | `SimpleState::run`: the operators' `eval` | 94-100 | 335-347 |
-//! | of which `Im2col` / `LazyIm2col` | 18 | 309 (103 per node: one per image) |
-//! | of which `DirectSpatialConv`, `OptMatMul`, `Pad`, `OptMaxPool`, `OptMaxByScalar`, `IntoShape` | 76-82 | 26-38 |
-//! | reading the output (`try_as_plain_ram`, `as_slice`) | 0 | 0 |
+//! | call | detector `[1,1,120,160]` | orientation `[20,1,64,32]` | orientation `[1,1,64,32]` |
+//! | --- | --- | --- | --- |
+//! | `Tensor::from_shape` (the input) | 1 | 1 | 1 |
+//! | `tvec!` of the input | 1 | 1 | 1 |
+//! | `SimpleState::run`'s own bookkeeping, reading the output | 0 | 0 | 0 |
+//! | the operators' `eval` | 94 | 335 | 39 |
+//! | of which `Im2col` / `LazyIm2col` | 18 (6 lazy) | 309 (3, one per image each) | 9 (3 lazy) |
+//! | of which `DirectSpatialConv` | 29 | - | - |
+//! | of which `OptMatMul`, `Pad`, `OptMaxPool`, `OptMaxByScalar`, `IntoShape` | 47 | 26 | 30 |
+//! | a run | 96 | 337 | 41 (820 for the 20 crops) |
 //!
-//! So [`OnnxNet`] runs its [`InThreadNet`] on a dedicated worker thread ([`super::worker`]): the
-//! cycle thread hands it the input in a buffer allocated once and takes the output from another,
-//! and allocates nothing itself. The worker's allocations are bounded by the table (at most
-//! [`DETECTOR_RUN_ALLOCATIONS_MAX`] and [`ORIENTATION_RUN_ALLOCATIONS_MAX`] per run, asserted by
-//! `perception/tests/people_alloc.rs`), all of fixed sizes, so they do not make the latency depend
-//! on the scene. Its output is bit-identical to an in-thread run of the same plan.
+//! So [`OnnxNet`] runs its plan on a dedicated worker thread ([`super::worker`]): the cycle thread
+//! hands it the input in a buffer allocated once and takes the output from another, and allocates
+//! nothing itself. The worker's allocations per call are bounded by the table (at most
+//! [`DETECTOR_RUN_ALLOCATIONS_MAX`] and [`ORIENTATION_RUN_ALLOCATIONS_MAX`], asserted by
+//! `perception/tests/inference_worker.rs` and `tools/tests/people_alloc.rs`), all of fixed sizes,
+//! so they do not make the latency depend on the scene. Its output is bit-identical to an in-thread
+//! run of the same plan. The orientation network runs its batch one crop at a time ([`PerImage`]):
+//! the same bits as the batch plan, in less time (tract plans a lazy im2col for one image).
 //!
 //! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs
 //! once per image on a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero). People beyond the
@@ -80,10 +84,11 @@ pub enum OnnxError {
 }
 
 /// The most heap allocations one detector run makes on the worker thread (the table in the module
-/// note: 144-150 measured, with margin for tract's first runs).
+/// note: 96, up to 200 in tract's first run, which the load's warm-up takes).
 pub const DETECTOR_RUN_ALLOCATIONS_MAX: u64 = 300;
-/// The most heap allocations one orientation run makes on the worker thread (362-374 measured).
-pub const ORIENTATION_RUN_ALLOCATIONS_MAX: u64 = 500;
+/// The most heap allocations one orientation call (its 20 per-image runs) makes on the worker
+/// thread (41 a crop, 820 in all; up to 56 a crop in tract's first runs; see the module note).
+pub const ORIENTATION_RUN_ALLOCATIONS_MAX: u64 = 1200;
 
 type Plan = Arc<TypedRunnableModel>;
 
@@ -160,8 +165,8 @@ impl Inference for InThreadNet {
     }
 }
 
-/// Warm-up runs on the worker at load: tract's first runs allocate more than later ones (246, 148,
-/// then 142-150 for the detector), so the loop starts in the steady state.
+/// Warm-up runs on the worker at load: tract's first runs allocate more than later ones (200, 102,
+/// then 96 for the detector), so the loop starts in the steady state.
 const WARM_UP_RUNS: usize = 2;
 
 /// One network with a fixed input shape and output length, run on its own worker thread: the
@@ -183,12 +188,43 @@ impl OnnxNet {
     ) -> Result<Self, OnnxError> {
         let (net, metadata) = InThreadNet::from_bytes(bytes, format, shape, output_len)?;
         let input_len = net.input_len();
+        Self::start(format, net, input_len, output_len, metadata)
+    }
+
+    /// Like [`OnnxNet::from_bytes`] for a batch of `images` images of `image_shape` (`[1, c, h, w]`,
+    /// `image_output_len` outputs each), planned for one image and run on the batch one image at a
+    /// time (see [`PerImage`]).
+    pub fn per_image(
+        bytes: &[u8],
+        format: &'static str,
+        image_shape: [usize; 4],
+        image_output_len: usize,
+        images: usize,
+    ) -> Result<Self, OnnxError> {
+        if image_shape[0] != 1 || images == 0 {
+            return Err(OnnxError::Load(format!(
+                "per-image plan of shape {image_shape:?} over {images} images"
+            )));
+        }
+        let (net, metadata) = InThreadNet::from_bytes(bytes, format, image_shape, image_output_len)?;
+        let input_len = images * net.input_len();
+        Self::start(format, PerImage { net }, input_len, images * image_output_len, metadata)
+    }
+
+    fn start(
+        format: &'static str,
+        inference: impl Inference,
+        input_len: usize,
+        output_len: usize,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<Self, OnnxError> {
         let name = match format {
             DETECTOR_FORMAT => "sang-detector",
             ORIENTATION_FORMAT => "sang-orientation",
             _ => "sang-onnx",
         };
-        let mut net = Self { worker: InferenceWorker::spawn(name, net, input_len, output_len)?, metadata };
+        let worker = InferenceWorker::spawn(name, inference, input_len, output_len)?;
+        let mut net = Self { worker, metadata };
         let zeros = vec![0.0; input_len];
         let mut out = vec![0.0; output_len];
         for _ in 0..WARM_UP_RUNS {
@@ -221,6 +257,30 @@ impl OnnxNet {
     /// The worker's statistics.
     pub fn stats(&self) -> WorkerStats {
         self.worker.stats()
+    }
+}
+
+/// A network planned for one image, run over a batch one image at a time: the same bits as one run
+/// on the whole batch (tract computes each image of a batch apart; tested against the batch plan),
+/// in less time. Measured on the orientation network's 20 crops (release build, CPU time): p50
+/// 7.0 ms against 8.2-8.5 ms for the batch of 20 (and 7.9 ms for 4 runs of 5), with a tighter p99,
+/// since one image's activations stay in the core's cache; it allocates more per call (see the
+/// module note).
+#[derive(Debug)]
+pub struct PerImage {
+    net: InThreadNet,
+}
+
+impl Inference for PerImage {
+    fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), OnnxError> {
+        let (i, o) = (self.net.input_len(), self.net.output_len());
+        if input.len() % i != 0 || output.len() != input.len() / i * o {
+            return Err(OnnxError::InputSize { got: input.len(), expected: output.len() / o * i });
+        }
+        for (x, y) in input.chunks_exact(i).zip(output.chunks_exact_mut(o)) {
+            self.net.run(x, y)?;
+        }
+        Ok(())
     }
 }
 
@@ -313,12 +373,7 @@ pub struct OrientationEstimate {
 impl OrientationEstimator {
     /// Loads a network written by `sang train orientation`.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, OnnxError> {
-        let net = OnnxNet::from_bytes(
-            bytes,
-            ORIENTATION_FORMAT,
-            [ORIENT_BATCH, 1, ORIENT_H, ORIENT_W],
-            2 * ORIENT_BATCH,
-        )?;
+        let net = OnnxNet::per_image(bytes, ORIENTATION_FORMAT, [1, 1, ORIENT_H, ORIENT_W], 2, ORIENT_BATCH)?;
         Ok(Self {
             net,
             input: vec![[0.0; CROP]; ORIENT_BATCH].into_boxed_slice(),
