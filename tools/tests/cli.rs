@@ -193,6 +193,29 @@ fn bench_perception_times_the_most_crowded_scenes() {
         assert!(v[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {}", v[k]);
     }
     assert!(v["p50_us"].as_f64() <= v["p99_us"].as_f64());
+    // Where the time goes: the cycle thread's sections and each network's worker thread, in CPU time.
+    let names: Vec<&str> =
+        v["sections"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "cycle thread",
+            "cycle: detect",
+            "cycle: place",
+            "cycle: orient",
+            "detector worker",
+            "orientation worker"
+        ]
+    );
+    for s in v["sections"].as_array().unwrap() {
+        assert!(
+            s["p50_us"].as_f64().is_some_and(|x| x > 0.0) && s["p50_us"].as_f64() <= s["p99_us"].as_f64(),
+            "{s}"
+        );
+    }
+    // The networks' work is on the workers: each takes more CPU time than the cycle thread's part of it.
+    let p50 = |i: usize| v["sections"][i]["p50_us"].as_f64().unwrap();
+    assert!(p50(4) > p50(1) && p50(5) > p50(3), "{}", v["sections"]);
     // Zero runs is a clear error, not a division by zero.
     let bad = sang(&["bench", "perception", "--runs", "0"]);
     assert!(!bad.status.success());

@@ -274,7 +274,7 @@ pub struct PerImage {
 impl Inference for PerImage {
     fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), OnnxError> {
         let (i, o) = (self.net.input_len(), self.net.output_len());
-        if input.len() % i != 0 || output.len() != input.len() / i * o {
+        if !input.len().is_multiple_of(i) || output.len() != input.len() / i * o {
             return Err(OnnxError::InputSize { got: input.len(), expected: output.len() / o * i });
         }
         for (x, y) in input.chunks_exact(i).zip(output.chunks_exact_mut(o)) {
