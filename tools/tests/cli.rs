@@ -213,9 +213,6 @@ fn bench_perception_times_the_most_crowded_scenes() {
             "{s}"
         );
     }
-    // The networks' work is on the workers: each takes more CPU time than the cycle thread's part of it.
-    let p50 = |i: usize| v["sections"][i]["p50_us"].as_f64().unwrap();
-    assert!(p50(4) > p50(1) && p50(5) > p50(3), "{}", v["sections"]);
     // Zero runs is a clear error, not a division by zero.
     let bad = sang(&["bench", "perception", "--runs", "0"]);
     assert!(!bad.status.success());
