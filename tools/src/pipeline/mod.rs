@@ -110,7 +110,11 @@ pub fn stage_specs(source: &'static str, people: PeopleSource) -> [StageSpec; N_
     [
         StageSpec { name: source, budget_ns: SOURCE_BUDGET_NS + render },
         StageSpec { name: "groups", budget_ns: 10 * MS },
-        StageSpec { name: "observe", budget_ns: 5 * MS },
+        // A replan of the route (every tenth cycle) is at most three passes over its grid (the plan
+        // and, where no way keeps the governed clearance, the widest-way pass and the fallback's
+        // search): 2-3 ms each over the largest simulated halls on this machine, 7.1 ms at most
+        // measured in `sang run` on a loaded machine.
+        StageSpec { name: "observe", budget_ns: 10 * MS },
         StageSpec { name: "policy", budget_ns: 10 * MS },
         StageSpec { name: "safety", budget_ns: 2 * MS },
         StageSpec { name: "base", budget_ns: 5 * MS },
