@@ -16,10 +16,11 @@ fn config() -> ExecutorConfig<'static> {
     ExecutorConfig { stages: &STAGES, topics: &topics::ALL, cycle_budget_ns: 50_000_000, period_ns: CYCLE_NS }
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sang-runtime-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A fresh directory under the system's temp dir (removed with the guard) and `name` in it.
+fn tmp(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::Builder::new().prefix("sang-runtime-test-").tempdir().unwrap();
+    let path = dir.path().join(name);
+    (dir, path)
 }
 
 /// Runs the toy pipeline for `cycles` with a recorder attached; returns the executor's digest.
@@ -43,7 +44,7 @@ fn record(path: &PathBuf, cycles: u64, flush_every: u64, finish: bool) -> u64 {
 
 #[test]
 fn a_recording_reads_back_in_order_and_matches_the_live_digest() {
-    let path = tmp("roundtrip.mcap");
+    let (_scratch, path) = tmp("roundtrip.mcap");
     let live = record(&path, 200, 10, true);
     let bytes = read_file(&path).unwrap();
 
@@ -73,7 +74,7 @@ fn a_recording_reads_back_in_order_and_matches_the_live_digest() {
 
 #[test]
 fn a_crash_leaves_every_flushed_chunk_readable() {
-    let path = tmp("crash.mcap");
+    let (_scratch, path) = tmp("crash.mcap");
     record(&path, 95, 10, false);
     let bytes = read_file(&path).unwrap();
     let mut replayer = Replayer::new(&bytes).unwrap();
@@ -85,7 +86,7 @@ fn a_crash_leaves_every_flushed_chunk_readable() {
 
 #[test]
 fn a_truncated_recording_loads_up_to_its_last_complete_chunk() {
-    let path = tmp("truncate.mcap");
+    let (_scratch, path) = tmp("truncate.mcap");
     record(&path, 100, 7, true);
     let full = read_file(&path).unwrap();
     let all: Vec<_> = Replayer::new(&full).unwrap().collect();
@@ -120,7 +121,7 @@ fn a_truncated_recording_loads_up_to_its_last_complete_chunk() {
 
 #[test]
 fn a_recorded_run_replays_to_the_same_digest() {
-    let path = tmp("replay.mcap");
+    let (_scratch, path) = tmp("replay.mcap");
     let live = record(&path, 300, 10, true);
     let bytes = read_file(&path).unwrap();
 

@@ -75,7 +75,8 @@ fn the_live_stack_allocates_nothing_per_cycle() {
 
 #[test]
 fn the_replayed_stack_allocates_nothing_per_cycle_end_to_end() {
-    let dir = temp_dir("alloc-replay");
+    let scratch = temp_dir("alloc-replay");
+    let dir = scratch.path().to_path_buf();
     let policy_path = policy_file(&dir, 12);
     let mut recordings = Vec::new();
     for seed in 0..3 {

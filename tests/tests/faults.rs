@@ -149,7 +149,8 @@ fn a_fault_run_is_deterministic() {
 
 #[test]
 fn the_recording_stays_readable_and_shows_the_trip() {
-    let dir = temp_dir("faults-record");
+    let scratch = temp_dir("faults-record");
+    let dir = scratch.path().to_path_buf();
     let policy = cruise_policy().unwrap();
     for fault in [FaultKind::PlannerDead, FaultKind::DriveFault, FaultKind::SensorDropout] {
         let path = dir.join(format!("{}.mcap", fault.name()));
@@ -172,7 +173,6 @@ fn the_recording_stays_readable_and_shows_the_trip() {
             assert_eq!(Some(last.cause), r.trip.map(|t| t as u32));
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -14,7 +14,8 @@ use sang_tools::pipeline::{PeopleSource, PUBLISH_ORDER, RUN_METADATA};
 
 #[test]
 fn the_same_seed_gives_the_same_digest_and_another_seed_does_not() {
-    let dir = temp_dir("determinism");
+    let scratch = temp_dir("determinism");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 1);
     let run = |seed| run_cmd::execute(&run_args(&policy, seed, 15.0, None), |_, _, _| {}).unwrap();
     let a = run(3);
@@ -42,7 +43,8 @@ fn record_run(
 
 #[test]
 fn a_recorded_run_replays_bit_for_bit_and_a_tampered_one_names_topic_and_cycle() {
-    let dir = temp_dir("replay");
+    let scratch = temp_dir("replay");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 2);
     let (file, live) = record_run(&dir, &policy, 5, 20.0);
     assert_eq!(live.recorded, Some(live.messages));
@@ -95,7 +97,8 @@ fn rewrite(src: &Path, dst: &Path, mut edit: impl FnMut(usize, u64, &mut Vec<u8>
 
 #[test]
 fn a_truncated_recording_replays_its_complete_cycles() {
-    let dir = temp_dir("truncated");
+    let scratch = temp_dir("truncated");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 4);
     let (file, live) = record_run(&dir, &policy, 6, 20.0);
     let full = std::fs::read(&file).unwrap();
@@ -114,7 +117,8 @@ fn a_truncated_recording_replays_its_complete_cycles() {
 
 #[test]
 fn a_corrupt_recording_is_named_as_such() {
-    let dir = temp_dir("corrupt");
+    let scratch = temp_dir("corrupt");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 6);
     let (file, live) = record_run(&dir, &policy, 8, 6.0);
     let mut bytes = std::fs::read(&file).unwrap();
@@ -157,7 +161,8 @@ fn python_mcap_reads_the_recording() {
         eprintln!("skipped: python3 with the `mcap` package is not available (pip install -r tools/python/requirements.txt)");
         return;
     }
-    let dir = temp_dir("python");
+    let scratch = temp_dir("python");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 5);
     let (file, live) = record_run(&dir, &policy, 7, 5.0);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tools/python/mcap_read.py");
@@ -178,7 +183,8 @@ fn python_mcap_reads_the_recording() {
 
 #[test]
 fn a_realtime_run_publishes_what_the_lockstep_run_does() {
-    let dir = temp_dir("realtime");
+    let scratch = temp_dir("realtime");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 8);
     // 2 s of wall clock: stages see scheduled times, never the clock, so the bytes are the same.
     let mut args = run_args(&policy, 9, 2.0, None);
@@ -195,7 +201,8 @@ fn a_realtime_run_publishes_what_the_lockstep_run_does() {
 #[test]
 fn camera_people_run_record_and_replay_bit_for_bit() {
     // The default people source: the people stage on the simulated depth camera and the LiDAR.
-    let dir = temp_dir("camera");
+    let scratch = temp_dir("camera");
+    let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 21);
     let file = dir.join("camera.mcap");
     let mut args = run_args(&policy, 4, 1.5, Some(file.clone()));

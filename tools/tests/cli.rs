@@ -1,6 +1,5 @@
 //! The `sang` command line as a user drives it: contracts of DESIGN.md's "Command line" section.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
 use serde_json::Value;
@@ -21,10 +20,9 @@ fn last_json(stdout: &str) -> Value {
     serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {last}"))
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("sang-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+/// A fresh directory under the system's temp dir, removed with the returned guard.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("sang-cli-{name}-")).tempdir().expect("temp dir")
 }
 
 #[test]
@@ -60,7 +58,8 @@ fn repeated_runs_report_mean_and_std() {
 
 #[test]
 fn groups_output_scores_the_same_as_running_the_method() {
-    let dir = scratch("roundtrip");
+    let guard = scratch("roundtrip");
+    let dir = guard.path().to_path_buf();
     let frames = dir.join("frames.jsonl");
     let groups = dir.join("groups.jsonl");
     let (f, g) = (frames.to_str().expect("path"), groups.to_str().expect("path"));
@@ -121,7 +120,8 @@ fn a_node_refuses_a_fault_it_cannot_play() {
 
 #[test]
 fn predictions_missing_a_frame_are_refused() {
-    let dir = scratch("missing");
+    let guard = scratch("missing");
+    let dir = guard.path().to_path_buf();
     let frames = dir.join("frames.jsonl");
     let f = frames.to_str().expect("path");
     ok(&["data", "convert", "synthetic:4:5", f]);
@@ -161,7 +161,8 @@ fn shipped_igrowl_runs_from_the_command_line() {
 
 #[test]
 fn repeated_runs_resume_from_a_checkpoint() {
-    let dir = scratch("checkpoint");
+    let guard = scratch("checkpoint");
+    let dir = guard.path().to_path_buf();
     let ckpt = dir.join("runs.jsonl");
     let _ = std::fs::remove_file(&ckpt);
     let c = ckpt.to_str().expect("path");

@@ -36,11 +36,9 @@ fn sang_realtime(args: &[&str]) -> Output {
     o
 }
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sang-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory under the system's temp dir, removed with the returned guard.
+fn dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("sang-cli-{name}-")).tempdir().unwrap()
 }
 
 fn policy(d: &Path) -> PathBuf {
@@ -54,7 +52,8 @@ fn policy(d: &Path) -> PathBuf {
 
 #[test]
 fn run_record_replay_verify_and_a_tampered_recording() {
-    let d = dir("run");
+    let scratch = dir("run");
+    let d = scratch.path().to_path_buf();
     let missing = sang(&["run", "--policy", "/nonexistent/sang.safetensors"]);
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("not found"));
@@ -124,7 +123,8 @@ fn run_record_replay_verify_and_a_tampered_recording() {
 
 #[test]
 fn bench_latency_reports_the_design_fields() {
-    let d = dir("bench");
+    let scratch = dir("bench");
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     let o = sang(&[
         "bench",
@@ -174,7 +174,8 @@ fn bench_latency_reports_the_design_fields() {
 
 #[test]
 fn multiprocess_lockstep_gives_the_in_process_digest() {
-    let d = dir("mp");
+    let scratch = dir("mp");
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     let p = p.to_str().unwrap();
     let args = ["--policy", p, "--seed", "2", "--duration", "3", "--people", "ground-truth", "--json"];
@@ -202,7 +203,8 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
 fn multiprocess_lockstep_with_camera_people_gives_the_in_process_digest() {
     // Camera people are the default: the sim node renders the depth image, the people node runs the
     // shipped detector and orientation networks on it and publishes the people the groups node reads.
-    let d = dir("mp-camera");
+    let scratch = dir("mp-camera");
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     let p = p.to_str().unwrap();
     let args = ["--policy", p, "--seed", "3", "--duration", "1.5", "--json"];
@@ -249,7 +251,8 @@ fn children_of(pid: u32) -> Vec<u32> {
 
 #[test]
 fn an_interrupted_multiprocess_run_stops_its_nodes() {
-    let d = dir("mp-int");
+    let scratch = dir("mp-int");
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     // In real time a run of seed 1 (to the 50 s time limit with these weights) is long enough to be
     // interrupted (lockstep, it is over in about a second).
@@ -285,7 +288,8 @@ fn an_interrupted_multiprocess_run_stops_its_nodes() {
 
 #[test]
 fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches_the_recording() {
-    let d = dir("rt-replay");
+    let scratch = dir("rt-replay");
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     let rec = d.join("short.mcap");
     let args = [
@@ -361,7 +365,8 @@ fn lone_node<T: sang_runtime::message::Payload>(
     use sang_runtime::ipc::IpcNode;
     use sang_runtime::message::{ClockTick, Header, Stamped};
     use std::time::{Duration, Instant};
-    let d = dir(&format!("lone-{stage}"));
+    let scratch = dir(&format!("lone-{stage}"));
+    let d = scratch.path().to_path_buf();
     let p = policy(&d);
     let prefix = format!("sang-test-lone-{stage}-{}", std::process::id());
     let node = IpcNode::new(&format!("{prefix}-test")).unwrap();

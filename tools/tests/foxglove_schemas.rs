@@ -220,10 +220,8 @@ struct Run {
 #[test]
 fn a_default_recording_validates_against_the_official_foxglove_schemas() {
     let Some(official) = official_schemas() else { return };
-    let dir = std::env::temp_dir().join(format!("sang-foxglove-schemas-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("run.mcap");
+    let dir = tempfile::Builder::new().prefix("sang-foxglove-schemas-").tempdir().unwrap();
+    let file = dir.path().join("run.mcap");
     // `sang run --record F.mcap` with every other choice its default (camera people, iGROWL, the
     // synthetic scenario), in this process.
     let args = Run::parse_from(["run", "--record", file.to_str().unwrap()]).args;

@@ -116,10 +116,9 @@ fn epoch_search_cross_validates_every_candidate() {
     assert!(!sang(&["train", "growl", "--dataset", "synthetic:5:30"]).status.success());
 }
 
-fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("sang-protocols-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+/// A fresh directory under the system's temp dir, removed with the returned guard.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("sang-protocols-{name}-")).tempdir().expect("temp dir")
 }
 
 /// Leave-one-venue-out over three generated "venues" (seeds 1-3), two epochs per fold.
@@ -143,7 +142,8 @@ fn lovo(extra: &[&str], checkpoint: &std::path::Path) -> Output {
 
 #[test]
 fn leave_one_venue_out_scores_every_frame_of_each_venue_and_resumes() {
-    let dir = scratch("lovo");
+    let guard = scratch("lovo");
+    let dir = guard.path().to_path_buf();
     let ckpt = dir.join("lovo.jsonl");
     let _ = std::fs::remove_file(&ckpt);
     let v = json_of(&lovo(&["--method", "growl", "--synthetic", "synthetic-venues:9:10"], &ckpt));
@@ -171,7 +171,8 @@ fn leave_one_venue_out_scores_every_frame_of_each_venue_and_resumes() {
 
 #[test]
 fn leave_one_venue_out_refuses_a_venue_that_holds_another_venues_frames() {
-    let copy = scratch("lovo-leak").join("copy.jsonl");
+    let guard = scratch("lovo-leak");
+    let copy = guard.path().join("copy.jsonl");
     let out = sang(&["data", "convert", "synthetic:2:12", copy.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let venues = format!("synthetic:1:12,synthetic:2:12,{}", copy.display());
@@ -197,7 +198,8 @@ fn leave_one_venue_out_refuses_a_venue_that_holds_another_venues_frames() {
 
 #[test]
 fn robustness_curves_start_at_the_plain_scores_and_write_both_plots() {
-    let prefix = scratch("robust").join("curve");
+    let guard = scratch("robust");
+    let prefix = guard.path().join("curve");
     let v = json_of(&sang(&[
         "eval",
         "robustness",

@@ -7,12 +7,9 @@ use sang_planner::policy::{PolicyArch, PolicyNet};
 use sang_tools::cli::run_cmd::RunArgs;
 use sang_tools::pipeline::{GroupsMethod, PeopleSource};
 
-/// A fresh directory under the target's temp dir.
-pub fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sang-e2e-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory under the system's temp dir, removed with the returned guard.
+pub fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("sang-e2e-{name}-")).tempdir().unwrap()
 }
 
 /// A SANG-shaped policy file: the trainer's seeded initial weights (untrained, which is all these
