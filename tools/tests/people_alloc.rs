@@ -3,9 +3,9 @@
 //! LiDAR, LiDAR alone when the depth image is stale, and the error when both inputs are. The output
 //! of a frame is the same bits every time it comes round.
 
-use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{CrowdSource, EnvConfig, PolicyKind, WorldConfig};
-use sang_drivers::stage::{SimOutput, SimSource};
+mod common;
+
+use sang_drivers::stage::SimOutput;
 use sang_perception::people::onnx::{DETECTOR_RUN_ALLOCATIONS_MAX, ORIENTATION_RUN_ALLOCATIONS_MAX};
 use sang_perception::people::stage::PeopleInput;
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
@@ -19,11 +19,7 @@ const CYCLE_NS: u64 = 100_000_000;
 
 /// The people stage's inputs of `n` cycles of a simulated episode, one every `stride` cycles.
 fn frames(seed: u64, n: usize, stride: u64) -> Vec<(u64, Box<PeopleInput>)> {
-    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::ps());
-    let mut sim = SimSource::new(cfg, CrowdSource::synthetic(2023), seed)
-        .unwrap()
-        .with_depth_camera(DepthCameraConfig::default(), seed)
-        .unwrap();
+    let mut sim = common::camera_sim(seed);
     let mut out = SimOutput::default();
     let mut frames = Vec::with_capacity(n);
     for k in 0..n as u64 * stride {
@@ -31,10 +27,7 @@ fn frames(seed: u64, n: usize, stride: u64) -> Vec<(u64, Box<PeopleInput>)> {
         let still = Stamped::new(Cycle { k: k.saturating_sub(1), t_ns: 0 }.header(), PlantMotion::default());
         sim.process(Cycle { k, t_ns: k * CYCLE_NS }, &still, &mut out).unwrap();
         if k % stride == 0 {
-            let mut input = PeopleInput::boxed();
-            input.depth = *sim.depth().unwrap();
-            input.scan = out.scan;
-            frames.push((k, input));
+            frames.push((k, common::people_input(&sim, &out)));
         }
     }
     frames

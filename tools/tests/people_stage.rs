@@ -3,8 +3,8 @@
 //! LiDAR (orientation flagged as guessed), and the stage degrades to the LiDAR alone, then to an
 //! error, as its inputs go missing; and `sang eval perception` scores a recorded crowd's people.
 
-use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{CrowdSource, EnvConfig, PolicyKind, WorldConfig};
+mod common;
+
 use sang_drivers::stage::{SimOutput, SimSource};
 use sang_perception::people::stage::PeopleInput;
 use sang_runtime::message::{status, People, PersonMsg, Stamped};
@@ -12,16 +12,10 @@ use sang_runtime::stage::{Cycle, Stage, StageError};
 
 /// A simulated episode's first cycle with the default head camera: the source and its outputs.
 fn first_cycle(seed: u64) -> (SimSource, SimOutput, Box<PeopleInput>) {
-    let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::ps());
-    let mut sim = SimSource::new(cfg, CrowdSource::synthetic(2023), seed)
-        .unwrap()
-        .with_depth_camera(DepthCameraConfig::default(), seed)
-        .unwrap();
+    let mut sim = common::camera_sim(seed);
     let mut out = SimOutput::default();
     sim.process(Cycle { k: 0, t_ns: 0 }, &Stamped::default(), &mut out).unwrap();
-    let mut input = PeopleInput::boxed();
-    input.depth = *sim.depth().unwrap();
-    input.scan = out.scan;
+    let input = common::people_input(&sim, &out);
     (sim, out, input)
 }
 

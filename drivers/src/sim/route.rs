@@ -45,6 +45,48 @@ const UNREACHED: u32 = u32::MAX;
 const NEIGHBOURS: [(isize, isize); 8] =
     [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
+/// One step from a grid cell to a neighbour: the search, the widest-way pass and the walk along the
+/// route all step the same way.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    to: usize,
+    /// Octile cost of the step.
+    cost: u32,
+    /// The least room the step passes: the neighbour's and, for a diagonal, both side cells' (no
+    /// corner cutting).
+    room: f32,
+}
+
+/// The steps from cell `i` of a `cols x rows` grid whose cells have `room`, in [`NEIGHBOURS`] order.
+fn steps(room: &[f32], cols: usize, rows: usize, i: usize) -> impl Iterator<Item = Step> + '_ {
+    let (ic, ir) = ((i % cols) as isize, (i / cols) as isize);
+    let cell = move |c: isize, r: isize| r as usize * cols + c as usize;
+    NEIGHBOURS.into_iter().filter_map(move |(dc, dr)| {
+        let (nc, nr) = (ic + dc, ir + dr);
+        if nc < 0 || nr < 0 || nc >= cols as isize || nr >= rows as isize {
+            return None;
+        }
+        let to = cell(nc, nr);
+        Some(if dc != 0 && dr != 0 {
+            Step { to, cost: DIAGONAL, room: room[to].min(room[cell(nc, ir)]).min(room[cell(ic, nr)]) }
+        } else {
+            Step { to, cost: STRAIGHT, room: room[to] }
+        })
+    })
+}
+
+/// The cells of a `cols x rows` grid within `span` cells (in x and in y) of cell `i`, each with its
+/// distance from `i` in cells along x and y.
+fn around(cols: usize, rows: usize, i: usize, span: isize) -> impl Iterator<Item = (usize, u64, u64)> {
+    let (ic, ir) = ((i % cols) as isize, (i / cols) as isize);
+    let columns = (ic - span).max(0)..(ic + span + 1).min(cols as isize);
+    ((ir - span).max(0)..(ir + span + 1).min(rows as isize)).flat_map(move |r| {
+        columns.clone().map(move |c| {
+            (r as usize * cols + c as usize, (c - ic).unsigned_abs() as u64, (r - ir).unsigned_abs() as u64)
+        })
+    })
+}
+
 /// How the route is planned.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RouteConfig {
@@ -253,41 +295,22 @@ impl Route {
         self.heap.clear();
         self.widest[g] = f32::INFINITY;
         self.heap.push(Reverse((key(f32::INFINITY), g as u32)));
-        let (cols, rows) = (self.cols as isize, self.rows as isize);
         while let Some(Reverse((k, i))) = self.heap.pop() {
             let i = i as usize;
             if k > key(self.widest[i]) {
                 continue;
             }
-            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
-            for (dc, dr) in NEIGHBOURS {
-                let (nc, nr) = (ic + dc, ir + dr);
-                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
-                    continue;
-                }
-                let j = nr as usize * self.cols + nc as usize;
-                let mut through = self.widest[i].min(self.room[j]);
-                if dc != 0 && dr != 0 {
-                    // A diagonal step needs both of its side cells free, as in the search.
-                    through = through
-                        .min(self.room[ir as usize * self.cols + nc as usize])
-                        .min(self.room[nr as usize * self.cols + ic as usize]);
-                }
-                if through >= 0.0 && through > self.widest[j] && self.heap.len() < self.heap.capacity() {
-                    self.widest[j] = through;
-                    self.heap.push(Reverse((key(through), j as u32)));
+            for s in steps(&self.room, self.cols, self.rows, i) {
+                let through = self.widest[i].min(s.room);
+                if through >= 0.0 && through > self.widest[s.to] && self.heap.len() < self.heap.capacity() {
+                    self.widest[s.to] = through;
+                    self.heap.push(Reverse((key(through), s.to as u32)));
                 }
             }
         }
-        let span = (self.cfg.clearance_m / self.cell).ceil() as isize;
-        let (fc, fr) = ((f % self.cols) as isize, (f / self.cols) as isize);
-        let mut best = f32::NEG_INFINITY;
-        for r in (fr - span).max(0)..(fr + span + 1).min(rows) {
-            for c in (fc - span).max(0)..(fc + span + 1).min(cols) {
-                best = best.max(self.widest[r as usize * self.cols + c as usize]);
-            }
-        }
-        best
+        around(self.cols, self.rows, f, self.entry_span())
+            .map(|(j, _, _)| self.widest[j])
+            .fold(f32::NEG_INFINITY, f32::max)
     }
 
     /// Lays the grid over `world` and fills [`Route::room`] from the walls and `people`.
@@ -323,20 +346,11 @@ impl Route {
             ) else {
                 continue;
             };
-            let (pc, pr) = ((pc % self.cols) as isize, (pc / self.cols) as isize);
-            for r in (pr - span).max(0)..(pr + span + 1).min(self.rows as isize) {
-                for c in (pc - span).max(0)..(pc + span + 1).min(self.cols as isize) {
-                    let i = r as usize * self.cols + c as usize;
-                    let [x, y] = self.centre(i);
-                    self.room[i] = self.room[i].min((x - p.x).hypot(y - p.y));
-                }
+            for (i, _, _) in around(self.cols, self.rows, pc, span) {
+                let [x, y] = self.centre(i);
+                self.room[i] = self.room[i].min((x - p.x).hypot(y - p.y));
             }
         }
-    }
-
-    /// The cell may hold the robot's centre under the current plan's clearance.
-    fn free(&self, i: usize) -> bool {
-        self.room[i] >= self.clearance
     }
 
     /// Extra cost of leaving the cell (the comfort margin beyond the current clearance), octile units.
@@ -361,36 +375,26 @@ impl Route {
         self.heap.clear();
         self.cost[g] = 0;
         self.heap.push(Reverse((0, g as u32)));
-        let (cols, rows) = (self.cols as isize, self.rows as isize);
         while let Some(Reverse((c, i))) = self.heap.pop() {
             let i = i as usize;
             if c > self.cost[i] {
                 continue;
             }
             let leave = self.extra(i);
-            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
-            for (dc, dr) in NEIGHBOURS {
-                let (nc, nr) = (ic + dc, ir + dr);
-                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
-                    continue;
-                }
-                let j = nr as usize * self.cols + nc as usize;
-                // No corner cutting: a diagonal step needs both of its side cells free.
-                let diagonal = dc != 0 && dr != 0;
-                if !self.free(j)
-                    || (diagonal
-                        && !(self.free(ir as usize * self.cols + nc as usize)
-                            && self.free(nr as usize * self.cols + ic as usize)))
-                {
-                    continue;
-                }
-                let nc_cost = c + if diagonal { DIAGONAL } else { STRAIGHT } + leave;
-                if nc_cost < self.cost[j] && self.heap.len() < self.heap.capacity() {
-                    self.cost[j] = nc_cost;
-                    self.heap.push(Reverse((nc_cost, j as u32)));
+            // A step keeps the clearance when all the room it passes does.
+            for s in steps(&self.room, self.cols, self.rows, i).filter(|s| s.room >= clearance) {
+                let through = c + s.cost + leave;
+                if through < self.cost[s.to] && self.heap.len() < self.heap.capacity() {
+                    self.cost[s.to] = through;
+                    self.heap.push(Reverse((through, s.to as u32)));
                 }
             }
         }
+    }
+
+    /// How far around the robot's cell [`Route::entry`] looks for the route, cells.
+    fn entry_span(&self) -> isize {
+        (self.cfg.clearance_m / self.cell).ceil() as isize
     }
 
     /// Where the route from `from` enters the grid: `from`'s cell when a route leads from it,
@@ -401,21 +405,15 @@ impl Route {
         if self.cost[i] != UNREACHED {
             return Some(i);
         }
-        let span = (self.cfg.clearance_m / self.cell).ceil() as isize;
-        let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
         let mut best: Option<(u64, usize)> = None;
-        for r in (ir - span).max(0)..(ir + span + 1).min(self.rows as isize) {
-            for c in (ic - span).max(0)..(ic + span + 1).min(self.cols as isize) {
-                let j = r as usize * self.cols + c as usize;
-                if self.cost[j] == UNREACHED {
-                    continue;
-                }
-                let (dc, dr) = ((c - ic).unsigned_abs() as u64, (r - ir).unsigned_abs() as u64);
-                let to = STRAIGHT as u64 * dc.max(dr) + (DIAGONAL - STRAIGHT) as u64 * dc.min(dr);
-                let total = to + u64::from(self.cost[j]);
-                if best.is_none_or(|(b, _)| total < b) {
-                    best = Some((total, j));
-                }
+        for (j, dc, dr) in around(self.cols, self.rows, i, self.entry_span()) {
+            if self.cost[j] == UNREACHED {
+                continue;
+            }
+            let to = STRAIGHT as u64 * dc.max(dr) + (DIAGONAL - STRAIGHT) as u64 * dc.min(dr);
+            let total = to + u64::from(self.cost[j]);
+            if best.is_none_or(|(b, _)| total < b) {
+                best = Some((total, j));
             }
         }
         best.map(|(_, j)| j)
@@ -431,33 +429,22 @@ impl Route {
     pub fn waypoint(&self, from: [f32; 2]) -> [f32; 2] {
         let Some(mut i) = self.planned.then(|| self.entry(from)).flatten() else { return self.goal };
         // Walk down the field, one cell at a time, to the point the lookahead reaches.
-        let steps = (self.cfg.lookahead_m / self.cell).ceil() as usize;
-        let (cols, rows) = (self.cols as isize, self.rows as isize);
-        for _ in 0..steps {
+        let cells = (self.cfg.lookahead_m / self.cell).ceil() as usize;
+        for _ in 0..cells {
             if self.cost[i] == 0 {
                 return self.goal;
             }
-            let (ic, ir) = ((i % self.cols) as isize, (i / self.cols) as isize);
-            let mut next = i;
-            for (dc, dr) in NEIGHBOURS {
-                let (nc, nr) = (ic + dc, ir + dr);
-                if nc < 0 || nr < 0 || nc >= cols || nr >= rows {
-                    continue;
-                }
-                let j = nr as usize * self.cols + nc as usize;
-                let step = if dc != 0 && dr != 0 { DIAGONAL } else { STRAIGHT };
-                // The neighbour the field came from: its cost plus the step and its comfort
-                // cost (the search charges a cell's when it leaves it) equals ours. Among
-                // several, the first in the fixed order (determinism).
-                if self.cost[j] != UNREACHED && self.cost[j] + step + self.extra(j) == self.cost[i] {
-                    next = j;
-                    break;
-                }
+            // The neighbour the field came from: its cost plus the step and its comfort cost (the
+            // search charges a cell's when it leaves it) equals ours. Among several, the first in
+            // the fixed order (determinism).
+            let came_from = steps(&self.room, self.cols, self.rows, i).find(|s| {
+                let j = s.to;
+                self.cost[j] != UNREACHED && self.cost[j] + s.cost + self.extra(j) == self.cost[i]
+            });
+            match came_from {
+                Some(s) => i = s.to,
+                None => break,
             }
-            if next == i {
-                break;
-            }
-            i = next;
         }
         self.centre(i)
     }

@@ -125,6 +125,12 @@ pub enum BaseBootError {
     NotReady(u64),
 }
 
+/// When boot cycle `b` starts on the base's power-on clock, for cycles of `period`; boot cycle `b + 1`
+/// starts when `b` ends, and the mission when the last one does.
+pub fn boot_cycle_start(period: Duration, b: u64) -> Duration {
+    period * u32::try_from(b).unwrap_or(u32::MAX)
+}
+
 /// How a boot cycle left the base.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BootProgress {
@@ -197,7 +203,7 @@ impl SimBase {
     pub fn boot(&mut self) -> Result<u64, BaseBootError> {
         let mut motion = Stamped::<PlantMotion>::default();
         for b in 0..MAX_BOOT_CYCLES {
-            let now = self.tick * self.ticks * u32::try_from(b).unwrap_or(u32::MAX);
+            let now = boot_cycle_start(self.tick * self.ticks, b);
             let progress =
                 master_boot_cycle(&mut self.master, self.candump.as_mut(), b, now, self.bus.port(0));
             let bus = &mut self.bus;
@@ -208,7 +214,7 @@ impl SimBase {
                 BootProgress::Booting => {}
                 BootProgress::Ready { cycles } => {
                     self.boot_cycles = cycles;
-                    self.mission_start = now + self.tick * self.ticks;
+                    self.mission_start = boot_cycle_start(self.tick * self.ticks, cycles);
                     return Ok(cycles);
                 }
                 BootProgress::Failed(e) => return Err(e),
@@ -468,10 +474,10 @@ impl<B: CanBus> MasterBase<B> {
     /// ([`DriveRig::boot_cycle`]) runs after it, and the master's next boot cycle after that. Once
     /// ready, the mission's cycles run after the boot's.
     pub fn boot_cycle(&mut self, b: u64) -> BootProgress {
-        let now = self.period * u32::try_from(b).unwrap_or(u32::MAX);
+        let now = boot_cycle_start(self.period, b);
         let p = master_boot_cycle(&mut self.master, self.candump.as_mut(), b, now, &mut self.bus);
-        if let BootProgress::Ready { .. } = p {
-            self.mission_start = now + self.period;
+        if let BootProgress::Ready { cycles } = p {
+            self.mission_start = boot_cycle_start(self.period, cycles);
         }
         p
     }
@@ -569,14 +575,14 @@ impl<B: CanBus> DriveRig<B> {
     /// period from power-on time `b` periods. `ready`: the master reported ready in this boot cycle,
     /// so the mission's cycles run after it.
     pub fn boot_cycle(&mut self, b: u64, ready: bool) {
-        let now = self.tick * self.ticks * u32::try_from(b).unwrap_or(u32::MAX);
+        let now = boot_cycle_start(self.tick * self.ticks, b);
         let ports = &mut self.ports;
         let step = |d: &mut SimDrive, j: usize, t| d.process(t, &mut ports[j]);
         let mut motion = Stamped::<PlantMotion>::default();
         let c = Cycle { k: b, t_ns: 0 };
         run_drives(&self.cfg, &mut self.drives, self.ticks, self.tick, c, now, step, &mut motion);
         if ready {
-            self.mission_start = now + self.tick * self.ticks;
+            self.mission_start = boot_cycle_start(self.tick * self.ticks, b + 1);
         }
     }
     /// The drives.

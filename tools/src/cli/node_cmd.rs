@@ -45,7 +45,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use hdrhistogram::Histogram;
 use sang_drivers::can::{BaseConfig, CandumpWriter, IpcCanBus};
-use sang_drivers::stage::base::{BootProgress, MAX_BOOT_CYCLES};
+use sang_drivers::stage::base::{boot_cycle_start, BootProgress, MAX_BOOT_CYCLES};
 use sang_drivers::stage::{BaseInput, CandumpSink, DriveRig, MasterBase};
 use sang_runtime::executor::{Digest, MessageSink};
 use sang_runtime::ipc::{IpcError, IpcNode, IpcPublisher, IpcSubscriber, IpcWake, Woken};
@@ -494,7 +494,7 @@ fn boot_split_base(
     let mut buf = Vec::with_capacity(64);
     let period = Duration::from_nanos(CYCLE_NS);
     for b in 0..MAX_BOOT_CYCLES {
-        let t = period * u32::try_from(b).unwrap_or(u32::MAX);
+        let t = boot_cycle_start(period, b);
         let mut ready = false;
         if let Runner::Master(m) = runner {
             if let Some(log) = m.candump_mut() {

@@ -93,15 +93,19 @@ pub struct PerceptionEvaluation {
     pub group_f1_gt: f64,
 }
 
-/// CPU time this thread has used (zero if the clock cannot be read, which Linux does not do).
-pub(crate) fn thread_cpu_time() -> std::time::Duration {
+/// The time on `clock` (zero if it cannot be read).
+fn clock_time(clock: libc::clockid_t) -> std::time::Duration {
     let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: `t` is a valid, writable timespec; the call only writes it.
-    let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
-    if !ok {
+    if unsafe { libc::clock_gettime(clock, &mut t) } != 0 {
         return std::time::Duration::ZERO;
     }
     std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
+}
+
+/// CPU time this thread has used (zero if the clock cannot be read, which Linux does not do).
+pub(crate) fn thread_cpu_time() -> std::time::Duration {
+    clock_time(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// CPU time another thread of this process has used (its POSIX CPU-time clock); zero if it cannot
@@ -113,12 +117,7 @@ pub(crate) fn pthread_cpu_time(thread: std::os::unix::thread::RawPthread) -> std
     if unsafe { libc::pthread_getcpuclockid(thread as libc::pthread_t, &mut clock) } != 0 {
         return std::time::Duration::ZERO;
     }
-    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `t` is a valid, writable timespec; the call only writes it.
-    if unsafe { libc::clock_gettime(clock, &mut t) } != 0 {
-        return std::time::Duration::ZERO;
-    }
-    std::time::Duration::new(t.tv_sec.max(0) as u64, t.tv_nsec.clamp(0, 999_999_999) as u32)
+    clock_time(clock)
 }
 
 /// CPU time of a network's worker thread so far (zero without one).
@@ -491,6 +490,14 @@ pub struct SectionLatency {
     pub p99_over_p50: f64,
 }
 
+impl SectionLatency {
+    /// The summary of histogram `h` (microseconds).
+    fn of(name: &'static str, h: &Histogram<u64>) -> Self {
+        let (p50, p99) = (h.value_at_quantile(0.5) as f64, h.value_at_quantile(0.99) as f64);
+        Self { name, p50_us: p50, p99_us: p99, max_us: h.max() as f64, p99_over_p50: p99 / p50.max(1.0) }
+    }
+}
+
 /// Renders `render` held-out synthetic scenes (generator seed `seed`), keeps the `keep` with the
 /// most people in view, and times the people stage's work on them `runs` times round-robin.
 pub fn bench_people_latency(
@@ -522,7 +529,7 @@ pub fn bench_people_latency(
         "detector worker",
         "orientation worker",
     ];
-    let mut sections = SECTIONS.map(|_| latency_histogram());
+    let mut sections = SECTIONS.iter().map(|_| latency_histogram()).collect::<anyhow::Result<Vec<_>>>()?;
     let mut dets = Detections::default();
     let mut placements = Placements::default();
     let mut thetas = [None; sang_perception::MAX_PEOPLE];
@@ -554,27 +561,14 @@ pub fn bench_people_latency(
             t.orientation_worker_cpu,
         ];
         for (h, d) in sections.iter_mut().zip(parts) {
-            if let Ok(h) = h {
-                record_us(h, d);
-            }
+            record_us(h, d);
         }
         placed_sum += placements.len();
         placed_max = placed_max.max(placements.len());
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let q = |h: &Histogram<u64>, x: f64| h.value_at_quantile(x) as f64;
-    let mut section_latency = Vec::with_capacity(SECTIONS.len());
-    for (name, h) in SECTIONS.into_iter().zip(sections) {
-        let h = h?;
-        section_latency.push(SectionLatency {
-            name,
-            p50_us: q(&h, 0.5),
-            p99_us: q(&h, 0.99),
-            max_us: h.max() as f64,
-            p99_over_p50: q(&h, 0.99) / q(&h, 0.5).max(1.0),
-        });
-    }
+    let (wall, cpu) = (SectionLatency::of("wall clock", &wall), SectionLatency::of("CPU time", &cpu));
     Ok(PeopleLatencyBench {
         scenes: scenes.len(),
         scenes_rendered: render,
@@ -583,14 +577,14 @@ pub fn bench_people_latency(
         people_placed_mean: placed_sum as f64 / runs as f64,
         people_placed_max: placed_max,
         runs,
-        p50_us: q(&wall, 0.5),
-        p99_us: q(&wall, 0.99),
-        max_us: wall.max() as f64,
-        cpu_p50_us: q(&cpu, 0.5),
-        cpu_p99_us: q(&cpu, 0.99),
-        cpu_max_us: cpu.max() as f64,
-        p99_over_p50: q(&wall, 0.99) / q(&wall, 0.5).max(1.0),
-        cpu_p99_over_p50: q(&cpu, 0.99) / q(&cpu, 0.5).max(1.0),
-        sections: section_latency,
+        p50_us: wall.p50_us,
+        p99_us: wall.p99_us,
+        max_us: wall.max_us,
+        cpu_p50_us: cpu.p50_us,
+        cpu_p99_us: cpu.p99_us,
+        cpu_max_us: cpu.max_us,
+        p99_over_p50: wall.p99_over_p50,
+        cpu_p99_over_p50: cpu.p99_over_p50,
+        sections: SECTIONS.into_iter().zip(&sections).map(|(name, h)| SectionLatency::of(name, h)).collect(),
     })
 }

@@ -459,6 +459,8 @@ impl RunInfo {
             bail!("recording metadata format {:?} is not sang-run-v1", get("format")?);
         }
         let f = |k: &str| unbits(m, k);
+        // A key that older recordings lack: `absent` where they have none.
+        let f_or = |k: &str, absent: f32| if m.contains_key(k) { f(k) } else { Ok(absent) };
         let world = World::new(
             f("world_x_min")?,
             f("world_y_min")?,
@@ -497,12 +499,8 @@ impl RunInfo {
                         comfort_steps: f("route_comfort_steps")?,
                         // Recordings made before the fallback headed for the goal where no way
                         // kept the clearance.
-                        fallback_step_m: m
-                            .get("route_fallback_step_m")
-                            .map_or(Ok(0.0), |_| f("route_fallback_step_m"))?,
-                        fallback_min_m: m
-                            .get("route_fallback_min_m")
-                            .map_or(Ok(0.0), |_| f("route_fallback_min_m"))?,
+                        fallback_step_m: f_or("route_fallback_step_m", 0.0)?,
+                        fallback_min_m: f_or("route_fallback_min_m", 0.0)?,
                     }),
                 },
             },
