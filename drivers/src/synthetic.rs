@@ -432,6 +432,16 @@ impl SyntheticScene {
             .collect()
     }
 
+    /// The floor people's centres stand on before noise, `(x_min, y_min, x_max, y_max)`: the hall
+    /// less half a body's width on every side. The navigation hall is built around this floor
+    /// (`sang_drivers::sim::World::around`) rather than around where this draw's people happen to
+    /// stand, so it holds the people at the drawn level of service: built around their bounding
+    /// box, the CPP hall was a level denser than drawn (median 1.33 m² per person, a fifth of the
+    /// scenes beyond level D).
+    pub fn floor(&self) -> [f32; 4] {
+        [BODY_RADIUS, BODY_RADIUS, self.hall.0 - BODY_RADIUS, self.hall.1 - BODY_RADIUS]
+    }
+
     /// Hall area per person, m² (what the level of service measures).
     pub fn area_per_person(&self) -> f32 {
         let n = self.frame.len().max(1) as f32;

@@ -79,6 +79,33 @@ fn resets_place_start_before_the_crowd_and_goal_beyond_its_middle() {
     assert!(cpp.world().depth() + 2.0 < env.world().depth());
 }
 
+#[test]
+fn synthetic_halls_hold_the_crowd_at_its_drawn_level_of_service() {
+    // Built around where the people of a draw happen to stand, the CPP hall was a level denser
+    // than drawn; around the floor they may stand on, it covers the generator's hall.
+    let generator = CrowdGenerator::new(CrowdConfig::default(), 3).unwrap();
+    let mut env =
+        Env::new(EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp()), CrowdSource::synthetic(3)).unwrap();
+    let mut obs = vec![0.0; OBS_LEN];
+    for seed in 0..50 {
+        env.reset(seed, &mut obs).unwrap();
+        let scene = generator.scene(seed);
+        let (w, f) = (*env.world(), scene.floor());
+        assert!(
+            w.crowd[0] <= f[0] && w.crowd[1] <= f[1] && w.crowd[2] >= f[2] && w.crowd[3] >= f[3],
+            "seed {seed}"
+        );
+        for p in scene.frame.people() {
+            assert!(p.x >= w.crowd[0] && p.x <= w.crowd[2] && p.y >= w.crowd[1] && p.y <= w.crowd[3]);
+        }
+        // The crowd's part of the hall (its x extent, the full width) holds at least the drawn area
+        // per person less the half bodies at the ends along x.
+        let (width, depth) = scene.hall;
+        let area = (w.crowd[2] - w.crowd[0]) * w.depth();
+        assert!(area >= (width - 0.5) * depth - 1e-3, "seed {seed}: {area} m² for a {width} x {depth} hall");
+    }
+}
+
 fn one_person(x: f32, y: f32) -> CrowdSource {
     let rec = CrowdRecording {
         name: "one".into(),

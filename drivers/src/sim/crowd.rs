@@ -205,12 +205,18 @@ impl CrowdTracks {
     }
 
     /// Replaces the tracks with one standing frame, reusing the key buffer (no allocation once it
-    /// has held a key). Used to draw a fresh synthetic crowd at every reset.
-    pub fn set_static(&mut self, people: &Frame, grouping: &Grouping) -> Result<(), SimError> {
+    /// has held a key). Used to draw a fresh synthetic crowd at every reset. `floor` is where the
+    /// people may stand (a synthetic scene's [`SyntheticScene::floor`]): the box the hall is built
+    /// around covers it as well as every position.
+    pub fn set_static(&mut self, people: &Frame, grouping: &Grouping, floor: Bbox) -> Result<(), SimError> {
         self.keys.clear();
         self.n_tracks = 0;
         self.push_key(0, 0.0, people, grouping)?;
         self.update_bbox();
+        if floor.iter().all(|v| v.is_finite()) && floor[0] <= floor[2] && floor[1] <= floor[3] {
+            let b = &mut self.bbox;
+            *b = [b[0].min(floor[0]), b[1].min(floor[1]), b[2].max(floor[2]), b[3].max(floor[3])];
+        }
         Ok(())
     }
 

@@ -199,7 +199,8 @@ impl Env {
                 let g =
                     CrowdGenerator::new(cc, generator_seed).map_err(|e| SimError::Config(e.to_string()))?;
                 let scene = g.scene(0);
-                let tracks = CrowdTracks::from_recording(&CrowdRecording::from_scene(&scene))?;
+                let mut tracks = CrowdTracks::from_recording(&CrowdRecording::from_scene(&scene))?;
+                tracks.set_static(&scene.frame, &scene.grouping, scene.floor())?;
                 (Some(g), Arc::new(tracks))
             }
         };
@@ -247,7 +248,7 @@ impl Env {
         self.seed = seed;
         if let Some(g) = &self.generator {
             let scene = g.scene(seed);
-            self.crowd.tracks_mut().set_static(&scene.frame, &scene.grouping)?;
+            self.crowd.tracks_mut().set_static(&scene.frame, &scene.grouping, scene.floor())?;
         }
         let (t0, t1) = (self.crowd.tracks().start_time(), self.crowd.tracks().end_time());
         let span = f64::from(self.config.t_max_steps) * f64::from(DT_S);
@@ -312,7 +313,7 @@ impl Env {
         self.seed = seed;
         if let Some(g) = &self.generator {
             let scene = g.scene(seed);
-            self.crowd.tracks_mut().set_static(&scene.frame, &scene.grouping)?;
+            self.crowd.tracks_mut().set_static(&scene.frame, &scene.grouping, scene.floor())?;
         }
         self.t_start = t_start;
         self.crowd.reset(t_start);

@@ -1,7 +1,7 @@
 //! The hall: four axis-aligned walls around the crowd.
 //!
-//! The robot crosses along +x. The hall is the crowd's bounding box (over the whole recording)
-//! extended by `approach_m` before and after it along x, so the robot starts clear of the crowd and
+//! The robot crosses along +x. The hall is the crowd's bounding box (over the whole recording; for a
+//! synthetic scene, the floor its people may stand on, so the hall keeps the drawn density) extended by `approach_m` before and after it along x, so the robot starts clear of the crowd and
 //! goals may lie beyond it, and by `side_margin_m` on both sides along y: the **navigation width**.
 //! With a wide margin ([`WorldConfig::ps`]) the robot may skirt the whole crowd; with a tight one
 //! ([`WorldConfig::cpp`], the thesis's narrower CPP setting) the walls hug the outermost people, so
