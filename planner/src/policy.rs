@@ -47,6 +47,8 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use safetensors::{Dtype, SafeTensors};
 
 /// Rays per channel.
@@ -572,6 +574,53 @@ impl PolicyNet {
         std::fs::write(path, bytes)
             .map_err(|source| PolicyError::Io { path: path.display().to_string(), source })
     }
+}
+
+/// splitmix64's finaliser: a seed mixed into an independent one (training derives its generators
+/// from one seed with it too).
+pub fn seed_mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Seeded initial weights in [`PolicyArch::tensor_shapes`] order: what `sang train policy` starts
+/// from, and what tests and the fault suite use as a policy that needs no training. He uniform for
+/// the ReLU layers, unit gain into the LSTM gates, PyTorch's +-1/sqrt(fan_in) elsewhere, the
+/// policy head scaled by 0.01.
+pub fn init_weights(arch: &PolicyArch, seed: u64) -> Vec<Vec<f32>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed_mix(seed ^ 0x504F_4C49_4359));
+    let c1 = arch.conv1;
+    let c2 = arch.conv2;
+    let fan_in = |name: &str| -> usize {
+        match name {
+            "conv1.weight" | "conv1.bias" => arch.channels * c1.kernel,
+            "conv2.weight" | "conv2.bias" => c1.filters * c2.kernel,
+            "fc1.weight" | "fc1.bias" => arch.fc1_in(),
+            n if n.starts_with("lstm") => LSTM_HIDDEN,
+            "fc2.weight" | "fc2.bias" => LSTM_HIDDEN,
+            _ => arch.fc,
+        }
+    };
+    arch.tensor_shapes()
+        .iter()
+        .map(|(name, shape)| {
+            let fan = fan_in(name) as f32;
+            let bound = match *name {
+                // He uniform for the ReLU layers and unit gain into the LSTM gates: with PyTorch's
+                // +-1/sqrt(fan_in) everywhere the state-dependent part of the signal shrinks ~5x per
+                // layer, and at initialisation the logits and the value varied across states by ~1e-5.
+                "conv1.weight" | "conv2.weight" | "fc1.weight" | "fc2.weight" => (6.0 / fan).sqrt(),
+                "lstm.weight_ih" => (3.0 / arch.fc as f32).sqrt(),
+                _ => 1.0 / fan.sqrt(),
+            };
+            let scale = if *name == "policy.weight" { 0.01 } else { 1.0 };
+            (0..shape.iter().product::<usize>())
+                .map(|_| scale * bound * (2.0 * rng.random::<f32>() - 1.0))
+                .collect()
+        })
+        .collect()
 }
 
 #[cfg(test)]

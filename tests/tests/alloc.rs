@@ -9,9 +9,11 @@ use common::{policy_file, run_args, temp_dir};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 use sang_runtime::clock::MonotonicClock;
 use sang_runtime::executor::LockstepExecutor;
-use sang_tools::cli::run_cmd;
-use sang_tools::pipeline::replay::{self, ReplaySource};
-use sang_tools::pipeline::{self, executor_config, stage_specs, GroupsMethod, PeopleSource, Stack};
+use sang_stack::graph::stage_specs;
+use sang_stack::replay::{self, ReplaySource};
+use sang_stack::robot;
+use sang_stack::run;
+use sang_stack::{executor_config, GroupsMethod, PeopleSource, Stack};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -23,8 +25,8 @@ fn the_live_stack_allocates_nothing_per_cycle() {
     // The shipped policy, which drives into the crowd so that people avoid it (ORCA runs); the
     // untrained test fixture mostly turns on the spot far from everyone.
     let shipped = sang_tools::eval::nav::shipped_policy(sang_drivers::sim::PolicyKind::Sang, true);
-    let policy = pipeline::load_policy(&shipped).unwrap();
-    let scenario = pipeline::scenario("synthetic").unwrap();
+    let policy = robot::load_policy(&shipped).unwrap();
+    let scenario = robot::scenario("synthetic").unwrap();
     let specs = stage_specs("sim", PeopleSource::GroundTruth);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default()).unwrap();
     // Warm-up: one whole episode (first touches of histograms, lazy statics).
@@ -32,7 +34,7 @@ fn the_live_stack_allocates_nothing_per_cycle() {
         Stack::simulated(&scenario, 0, &policy, GroupsMethod::Igrowl, PeopleSource::GroundTruth).unwrap();
     for _ in 0..600 {
         exec.step(&mut *stack, None);
-        if stack.sim.truth.done.is_some() {
+        if stack.msgs.sim.truth.done.is_some() {
             break;
         }
     }
@@ -52,13 +54,13 @@ fn the_live_stack_allocates_nothing_per_cycle() {
         let (_, n) = count_allocations(|| {
             while exec.counters().cycles - start < 10 * CYCLES {
                 exec.step(&mut *stack, None);
-                if stack.sim.truth.done.is_some() {
+                if stack.msgs.sim.truth.done.is_some() {
                     break;
                 }
             }
         });
         in_steps += n;
-        if let pipeline::Source::Sim(sim) = &stack.source {
+        if let sang_stack::Source::Sim(sim) = stack.source() {
             orca_calls += sim.env().crowd().orca_calls();
         }
     }
@@ -81,10 +83,10 @@ fn the_replayed_stack_allocates_nothing_per_cycle_end_to_end() {
     let mut recordings = Vec::new();
     for seed in 0..3 {
         let file = dir.join(format!("r{seed}.mcap"));
-        run_cmd::execute(&run_args(&policy_path, seed, 50.0, Some(file.clone())), |_, _, _| {}).unwrap();
+        run::execute(&run_args(&policy_path, seed, 50.0, Some(file.clone())), |_, _, _| {}).unwrap();
         recordings.push(replay::load(&file).unwrap());
     }
-    let policy = pipeline::load_policy(&policy_path).unwrap();
+    let policy = robot::load_policy(&policy_path).unwrap();
     let mut total = 0u64;
     let mut rounds = 0;
     while total < CYCLES {

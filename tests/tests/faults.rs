@@ -12,7 +12,7 @@ use sang_drivers::can::candump::parse_line;
 use sang_runtime::message::{Stamped, WatchdogStatus};
 use sang_runtime::topics::idx;
 use sang_runtime::watchdog::TripCause;
-use sang_tools::pipeline::faults::{cruise_policy, run_fault, FaultKind, FaultRun, STOP_BOUND_MS};
+use sang_stack::faults::{cruise_policy, run_fault, FaultKind, FaultRun, STOP_BOUND_MS};
 
 /// Seeded runs per fault in which the wheels were moving at the fault.
 const RUNS_PER_FAULT: usize = 100;
@@ -156,7 +156,7 @@ fn the_recording_stays_readable_and_shows_the_trip() {
         let path = dir.join(format!("{}.mcap", fault.name()));
         let r = run_fault(&policy, fault, 3, Some(&path)).unwrap();
         let cycles = r.recorded_cycles.unwrap();
-        let run = sang_tools::pipeline::replay::load(&path).unwrap();
+        let run = sang_stack::replay::load(&path).unwrap();
         assert_eq!(run.cycles.len(), cycles);
         let wd = |k: usize| {
             let bytes = run.cycles[k].msgs[idx::WATCHDOG].as_ref().expect("WATCHDOG recorded every cycle");
@@ -180,24 +180,24 @@ fn the_candump_parser_reads_every_line_the_base_logs() {
     // `run_fault` parses the whole log (an unparsable line is an error); here the log is also
     // checked to hold heartbeats, SYNCs and both drives' RPDO1 and TPDO1.
     let policy = cruise_policy().unwrap();
-    let scenario = sang_tools::pipeline::scenario("synthetic").unwrap();
-    let (mut stack, _) = sang_tools::pipeline::Stack::simulated(
+    let scenario = sang_stack::robot::scenario("synthetic").unwrap();
+    let (mut stack, _) = sang_stack::Stack::simulated(
         &scenario,
         1,
         &policy,
-        sang_tools::pipeline::GroupsMethod::Ahc,
-        sang_tools::pipeline::PeopleSource::GroundTruth,
+        sang_stack::GroupsMethod::Ahc,
+        sang_stack::PeopleSource::GroundTruth,
     )
     .unwrap();
-    let log = sang_tools::pipeline::faults::SharedLog::default();
+    let log = sang_stack::faults::SharedLog::default();
     stack.base_mut().set_candump(Some(sang_drivers::can::CandumpWriter::new(
         sang_drivers::stage::CandumpSink(Box::new(log.clone())),
         "vcan0",
     )));
-    let specs = sang_tools::pipeline::stage_specs("sim", sang_tools::pipeline::PeopleSource::GroundTruth);
+    let specs = sang_stack::graph::stage_specs("sim", sang_stack::PeopleSource::GroundTruth);
     let mut exec = sang_runtime::executor::LockstepExecutor::new(
-        sang_tools::pipeline::executor_config(&specs),
-        sang_tools::pipeline::faults::FakeClock::default(),
+        sang_stack::executor_config(&specs),
+        sang_stack::faults::FakeClock::default(),
     )
     .unwrap();
     exec.run(&mut *stack, 20);

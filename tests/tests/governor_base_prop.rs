@@ -11,8 +11,8 @@ use sang_drivers::stage::{BaseInput, CandumpSink, SimBase, SimBaseOutput};
 use sang_planner::safety::{SafetyGovernor, ScanInput, VelocityCommand};
 use sang_runtime::message::{SafeCommand, Stamped};
 use sang_runtime::stage::{Cycle, Stage};
-use sang_tools::pipeline::faults::{rpdo_targets, SharedLog};
-use sang_tools::pipeline::safety_config;
+use sang_stack::faults::{rpdo_targets, SharedLog};
+use sang_stack::robot::safety_config;
 
 fn any_value() -> impl Strategy<Value = f32> {
     prop_oneof![

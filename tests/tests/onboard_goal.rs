@@ -5,7 +5,7 @@
 
 mod common;
 
-use sang_tools::cli::run_cmd;
+use sang_stack::run;
 
 #[test]
 fn the_shipped_policy_reaches_the_goal_through_the_onboard_loop() {
@@ -13,7 +13,7 @@ fn the_shipped_policy_reaches_the_goal_through_the_onboard_loop() {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/sang-synthetic.safetensors");
     for seed in 0..5 {
         let args = common::run_args(&policy, seed, 60.0, None);
-        let rep = run_cmd::execute(&args, |_, _, _| {}).unwrap();
+        let rep = run::execute(&args, |_, _, _| {}).unwrap();
         assert_eq!(
             rep.done,
             Some("goal"),

@@ -9,15 +9,16 @@ use common::{policy_file, run_args, temp_dir};
 use sang_runtime::record::{self, Recorder, Replayer};
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
-use sang_tools::cli::{replay_cmd, run_cmd};
-use sang_tools::pipeline::{PeopleSource, PUBLISH_ORDER, RUN_METADATA};
+use sang_stack::replay;
+use sang_stack::run;
+use sang_stack::{PeopleSource, PUBLISH_ORDER, RUN_METADATA};
 
 #[test]
 fn the_same_seed_gives_the_same_digest_and_another_seed_does_not() {
     let scratch = temp_dir("determinism");
     let dir = scratch.path().to_path_buf();
     let policy = policy_file(&dir, 1);
-    let run = |seed| run_cmd::execute(&run_args(&policy, seed, 15.0, None), |_, _, _| {}).unwrap();
+    let run = |seed| run::execute(&run_args(&policy, seed, 15.0, None), |_, _, _| {}).unwrap();
     let a = run(3);
     let b = run(3);
     assert_eq!(a.digest, b.digest);
@@ -30,14 +31,9 @@ fn the_same_seed_gives_the_same_digest_and_another_seed_does_not() {
     assert!(a.stopped_cycles < a.latency.cycles, "the base never left its stop state");
 }
 
-fn record_run(
-    dir: &Path,
-    policy: &Path,
-    seed: u64,
-    duration: f64,
-) -> (std::path::PathBuf, run_cmd::RunReport) {
+fn record_run(dir: &Path, policy: &Path, seed: u64, duration: f64) -> (std::path::PathBuf, run::RunReport) {
     let file = dir.join(format!("run-{seed}.mcap"));
-    let rep = run_cmd::execute(&run_args(policy, seed, duration, Some(file.clone())), |_, _, _| {}).unwrap();
+    let rep = run::execute(&run_args(policy, seed, duration, Some(file.clone())), |_, _, _| {}).unwrap();
     (file, rep)
 }
 
@@ -49,7 +45,7 @@ fn a_recorded_run_replays_bit_for_bit_and_a_tampered_one_names_topic_and_cycle()
     let (file, live) = record_run(&dir, &policy, 5, 20.0);
     assert_eq!(live.recorded, Some(live.messages));
 
-    let r = replay_cmd::execute(&file, true, None).unwrap();
+    let r = replay::execute(&file, true, None).unwrap();
     assert_eq!(r.mismatch, None);
     assert_eq!(r.cycles, live.latency.cycles);
     assert_eq!(r.digest, live.digest, "replay digest equals the live run's");
@@ -66,14 +62,14 @@ fn a_recorded_run_replays_bit_for_bit_and_a_tampered_one_names_topic_and_cycle()
             data[32] ^= 0x01; // first payload byte (v's lowest mantissa bit)
         }
     });
-    let r = replay_cmd::execute(&tampered, true, None).unwrap();
+    let r = replay::execute(&tampered, true, None).unwrap();
     let m = r.mismatch.expect("the tampered message is found");
     assert_eq!((m.topic, m.cycle, m.byte), (topics::SAFE_CMD, 7, Some(32)));
     assert_eq!(r.cycles, 8, "replay stops at the first mismatch");
 
     // A different policy file is refused rather than replayed into a wall of mismatches.
     let other = policy_file(&dir, 3);
-    let e = replay_cmd::execute(&file, true, Some(&other)).unwrap_err();
+    let e = replay::execute(&file, true, Some(&other)).unwrap_err();
     assert!(e.to_string().contains("not the one recorded"), "{e}");
 }
 
@@ -104,7 +100,7 @@ fn a_truncated_recording_replays_its_complete_cycles() {
     let full = std::fs::read(&file).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
-    let r = replay_cmd::execute(&cut, true, None).unwrap();
+    let r = replay::execute(&cut, true, None).unwrap();
     assert!(r.truncated.is_some() && r.corrupt.is_none());
     assert_eq!(r.mismatch, None);
     assert!(r.cycles > 10 && r.cycles < live.latency.cycles, "{} of {}", r.cycles, live.latency.cycles);
@@ -129,7 +125,7 @@ fn a_corrupt_recording_is_named_as_such() {
     }
     let bad = dir.join("flipped.mcap");
     std::fs::write(&bad, &bytes).unwrap();
-    let r = replay_cmd::execute(&bad, true, None).unwrap();
+    let r = replay::execute(&bad, true, None).unwrap();
     let c = r.corrupt.clone().expect("the damaged chunk is found");
     assert!(c.contains("fails its CRC") && c.contains("sang/"), "{c}");
     assert!(r.truncated.is_none());
@@ -146,7 +142,7 @@ fn a_corrupt_recording_is_named_as_such() {
     let digit = at + key.len() + 4;
     bytes[digit] = if bytes[digit] == b'0' { b'1' } else { b'0' };
     std::fs::write(&bad, &bytes).unwrap();
-    let e = replay_cmd::execute(&bad, true, None).unwrap_err();
+    let e = replay::execute(&bad, true, None).unwrap_err();
     assert!(format!("{e:#}").contains("metadata is corrupt"), "{e:#}");
 }
 
@@ -188,9 +184,9 @@ fn a_realtime_run_publishes_what_the_lockstep_run_does() {
     let policy = policy_file(&dir, 8);
     // 2 s of wall clock: stages see scheduled times, never the clock, so the bytes are the same.
     let mut args = run_args(&policy, 9, 2.0, None);
-    let lockstep = run_cmd::execute(&args, |_, _, _| {}).unwrap();
+    let lockstep = run::execute(&args, |_, _, _| {}).unwrap();
     args.realtime = true;
-    let rt = run_cmd::execute(&args, |_, _, _| {}).unwrap();
+    let rt = run::execute(&args, |_, _, _| {}).unwrap();
     assert_eq!(rt.digest, lockstep.digest);
     assert_eq!(rt.latency.cycles, lockstep.latency.cycles);
     let r = rt.realtime.expect("wall-clock figures");
@@ -207,8 +203,8 @@ fn camera_people_run_record_and_replay_bit_for_bit() {
     let file = dir.join("camera.mcap");
     let mut args = run_args(&policy, 4, 1.5, Some(file.clone()));
     args.people = PeopleSource::Camera;
-    let live = run_cmd::execute(&args, |stack, _, _| {
-        let p = &stack.people;
+    let live = run::execute(&args, |stack, _, _| {
+        let p = &stack.msgs.people;
         assert!(p.header.usable(), "cycle {}: people not usable", p.header.cycle);
         assert!(!p.header.has(sang_runtime::message::status::GROUND_TRUTH), "camera people flagged as truth");
     })
@@ -218,11 +214,11 @@ fn camera_people_run_record_and_replay_bit_for_bit() {
     assert!(cycles >= 10, "{cycles} cycles");
     let people = live.latency.stages.iter().find(|s| s.name == "people").expect("a people stage");
     assert_eq!(people.runs, cycles, "the people stage ran every cycle");
-    let rep = replay_cmd::execute(&file, true, None).unwrap();
+    let rep = replay::execute(&file, true, None).unwrap();
     assert_eq!(rep.mismatch, None);
     assert_eq!(rep.cycles, cycles);
     assert_eq!(rep.digest, live.digest);
     // The depth image is an input: recorded every cycle.
-    let run = sang_tools::pipeline::replay::load(&file).unwrap();
+    let run = sang_stack::replay::load(&file).unwrap();
     assert!(run.cycles.iter().all(|c| c.msgs[idx::DEPTH].is_some()));
 }

@@ -43,21 +43,8 @@ pub fn run_ahc(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result
     Ok(DetectorRun { groups, us_per_frame: 1e6 * elapsed / onboard.len().max(1) as f64 })
 }
 
-/// The shipped GROWL (one member) and iGROWL (5-fold ensemble) detectors, trained by `sang train growl`
-/// on 60 % of SALSA-PS (seed 0; derived from SALSA, CC BY-NC-SA 3.0: see their metadata and the
-/// README). Built into the binary so `--model` is optional wherever the binary runs.
-const SHIPPED_GROWL: &[u8] = include_bytes!("../../models/growl-salsa-ps.safetensors");
-const SHIPPED_IGROWL: &[u8] = include_bytes!("../../models/igrowl-salsa-ps.safetensors");
-/// The shipped person detector and orientation network, trained by `sang train detector|orientation`
-/// (see `models/README.md`).
-pub const SHIPPED_DETECTOR: &[u8] = include_bytes!("../../models/detector-synthetic.onnx");
-pub const SHIPPED_ORIENTATION: &[u8] = include_bytes!("../../models/orientation-synthetic.onnx");
-
-/// The shipped model for `ensemble` (false: GROWL, true: iGROWL).
-pub fn shipped_growl(ensemble: bool) -> anyhow::Result<GrowlModel> {
-    let bytes = if ensemble { SHIPPED_IGROWL } else { SHIPPED_GROWL };
-    GrowlModel::from_safetensors_bytes(bytes).context("the shipped GROWL model does not load")
-}
+/// The networks built into the binaries live with the onboard stack, which runs them.
+pub use sang_stack::robot::{shipped_growl, SHIPPED_DETECTOR, SHIPPED_ORIENTATION};
 
 /// Runs GROWL with the thesis's decoder (threshold at 0.5, connected components) on every frame.
 pub fn run_growl(model: &GrowlModel, frames: &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun> {

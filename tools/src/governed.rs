@@ -18,7 +18,7 @@ use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_
 use sang_planner::safety::{ProtectiveField, SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;
 
-use crate::pipeline::{actions_of, safety_config};
+use sang_stack::robot::{actions_of, safety_config};
 
 /// The governor (and shield) of one environment.
 #[derive(Debug, Clone)]

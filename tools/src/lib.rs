@@ -7,7 +7,6 @@ pub mod data;
 pub mod detect;
 pub mod eval;
 pub mod governed;
-pub mod pipeline;
 pub mod teleop;
 pub mod train;
 pub mod tune;

@@ -3,8 +3,8 @@
 use clap::{Parser, Subcommand};
 use sang_runtime::alloc_counter::CountingAllocator;
 use sang_tools::cli::{
-    bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, eval_robustness, groups_cmd, node_cmd,
-    replay_cmd, run_cmd, teleop_cmd, train_cmd,
+    bench_cmd, data_cmd, eval_groups, eval_nav, eval_perception, eval_robustness, groups_cmd, replay_cmd,
+    teleop_cmd, train_cmd,
 };
 
 // Counts this thread's allocations so `sang run` and `sang bench` can report allocations per cycle
@@ -21,15 +21,15 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run the onboard loop on a simulated episode (in-process, lockstep).
-    Run(run_cmd::RunArgs),
+    /// Run the onboard loop on a simulated episode (in-process, lockstep); `sang run --help`.
+    Run(OnboardArgs),
     /// Re-run a recording's inputs through the stack; --verify compares every output bit for bit.
     Replay(replay_cmd::ReplayArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench_cmd::BenchCommand),
-    /// One stage of the cycle as its own process (launched by `sang run --multiprocess`).
-    Node(node_cmd::NodeArgs),
+    /// One stage of the cycle as its own process (launched by `sang run --multiprocess`); `sang node --help`.
+    Node(OnboardArgs),
     /// Detect groups in frames JSON lines and write groupings as JSON lines.
     Groups(groups_cmd::GroupsArgs),
     /// Evaluate against ground truth.
@@ -46,6 +46,15 @@ enum Command {
     Train(train_cmd::TrainCommand),
     /// Drive the simulated robot from the terminal (or a key file) and record the episode.
     Teleop(teleop_cmd::TeleopArgs),
+}
+
+/// The arguments of a command the onboard stack parses itself (`sang run` as `sang-robot`, `sang
+/// node` as `sang-node`: one command line, one parser, in `sang_stack::args`).
+#[derive(Debug, clap::Args)]
+#[command(disable_help_flag = true)]
+struct OnboardArgs {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+    args: Vec<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -69,13 +78,13 @@ enum EvalCommand {
     Robustness(eval_robustness::EvalRobustnessArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<std::process::ExitCode> {
     let cli = Cli::parse();
     match &cli.command {
-        Command::Run(a) => run_cmd::run(a),
+        Command::Run(a) => return Ok(sang_stack::run_main(a.args.clone())),
+        Command::Node(a) => return Ok(sang_stack::node_main(a.args.clone())),
         Command::Replay(a) => replay_cmd::run(a),
         Command::Bench(b) => bench_cmd::run(b),
-        Command::Node(a) => node_cmd::run_node(a),
         Command::Groups(a) => groups_cmd::run(a),
         Command::Eval(EvalCommand::Groups(a)) => eval_groups::run(a),
         Command::Eval(EvalCommand::Nav(a)) => eval_nav::run(a),
@@ -85,5 +94,6 @@ fn main() -> anyhow::Result<()> {
         Command::Train(t) => train_cmd::run(t),
         Command::Render(RenderCommand::Episode(a)) => eval_nav::run_render(a),
         Command::Teleop(a) => teleop_cmd::run(a),
-    }
+    }?;
+    Ok(std::process::ExitCode::SUCCESS)
 }

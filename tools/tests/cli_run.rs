@@ -44,7 +44,7 @@ fn dir(name: &str) -> tempfile::TempDir {
 fn policy(d: &Path) -> PathBuf {
     let arch = PolicyArch::small(4);
     let net =
-        PolicyNet::new(arch, sang_tools::train::policy::init_weights(&arch, 21), Default::default()).unwrap();
+        PolicyNet::new(arch, sang_planner::policy::init_weights(&arch, 21), Default::default()).unwrap();
     let p = d.join("policy.safetensors");
     net.write(&p).unwrap();
     p
@@ -229,7 +229,7 @@ fn multiprocess_lockstep_with_camera_people_gives_the_in_process_digest() {
 
 /// The nodes of a multi-process run with ground-truth people.
 fn gt_nodes() -> usize {
-    sang_tools::cli::node_cmd::node_stages(sang_tools::pipeline::PeopleSource::GroundTruth).len()
+    sang_stack::node::node_stages(sang_stack::PeopleSource::GroundTruth).count()
 }
 
 /// Children of `pid`, from /proc.
@@ -332,7 +332,7 @@ fn a_realtime_replay_through_the_processes_and_the_shared_memory_can_bus_matches
     let bytes = record::read_file(&rec).unwrap();
     let meta = record::read_metadata(&bytes).unwrap();
     let mut w = Recorder::create(&tampered, &topics::ALL, 10).unwrap();
-    for (name, m) in meta.into_iter().filter(|(n, _)| n == sang_tools::pipeline::RUN_METADATA) {
+    for (name, m) in meta.into_iter().filter(|(n, _)| n == sang_stack::RUN_METADATA) {
         w.write_metadata(&name, m).unwrap();
     }
     for msg in Replayer::new(&bytes).unwrap().filter(|m| m.is_raw()) {

@@ -62,7 +62,7 @@ fn a_killed_node_is_listed_dead_until_its_shared_memory_is_removed() {
     let arch = sang_planner::policy::PolicyArch::small(4);
     sang_planner::policy::PolicyNet::new(
         arch,
-        sang_tools::train::policy::init_weights(&arch, 1),
+        sang_planner::policy::init_weights(&arch, 1),
         Default::default(),
     )
     .unwrap()

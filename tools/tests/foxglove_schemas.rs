@@ -18,8 +18,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use base64::Engine;
-use clap::Parser;
-use sang_tools::cli::run_cmd::{self, RunArgs};
+use sang_stack::run::{self, RunArgs};
 use serde_json::Value;
 
 /// Where fetch.sh lives and writes the schemas, and the package.json that pins their version.
@@ -210,13 +209,6 @@ fn summary(reports: &BTreeMap<String, TypeReport>) -> String {
     s
 }
 
-/// `sang run`'s arguments, parsed as the command line parses them.
-#[derive(Parser)]
-struct Run {
-    #[command(flatten)]
-    args: RunArgs,
-}
-
 #[test]
 fn a_default_recording_validates_against_the_official_foxglove_schemas() {
     let Some(official) = official_schemas() else { return };
@@ -224,8 +216,8 @@ fn a_default_recording_validates_against_the_official_foxglove_schemas() {
     let file = dir.path().join("run.mcap");
     // `sang run --record F.mcap` with every other choice its default (camera people, iGROWL, the
     // synthetic scenario), in this process.
-    let args = Run::parse_from(["run", "--record", file.to_str().unwrap()]).args;
-    let report = run_cmd::execute(&args, |_, _, _| {}).unwrap();
+    let args = RunArgs::parse(["--record".to_owned(), file.to_str().unwrap().to_owned()]).unwrap();
+    let report = run::execute(&args, |_, _, _| {}).unwrap();
     let reports = validate_recording(&file, official);
     let text = summary(&reports);
     eprintln!(

@@ -36,7 +36,7 @@ fn frames(seed: u64, n: usize, stride: u64) -> Vec<(u64, Box<PeopleInput>)> {
 #[test]
 fn the_people_stage_allocates_nothing_per_cycle() {
     const CYCLES: usize = 2000;
-    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let mut stage = sang_stack::robot::people_stage().unwrap();
     let mut all = frames(3, 6, 5);
     all.extend(frames(4, 6, 5));
     // A frame whose depth image is stale (the LiDAR alone serves), and one whose scan is stale too.

@@ -25,7 +25,7 @@ fn nearest(p: &PersonMsg, truth: &People) -> f32 {
 
 #[test]
 fn camera_people_lie_near_the_truth_and_lidar_covers_the_rest() {
-    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let mut stage = sang_stack::robot::people_stage().unwrap();
     let (mut camera_people, mut close) = (0usize, 0usize);
     for seed in 0..4 {
         let (_, out, input) = first_cycle(seed);
@@ -51,7 +51,7 @@ fn camera_people_lie_near_the_truth_and_lidar_covers_the_rest() {
 
 #[test]
 fn without_depth_the_lidar_serves_and_without_both_the_stage_fails() {
-    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let mut stage = sang_stack::robot::people_stage().unwrap();
     let (_, _, mut input) = first_cycle(1);
     input.depth.header.flags = status::NO_DATA;
     let mut people = Stamped::default();
@@ -67,7 +67,7 @@ fn without_depth_the_lidar_serves_and_without_both_the_stage_fails() {
 
 #[test]
 fn a_depth_image_from_another_camera_is_not_used() {
-    let mut stage = sang_tools::pipeline::people_stage().unwrap();
+    let mut stage = sang_stack::robot::people_stage().unwrap();
     let (_, _, mut input) = first_cycle(2);
     input.depth.payload.fx *= 2.0;
     let mut people = Stamped::default();

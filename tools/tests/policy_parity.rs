@@ -6,8 +6,9 @@ use std::collections::BTreeMap;
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sang_planner::policy::init_weights;
 use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, N_ACTIONS, OBS_LEN};
-use sang_tools::train::policy::{forward_sequence, init_weights};
+use sang_tools::train::policy::forward_sequence;
 
 fn check(arch: PolicyArch, seed: u64) {
     let dev = Device::Cpu;

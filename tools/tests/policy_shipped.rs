@@ -61,8 +61,8 @@ fn shipped_sang_policy_keeps_its_measured_success_on_synthetic_crowds() {
 /// behind the clearance shield, manages 7.5 % and 48.5 %).
 #[test]
 fn governed_evaluation_keeps_the_commands_within_the_governors_bounds_and_off_people() {
+    use sang_stack::robot::safety_config;
     use sang_tools::eval::nav::run_episodes_logged;
-    use sang_tools::pipeline::safety_config;
     let (kind, mut driver, _) = resolve_driver("sang", true, 0).unwrap();
     let opts =
         NavEvalOptions { episodes: 30, seed: 0, governed: true, ..NavEvalOptions::new(kind, Setting::Ps) };

@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use sang_planner::policy::{PolicyArch, PolicyNet};
-use sang_tools::cli::run_cmd::RunArgs;
-use sang_tools::pipeline::{GroupsMethod, PeopleSource};
+use sang_stack::run::RunArgs;
+use sang_stack::{GroupsMethod, PeopleSource};
 
 /// A fresh directory under the system's temp dir, removed with the returned guard.
 pub fn temp_dir(name: &str) -> tempfile::TempDir {
@@ -16,7 +16,7 @@ pub fn temp_dir(name: &str) -> tempfile::TempDir {
 /// tests need: the stack must run, record and replay whatever the policy does).
 pub fn policy_file(dir: &Path, seed: u64) -> PathBuf {
     let arch = PolicyArch::small(4);
-    let weights = sang_tools::train::policy::init_weights(&arch, seed);
+    let weights = sang_planner::policy::init_weights(&arch, seed);
     let mut meta = std::collections::BTreeMap::new();
     meta.insert("note".to_owned(), "untrained seeded weights (test fixture)".to_owned());
     let net = PolicyNet::new(arch, weights, meta).unwrap();

@@ -15,10 +15,13 @@ use sang_runtime::ipc::IpcNode;
 use sang_runtime::message::{Header, LidarScan, Payload, SafeCommand, Stamped};
 use serde_json::json;
 
-use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{
-    self, executor_config, stage_specs, GroupsMethod, LoadedPolicy, PeopleSource, Stack, DEFAULT_POLICY,
-};
+use sang_stack::graph::stage_specs;
+use sang_stack::launcher::{run_multiprocess_with, MultiprocessConfig, NodeCpus};
+use sang_stack::report::LatencyReport;
+use sang_stack::robot::{load_policy, scenario};
+use sang_stack::{executor_config, GroupsMethod, LoadedPolicy, PeopleSource, Stack, DEFAULT_POLICY};
+
+use super::{groups_method, people_source};
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
@@ -41,10 +44,10 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 20_000)]
     pub ipc_samples: u64,
     /// Group detector.
-    #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
+    #[arg(long, value_parser = groups_method, default_value = "igrowl")]
     pub groups: GroupsMethod,
     /// Where the people come from (`camera`: the people stage on the simulated depth camera).
-    #[arg(long, value_enum, default_value_t = PeopleSource::Camera)]
+    #[arg(long, value_parser = people_source, default_value = "camera")]
     pub people: PeopleSource,
     /// Built-in scenario.
     #[arg(long, default_value = "synthetic")]
@@ -122,7 +125,7 @@ pub fn ipc_hop<T: Payload + Default>(node: &IpcNode, topic: &str, n: u64) -> any
 fn multiprocess_cycles(
     a: &LatencyArgs,
     policy: &LoadedPolicy,
-) -> anyhow::Result<(Histogram<u64>, Vec<super::node_cmd::NodeCpus>)> {
+) -> anyhow::Result<(Histogram<u64>, Vec<NodeCpus>)> {
     let file = if policy.path.exists() {
         policy.path.clone()
     } else {
@@ -133,17 +136,11 @@ fn multiprocess_cycles(
     };
     let mut hist = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).context("histogram")?;
     let mut seed = 0;
-    let mut cpus: Vec<super::node_cmd::NodeCpus> = Vec::new();
+    let mut cpus: Vec<NodeCpus> = Vec::new();
     while hist.len() < a.cycles {
-        let mut cfg = super::node_cmd::MultiprocessConfig::new(
-            &a.scenario,
-            seed,
-            a.groups,
-            &file,
-            a.cycles - hist.len(),
-        );
+        let mut cfg = MultiprocessConfig::new(&a.scenario, seed, a.groups, &file, a.cycles - hist.len());
         cfg.pin = a.pin;
-        let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
+        let r = run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
         anyhow::ensure!(!r.interrupted && r.cycles > 0, "the multi-process run was interrupted");
         hist.add(&r.cycle_ns).context("merging histograms")?;
         for c in r.cpus {
@@ -222,14 +219,14 @@ pub fn ipc_hop_threads(topic: &str, n: u64) -> anyhow::Result<HopReport> {
 
 fn policy_for_bench(arg: Option<&PathBuf>) -> anyhow::Result<(LoadedPolicy, String)> {
     match arg {
-        Some(p) => Ok((pipeline::load_policy(p)?, p.display().to_string())),
+        Some(p) => Ok((load_policy(p)?, p.display().to_string())),
         None if std::path::Path::new(DEFAULT_POLICY).exists() => {
-            Ok((pipeline::load_policy(std::path::Path::new(DEFAULT_POLICY))?, DEFAULT_POLICY.to_owned()))
+            Ok((load_policy(std::path::Path::new(DEFAULT_POLICY))?, DEFAULT_POLICY.to_owned()))
         }
         None => {
             // Timing does not depend on the weights' values, only on the architecture.
             let arch = PolicyArch::small(4);
-            let net = PolicyNet::new(arch, crate::train::policy::init_weights(&arch, 0), Default::default())
+            let net = PolicyNet::new(arch, sang_planner::policy::init_weights(&arch, 0), Default::default())
                 .context("untrained policy")?;
             let what = "untrained seeded network, small arch (models/sang-synthetic.safetensors missing)";
             Ok((LoadedPolicy { net, path: PathBuf::from("<untrained>"), fnv: 0 }, what.to_owned()))
@@ -247,7 +244,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
 }
 
 fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
-    let scenario = pipeline::scenario(&a.scenario)?;
+    let scenario = scenario(&a.scenario)?;
     let (policy, policy_name) = policy_for_bench(a.policy.as_ref())?;
     let specs = stage_specs("sim", a.people);
     let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
@@ -270,7 +267,7 @@ fn latency(a: &LatencyArgs) -> anyhow::Result<()> {
             if let (Some(c), Some(cpu)) = (in_cpus.as_mut(), sang_runtime::affinity::current_cpu()) {
                 *c.seen.entry(cpu).or_default() += 1;
             }
-            if let Some(d) = stack.sim.truth.done {
+            if let Some(d) = stack.msgs.sim.truth.done {
                 goals += u64::from(d.name() == "goal");
                 break;
             }

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::pipeline::faults::{run_fault, summarise, FaultKind, FaultRun, STOP_BOUND_MS};
+use sang_stack::faults::{run_fault, summarise, FaultKind, FaultRun, STOP_BOUND_MS};
 
 #[derive(Debug, Args)]
 pub struct FaultsArgs {
@@ -94,8 +94,8 @@ fn append_mp_checkpoint(path: &std::path::Path, r: &MpRecord) -> anyhow::Result<
 /// `sang bench faults`.
 pub fn faults(a: &FaultsArgs) -> anyhow::Result<()> {
     let policy = match &a.policy {
-        Some(p) => crate::pipeline::load_policy(p)?,
-        None => crate::pipeline::faults::cruise_policy()?,
+        Some(p) => sang_stack::robot::load_policy(p)?,
+        None => sang_stack::faults::cruise_policy()?,
     };
     if a.multiprocess {
         return faults_multiprocess(a, &policy);
@@ -151,7 +151,7 @@ pub fn faults(a: &FaultsArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn faults_multiprocess(a: &FaultsArgs, policy: &crate::pipeline::LoadedPolicy) -> anyhow::Result<()> {
+fn faults_multiprocess(a: &FaultsArgs, policy: &sang_stack::LoadedPolicy) -> anyhow::Result<()> {
     use super::faults_mp::{iceoryx2_files, run_mp_fault, BenchDir, MpFault};
     let runs = a.runs.unwrap_or(10);
     let dir = BenchDir::new()?;

@@ -32,11 +32,10 @@ use std::time::{Duration, Instant, SystemTime};
 use anyhow::Context;
 use sang_drivers::can::BaseConfig;
 
-use super::node_cmd::{
-    run_multiprocess_with, signal, sleep_until, MultiprocessConfig, NodePids, NODE_STAGES,
-};
-use crate::pipeline::faults::{rpdo_targets, FaultKind};
-use crate::pipeline::GroupsMethod;
+use sang_stack::faults::{rpdo_targets, FaultKind};
+use sang_stack::graph::NODE_STAGES;
+use sang_stack::launcher::{run_multiprocess_with, signal, sleep_until, MultiprocessConfig, NodePids};
+use sang_stack::GroupsMethod;
 
 /// The faults injected into the multi-process stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

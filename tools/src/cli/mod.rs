@@ -13,10 +13,18 @@ pub mod faults_cmd;
 pub mod faults_mp;
 pub mod groups_cmd;
 pub mod growl_args;
-pub mod node_cmd;
 pub mod replay_cmd;
-pub mod run_cmd;
 pub mod teleop_cmd;
 pub mod train_cmd;
 pub mod train_perception;
 pub mod train_policy_args;
+
+/// `--groups`: a [`sang_stack::GroupsMethod`] name.
+pub fn groups_method(s: &str) -> Result<sang_stack::GroupsMethod, sang_stack::Error> {
+    sang_stack::GroupsMethod::parse(s)
+}
+
+/// `--people`: a [`sang_stack::PeopleSource`] name.
+pub fn people_source(s: &str) -> Result<sang_stack::PeopleSource, sang_stack::Error> {
+    sang_stack::PeopleSource::parse(s)
+}

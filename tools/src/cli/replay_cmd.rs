@@ -10,16 +10,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
-use sang_runtime::clock::MonotonicClock;
-use sang_runtime::executor::LockstepExecutor;
+use sang_stack::launcher::{run_multiprocess_with, MultiprocessConfig};
+use sang_stack::replay::{execute, load_with_policy, Mismatch, VerifySink};
 use serde_json::json;
-
-use super::node_cmd::{run_multiprocess_with, MultiprocessConfig};
-use crate::pipeline::replay::{self, Mismatch, RecordedRun, ReplaySource, VerifySink};
-use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{executor_config, load_policy, LoadedPolicy, Stack};
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -43,118 +38,6 @@ pub struct ReplayArgs {
     /// was complete in time and the digest equals the recording's.
     #[arg(long)]
     pub realtime: bool,
-}
-
-/// What a replay did.
-#[derive(Debug, Clone)]
-pub struct ReplayReport {
-    /// Cycles replayed.
-    pub cycles: u64,
-    /// Digest of everything the replay published.
-    pub digest: u64,
-    /// Digest of the recording's complete cycles.
-    pub recorded_digest: u64,
-    /// Messages compared equal (with `verify`).
-    pub equal: u64,
-    /// The first difference (with `verify`).
-    pub mismatch: Option<Mismatch>,
-    /// Why the recording ended early, if it did.
-    pub truncated: Option<String>,
-    /// Which chunk of the recording is corrupt (fails its CRC), if one is.
-    pub corrupt: Option<String>,
-    /// Complete cycles the recording holds.
-    pub recorded_cycles: u64,
-    /// Latency figures of the replay.
-    pub latency: LatencyReport,
-}
-
-/// Reads the recording `file` (at least one complete cycle) and its policy: the recorded path, or
-/// `policy` instead, which must hold the same bytes.
-fn load_with_policy(file: &Path, policy: Option<&Path>) -> anyhow::Result<(RecordedRun, LoadedPolicy)> {
-    let run = replay::load(file)?;
-    if run.cycles.is_empty() {
-        match &run.corrupt {
-            Some(c) => bail!("{} is corrupt: {c}; no complete cycle comes before it", file.display()),
-            None => bail!("{} holds no complete cycle", file.display()),
-        }
-    }
-    let path = policy.map(Path::to_path_buf).unwrap_or_else(|| run.info.policy_path.clone());
-    let loaded = load_policy(&path)?;
-    if loaded.fnv != run.info.policy_fnv {
-        bail!(
-            "policy {} (fnv {:016x}) is not the one recorded (fnv {:016x}); pass the recorded file with --policy",
-            path.display(),
-            loaded.fnv,
-            run.info.policy_fnv
-        );
-    }
-    Ok((run, loaded))
-}
-
-/// Replays `file`; `policy` overrides the recorded policy path.
-pub fn execute(file: &Path, verify: bool, policy: Option<&Path>) -> anyhow::Result<ReplayReport> {
-    let (run, loaded) = load_with_policy(file, policy)?;
-    let source = ReplaySource::new(&run)?;
-    let n = source.len() as u64;
-    let mut stack = Stack::replayed(source, &run.info, loaded.net)?;
-    let specs = stack.stage_specs();
-    let mut exec = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
-        .context("building the executor")?;
-    let mut sink = VerifySink::new(&run);
-    for _ in 0..n {
-        if verify {
-            exec.step(&mut *stack, Some(&mut sink));
-            if sink.first.is_some() {
-                break;
-            }
-        } else {
-            exec.step(&mut *stack, None);
-        }
-    }
-    Ok(ReplayReport {
-        cycles: exec.counters().cycles,
-        digest: exec.digest().value(),
-        recorded_digest: run.digest.value(),
-        equal: sink.equal,
-        mismatch: sink.first.clone(),
-        truncated: run.truncated.clone(),
-        corrupt: run.corrupt.clone(),
-        recorded_cycles: n,
-        latency: LatencyReport::of(&exec),
-    })
-}
-
-impl ReplayReport {
-    /// What `--verify` concludes: `Ok` with the line to print, or why it fails. A corrupt
-    /// recording fails; a truncated one fails unless `allow_truncated`.
-    pub fn verdict(&self, allow_truncated: bool) -> Result<&'static str, String> {
-        if let Some(m) = &self.mismatch {
-            return Err(format!("replay differs from the recording: {m}"));
-        }
-        if self.digest != self.recorded_digest {
-            return Err(format!(
-                "replay digest {:016x} differs from the recording's {:016x}",
-                self.digest, self.recorded_digest
-            ));
-        }
-        if let Some(c) = &self.corrupt {
-            return Err(format!(
-                "the recording is corrupt ({c}): only the {} cycles before it verified",
-                self.cycles
-            ));
-        }
-        match &self.truncated {
-            Some(_) if !allow_truncated => Err(format!(
-                "the recording is truncated at cycle {}: its {} complete cycles verified; \
-                 --allow-truncated accepts that",
-                self.recorded_cycles, self.cycles
-            )),
-            Some(_) => {
-                Ok("verified: every output message of the complete cycles equals the recording bit for bit")
-            }
-            None => Ok("verified: every output message equals the recording bit for bit"),
-        }
-    }
 }
 
 /// What a real-time (hardware-in-the-loop) replay did.

@@ -18,13 +18,12 @@ use super::episode_log::{EpisodeHeader, EpisodeLog, StepLog};
 
 use crate::data;
 use crate::governed::Governed;
-use crate::pipeline::{actions_of, governed_clearance_m, governed_route};
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_drivers::sim::{
     CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity, N_ACTIONS,
-    OBS_LEN, PASSAGE_CELL_M,
+    OBS_LEN,
 };
 use sang_drivers::synthetic::CrowdConfig;
 use sang_planner::policy::{LstmState, PolicyNet};
@@ -32,6 +31,8 @@ use sang_planner::reward::{
     centroid, convex_hull, for_each_group, reward, signed_distance_to_hull, RewardInput, RewardParams,
 };
 use sang_planner::shield::ClearanceShield;
+use sang_stack::robot::{actions_of, governed_route};
+pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -106,16 +107,6 @@ pub const PERSONAL_M: f32 = 1.2;
 /// The distance target: a scene whose free passage ([`sang_drivers::sim::passage`]) is
 /// narrower than this cannot be crossed at this distance from everyone without people moving.
 pub const ROOMY_PASSAGE_M: f64 = 0.6;
-
-/// How far the grid of [`sang_drivers::sim::passage`] may underestimate a passage: half a cell's
-/// diagonal.
-pub const PASSAGE_TOLERANCE_M: f64 = 0.5 * std::f64::consts::SQRT_2 * PASSAGE_CELL_M as f64;
-
-/// [`governed_clearance_m`] as the bound compares it: a crowd whose free passage is narrower
-/// (less the grid's tolerance) cannot be crossed under the governor unless people step aside.
-pub fn governed_passage_m(kind: PolicyKind) -> f64 {
-    f64::from(governed_clearance_m(kind))
-}
 
 /// What drives the robot.
 #[derive(Debug)]

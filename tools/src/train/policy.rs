@@ -80,8 +80,9 @@ use sang_planner::policy::{
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 
 use crate::governed::Governed;
-use crate::pipeline::actions_of;
+use sang_planner::policy::{init_weights, seed_mix as mix};
 use sang_planner::shield::ClearanceShield;
+use sang_stack::robot::actions_of;
 
 const _: () = assert!(OBS_LEN == sang_planner::policy::OBS_LEN);
 
@@ -319,7 +320,7 @@ impl PolicyTrainOptions {
         let mut c = EnvConfig::new(self.reward.policy(), setting.world());
         c.t_max_steps = self.t_max_steps;
         // Governed, the policy learns to follow the route the stack steers it along.
-        c.route = self.governed.then(|| crate::pipeline::governed_route(self.reward.policy()));
+        c.route = self.governed.then(|| sang_stack::robot::governed_route(self.reward.policy()));
         c
     }
 
@@ -400,48 +401,6 @@ impl TrainedPolicy {
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
         self.net.write(path).with_context(|| format!("writing {}", path.display()))
     }
-}
-
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// Seeded initial weights in [`PolicyArch::tensor_shapes`] order (see the module documentation).
-pub fn init_weights(arch: &PolicyArch, seed: u64) -> Vec<Vec<f32>> {
-    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed ^ 0x504F_4C49_4359));
-    let c1 = arch.conv1;
-    let c2 = arch.conv2;
-    let fan_in = |name: &str| -> usize {
-        match name {
-            "conv1.weight" | "conv1.bias" => arch.channels * c1.kernel,
-            "conv2.weight" | "conv2.bias" => c1.filters * c2.kernel,
-            "fc1.weight" | "fc1.bias" => arch.fc1_in(),
-            n if n.starts_with("lstm") => LSTM_HIDDEN,
-            "fc2.weight" | "fc2.bias" => LSTM_HIDDEN,
-            _ => arch.fc,
-        }
-    };
-    arch.tensor_shapes()
-        .iter()
-        .map(|(name, shape)| {
-            let fan = fan_in(name) as f32;
-            let bound = match *name {
-                // He uniform for the ReLU layers and unit gain into the LSTM gates: with PyTorch's
-                // +-1/sqrt(fan_in) everywhere the state-dependent part of the signal shrinks ~5x per
-                // layer, and at initialisation the logits and the value varied across states by ~1e-5.
-                "conv1.weight" | "conv2.weight" | "fc1.weight" | "fc2.weight" => (6.0 / fan).sqrt(),
-                "lstm.weight_ih" => (3.0 / arch.fc as f32).sqrt(),
-                _ => 1.0 / fan.sqrt(),
-            };
-            let scale = if *name == "policy.weight" { 0.01 } else { 1.0 };
-            (0..shape.iter().product::<usize>())
-                .map(|_| scale * bound * (2.0 * rng.random::<f32>() - 1.0))
-                .collect()
-        })
-        .collect()
 }
 
 /// Weights as candle variables.
@@ -791,7 +750,7 @@ fn metadata(
         put(
             "governed",
             "the onboard safety governor (sang_tools::governed) between policy and robot, the goal \
-             bearing along its route (sang_tools::pipeline::governed_route)"
+             bearing along its route (sang_stack::robot::governed_route)"
                 .to_owned(),
         );
     }

@@ -1,0 +1,224 @@
+//! The robot's configuration as the stack assembles it: the built-in scenarios, the group detector
+//! and people source of a run, the policy file, the safety governor's and the route's settings for
+//! the simulated robot, and the networks built into the binary. Training and evaluation (in
+//! `sang-tools`) use the same governor and route settings from here, so what a policy is trained
+//! against is what the robot runs.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use sang_drivers::sensors::DepthCameraConfig;
+use sang_drivers::sim::{
+    action_table, PolicyKind, RobotLimits, RouteConfig, WorldConfig, HUMAN_RADIUS_M, N_ACTIONS,
+    PASSAGE_CELL_M,
+};
+use sang_perception::ahc::AhcConfig;
+use sang_perception::growl::GrowlModel;
+use sang_perception::people::geometric::LegDetectorConfig;
+use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
+use sang_perception::people::stage::PeopleStage;
+use sang_perception::stage::GroupDetector;
+use sang_planner::policy::PolicyNet;
+use sang_planner::safety::{RobotSafetySpec, SafetyConfig};
+
+/// Where `sang run` and `sang-robot` look for the SANG policy when none is given (resolved at
+/// compile time: the repository's `models/`).
+pub const DEFAULT_POLICY: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/sang-synthetic.safetensors");
+
+/// The shipped GROWL (one member) and iGROWL (5-fold ensemble) detectors, trained by `sang train
+/// growl` on 60 % of SALSA-PS (seed 0; derived from SALSA, CC BY-NC-SA 3.0: see their metadata and
+/// the README). Built into the binary so that it runs wherever it is copied.
+const SHIPPED_GROWL: &[u8] = include_bytes!("../../../models/growl-salsa-ps.safetensors");
+const SHIPPED_IGROWL: &[u8] = include_bytes!("../../../models/igrowl-salsa-ps.safetensors");
+/// The shipped person detector, trained by `sang train detector` (see `models/README.md`).
+pub const SHIPPED_DETECTOR: &[u8] = include_bytes!("../../../models/detector-synthetic.onnx");
+/// The shipped orientation network, trained by `sang train orientation`.
+pub const SHIPPED_ORIENTATION: &[u8] = include_bytes!("../../../models/orientation-synthetic.onnx");
+
+/// The shipped model for `ensemble` (false: GROWL, true: iGROWL).
+pub fn shipped_growl(ensemble: bool) -> anyhow::Result<GrowlModel> {
+    let bytes = if ensemble { SHIPPED_IGROWL } else { SHIPPED_GROWL };
+    GrowlModel::from_safetensors_bytes(bytes).context("the shipped GROWL model does not load")
+}
+
+/// The people stage with the shipped networks and the default camera and LiDAR leg detector.
+pub fn people_stage() -> anyhow::Result<PeopleStage> {
+    let detector = PersonDetector::from_bytes(SHIPPED_DETECTOR).context("loading the shipped detector")?;
+    let orientation = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION)
+        .context("loading the shipped orientation network")?;
+    Ok(PeopleStage::new(
+        DepthCameraConfig::default().camera,
+        detector,
+        orientation,
+        LegDetectorConfig::default(),
+    ))
+}
+
+/// The group detector of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GroupsMethod {
+    /// Agglomerative clustering (tuned configuration).
+    Ahc,
+    /// The shipped GROWL (one member).
+    Growl,
+    /// The shipped iGROWL (5-member ensemble).
+    Igrowl,
+}
+
+impl GroupsMethod {
+    /// Every method.
+    pub const ALL: [Self; 3] = [Self::Ahc, Self::Growl, Self::Igrowl];
+
+    /// Name in recordings, reports and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ahc => "ahc",
+            Self::Growl => "growl",
+            Self::Igrowl => "igrowl",
+        }
+    }
+
+    /// Parses [`GroupsMethod::name`].
+    pub fn parse(s: &str) -> Result<Self, crate::Error> {
+        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| crate::Error::UnknownName {
+            what: "groups method",
+            name: s.to_owned(),
+            choices: "ahc, growl, igrowl",
+        })
+    }
+
+    /// The detector (the GROWL weights are read here, and only here).
+    pub fn detector(self) -> anyhow::Result<GroupDetector> {
+        Ok(match self {
+            Self::Ahc => GroupDetector::ahc(AhcConfig::default()).context("AHC configuration")?,
+            Self::Growl => GroupDetector::growl(&shipped_growl(false)?),
+            Self::Igrowl => GroupDetector::growl(&shipped_growl(true)?),
+        })
+    }
+}
+
+/// A built-in scenario: a hall around a synthetic reception crowd.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scenario {
+    /// Name (`--scenario`).
+    pub name: &'static str,
+    /// How the hall is built around the crowd.
+    pub world: WorldConfig,
+    /// Seed of the crowd generator (the episode seed picks the scene).
+    pub generator_seed: u64,
+}
+
+/// The scenarios `sang run --scenario` knows.
+pub const SCENARIOS: [Scenario; 2] = [
+    Scenario { name: "synthetic", world: WorldConfig::ps(), generator_seed: 2023 },
+    Scenario { name: "synthetic-cpp", world: WorldConfig::cpp(), generator_seed: 2023 },
+];
+
+/// The scenario `name`.
+pub fn scenario(name: &str) -> anyhow::Result<Scenario> {
+    SCENARIOS.iter().copied().find(|s| s.name == name).with_context(|| {
+        let names: Vec<_> = SCENARIOS.iter().map(|s| s.name).collect();
+        format!("unknown scenario {name:?}; built in: {}", names.join(", "))
+    })
+}
+
+/// A loaded policy and where it came from.
+#[derive(Debug, Clone)]
+pub struct LoadedPolicy {
+    /// The network.
+    pub net: PolicyNet,
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// FNV-1a of the file's bytes (recorded, checked on replay).
+    pub fnv: u64,
+}
+
+/// FNV-1a 64 of `bytes`.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// Reads the policy at `path` (safetensors written by `sang train policy`).
+pub fn load_policy(path: &Path) -> anyhow::Result<LoadedPolicy> {
+    if !path.exists() {
+        bail!(
+            "SANG policy {} not found: the trained policy ships as models/sang-synthetic.safetensors once \
+             the A2C trainer lands; until then pass --policy FILE (a file written by `sang train policy`)",
+            path.display()
+        );
+    }
+    let bytes = std::fs::read(path).with_context(|| format!("reading policy {}", path.display()))?;
+    let net = PolicyNet::from_safetensors_bytes(&bytes)
+        .with_context(|| format!("loading policy {}", path.display()))?;
+    Ok(LoadedPolicy { net, path: path.to_path_buf(), fnv: fnv1a(&bytes) })
+}
+
+/// The policy kind a network is for: SANG reads four ray channels (with group labels), Do et al. three.
+pub fn policy_kind(net: &PolicyNet) -> PolicyKind {
+    if net.arch().channels == 4 {
+        PolicyKind::Sang
+    } else {
+        PolicyKind::Do2019
+    }
+}
+
+/// The `(v, w)` of each of `kind`'s 14 actions, as the planner's stages and shields take them.
+pub fn actions_of(kind: PolicyKind) -> [(f32, f32); N_ACTIONS] {
+    let t = action_table(kind);
+    core::array::from_fn(|i| (t[i].v, t[i].w))
+}
+
+/// The governor for `kind`'s robot: [`SafetyConfig::for_robot`] on the simulated robot
+/// ([`RobotSafetySpec::SIMULATED`]) with `kind`'s footprint and turn limits and the governor's
+/// own cap of 1 m/s forward. `v_min = 0`: the simulated LiDAR covers the 240 degrees in front and
+/// the field only the path ahead, so nothing watches behind the robot and a reverse command
+/// (SANG's action 13) becomes a stop rather than a blind drive into whatever is there (with
+/// reverse allowed, an untrained policy backed into the hall's wall within seconds). The robot is
+/// round, so a blocked arc stops its forward motion but lets it turn on the spot: with both
+/// stopped, a policy that kept asking to drive on stood still until the episode's time limit.
+/// The policy stage is shielded with this configuration (it picks an arc the field leaves open).
+pub fn safety_config(kind: PolicyKind) -> SafetyConfig {
+    let l = RobotLimits::of(kind);
+    SafetyConfig::for_robot(&RobotSafetySpec {
+        v_max: l.v_max.min(1.0),
+        w_max: l.w_max,
+        footprint_radius_m: l.radius,
+        ..RobotSafetySpec::SIMULATED
+    })
+}
+
+/// The centre distance from everyone that a governed robot must keep to pass a standing person:
+/// the governor's field radius (footprint plus margin, [`safety_config`]) plus a body's radius.
+/// The governor never moves the footprint within its margin of a return it sees, so a gap
+/// narrower than this cannot be crossed under the governor unless people step aside.
+pub fn governed_clearance_m(kind: PolicyKind) -> f32 {
+    safety_config(kind).field_radius() + HUMAN_RADIUS_M
+}
+
+/// How far the grid of [`sang_drivers::sim::passage`] may underestimate a passage: half a cell's
+/// diagonal.
+pub const PASSAGE_TOLERANCE_M: f64 = 0.5 * std::f64::consts::SQRT_2 * PASSAGE_CELL_M as f64;
+
+/// [`governed_clearance_m`] as the bound compares it: a crowd whose free passage is narrower
+/// (less the grid's tolerance) cannot be crossed under the governor unless people step aside.
+pub fn governed_passage_m(kind: PolicyKind) -> f64 {
+    f64::from(governed_clearance_m(kind))
+}
+
+/// The route the governed stack heads along ([`sang_drivers::sim::route`]): the shortest way to
+/// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
+/// through is what the governor lets it pass.
+pub fn governed_route(kind: PolicyKind) -> RouteConfig {
+    RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
+}
+
+/// Seed of the simulated camera's noise in an episode seeded `seed`.
+pub fn camera_seed(seed: u64) -> u64 {
+    seed ^ 0xca3e_5eed
+}
