@@ -68,13 +68,13 @@ impl ArgList {
     }
 
     /// The value of `flag`, parsed by `parse`.
-    pub fn parsed<T>(
+    pub fn parsed<T, E: std::fmt::Display>(
         &mut self,
         flag: &str,
-        parse: impl FnOnce(&str) -> Result<T, String>,
+        parse: impl FnOnce(&str) -> Result<T, E>,
     ) -> Result<T, Usage> {
         let value = self.value(flag)?;
-        parse(&value).map_err(|why| Usage::Bad { flag: flag.to_owned(), value, why })
+        parse(&value).map_err(|why| Usage::Bad { flag: flag.to_owned(), value, why: why.to_string() })
     }
 }
 
@@ -130,7 +130,7 @@ mod tests {
         let mut l = list(&["--realtime=yes"]);
         assert_eq!(l.next_arg().unwrap().as_deref(), Some("--realtime"));
         assert_eq!(l.next_arg(), Err(Usage::Unexpected("yes".into())));
-        let bad = list(&["x"]).parsed("--seed", |s| s.parse::<u64>().map_err(|e| e.to_string()));
+        let bad = list(&["x"]).parsed("--seed", str::parse::<u64>);
         assert!(
             matches!(bad, Err(Usage::Bad { ref flag, ref value, .. }) if flag == "--seed" && value == "x")
         );

@@ -3,10 +3,10 @@
 //! order (digest, recording, sinks) and ends the run, leaving no process or shared memory behind.
 //! See [`crate::node`] for the protocol.
 //!
-//! The node program: `sang-node` beside the running executable when it is there and not older
-//! than it (one left from an earlier build would run other stage code than this launcher's), else
-//! this executable's own `node` subcommand (`sang node`, `sang-robot node`), which runs the same
-//! [`crate::node::run_node`].
+//! The node program: `sang-node` beside the running executable when it is there and was built from
+//! the same onboard code ([`ONBOARD_FINGERPRINT`]; one left there by an earlier build would run
+//! other stage code than this launcher's), else this executable's own `node` subcommand (`sang
+//! node`, `sang-robot node`), which runs the same [`crate::node::run_node`].
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -31,14 +31,21 @@ use crate::robot::{load_policy, scenario, GroupsMethod};
 use crate::stack::{booted_base, simulated_run};
 use crate::transport::{cycle_of, subscriber, wake_service, AnySub, Input, Waiter, CLOCK_SILENCE};
 
+/// The fingerprint of the onboard code this binary was built from (see `build.rs`).
+pub const ONBOARD_FINGERPRINT: &str = env!("SANG_ONBOARD_FINGERPRINT");
+
 /// The program and leading arguments that run a node (see the module documentation).
 pub fn node_program() -> anyhow::Result<(PathBuf, &'static [&'static str])> {
     let exe = std::env::current_exe().context("locating the running executable")?;
     let node = exe.with_file_name(format!("sang-node{}", std::env::consts::EXE_SUFFIX));
-    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    match (modified(&node), modified(&exe)) {
-        (Some(n), Some(e)) if n >= e => Ok((node, &[])),
-        _ => Ok((exe, &["node"])),
+    let same_build = || {
+        let out = Command::new(&node).arg("--fingerprint").stderr(Stdio::null()).output().ok()?;
+        Some(out.status.success() && out.stdout.trim_ascii() == ONBOARD_FINGERPRINT.as_bytes())
+    };
+    if node != exe && node.is_file() && same_build() == Some(true) {
+        Ok((node, &[]))
+    } else {
+        Ok((exe, &["node"]))
     }
 }
 

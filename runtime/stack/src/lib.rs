@@ -45,6 +45,12 @@ pub enum Error {
 
 /// `sang-node`'s (and `sang node`'s) main: one stage of the cycle as its own process.
 pub fn node_main(args: impl IntoIterator<Item = String>) -> std::process::ExitCode {
+    let mut args = args.into_iter().peekable();
+    if args.peek().is_some_and(|a| a == "--fingerprint") {
+        // What the launcher asks before it runs this binary as its nodes.
+        println!("{}", launcher::ONBOARD_FINGERPRINT);
+        return std::process::ExitCode::SUCCESS;
+    }
     args::exit_code(node::NodeArgs::parse(args), node::NodeArgs::USAGE, |a| node::run_node(&a))
 }
 

@@ -208,13 +208,9 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
                 "--prefix" => prefix = Some(l.value(&arg)?),
                 "--policy" => policy = Some(PathBuf::from(l.value(&arg)?)),
                 "--scenario" => a.scenario = l.value(&arg)?,
-                "--seed" => a.seed = l.parsed(&arg, |s| s.parse::<u64>().map_err(|e| e.to_string()))?,
-                "--groups" => {
-                    a.groups = l.parsed(&arg, |s| GroupsMethod::parse(s).map_err(|e| e.to_string()))?
-                }
-                "--people" => {
-                    a.people = l.parsed(&arg, |s| PeopleSource::parse(s).map_err(|e| e.to_string()))?
-                }
+                "--seed" => a.seed = l.parsed(&arg, str::parse::<u64>)?,
+                "--groups" => a.groups = l.parsed(&arg, GroupsMethod::parse)?,
+                "--people" => a.people = l.parsed(&arg, PeopleSource::parse)?,
                 "--realtime" => a.realtime = true,
                 "--recording" => a.recording = Some(PathBuf::from(l.value(&arg)?)),
                 "--candump" => a.candump = Some(PathBuf::from(l.value(&arg)?)),

@@ -103,17 +103,11 @@ usage: sang-robot [options]     (also `sang run [options]`)
         let mut a = Self::default();
         while let Some(arg) = l.next_arg()? {
             match arg.as_str() {
-                "--duration" => {
-                    a.duration = l.parsed(&arg, |s| s.parse::<f64>().map_err(|e| e.to_string()))?
-                }
+                "--duration" => a.duration = l.parsed(&arg, str::parse::<f64>)?,
                 "--scenario" => a.scenario = l.value(&arg)?,
-                "--seed" => a.seed = l.parsed(&arg, |s| s.parse::<u64>().map_err(|e| e.to_string()))?,
-                "--groups" => {
-                    a.groups = l.parsed(&arg, |s| GroupsMethod::parse(s).map_err(|e| e.to_string()))?
-                }
-                "--people" => {
-                    a.people = l.parsed(&arg, |s| PeopleSource::parse(s).map_err(|e| e.to_string()))?
-                }
+                "--seed" => a.seed = l.parsed(&arg, str::parse::<u64>)?,
+                "--groups" => a.groups = l.parsed(&arg, GroupsMethod::parse)?,
+                "--people" => a.people = l.parsed(&arg, PeopleSource::parse)?,
                 "--policy" => a.policy = Some(PathBuf::from(l.value(&arg)?)),
                 "--record" => a.record = Some(PathBuf::from(l.value(&arg)?)),
                 "--json" => a.json = true,
