@@ -1,7 +1,8 @@
-//! Multi-process stack: `sang-node <stage>` (or `sang node <stage>`) runs one stage of the cycle as its own process, talking
-//! over iceoryx2 shared memory; the launcher ([`crate::launcher`], `sang run --multiprocess`, `sang-robot --multiprocess`) starts the nodes (seven; eight with camera
-//! people, whose people node finds them in the sim's depth image), drives cycles with the clock topic
-//! and checks that the run publishes exactly what the in-process one does.
+//! Multi-process stack: `sang-node <stage>` (or `sang node <stage>`) runs one stage of the cycle as
+//! its own process, talking over iceoryx2 shared memory; the launcher ([`crate::launcher`], `sang-robot
+//! --multiprocess`, `sang run --multiprocess`) starts the nodes (seven; eight with camera people,
+//! whose people node finds them in the sim's depth image), drives cycles with the clock topic and
+//! checks that the run publishes exactly what the in-process one does.
 //!
 //! Lockstep: the launcher publishes `ClockTick` k; each node waits for the tick and for its inputs of
 //! cycle k (the sim's plant motion and the observation's odometry of cycle k-1), runs its stage, and

@@ -28,7 +28,7 @@ pub struct RunInfo {
     pub policy_fnv: u64,
     /// The observation stage's map, goal and start pose.
     pub observe: ObserveConfig,
-    /// Boot cycles the base took before the mission's cycle 0 ([`SimBase::boot`]; `None` in
+    /// Boot cycles the base took before the mission's cycle 0 ([`crate::stack::booted_base`]; `None` in
     /// recordings made before the boot phase). A replay boots again and must take as many.
     pub base_boot_cycles: Option<u64>,
 }
