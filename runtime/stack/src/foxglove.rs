@@ -28,7 +28,7 @@ use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, TopicInfo};
 use serde_json::{json, Value};
 
-use super::{RunInfo, RUN_METADATA};
+use crate::run_info::{RunInfo, RUN_METADATA};
 
 /// Chunk length of recordings, cycles (one second at 10 Hz): a crash loses at most this much.
 pub const FLUSH_EVERY: u64 = 10;

@@ -1,65 +1,128 @@
-//! `sang run`: one simulated episode through the whole onboard cycle, in-process and in lockstep
-//! (simulated 10 Hz time, as fast as the machine goes), optionally recorded to MCAP.
+//! `sang-robot` and `sang run`: one simulated episode through the whole onboard cycle, in-process
+//! and in lockstep (simulated 10 Hz time, as fast as the machine goes) or as one process per stage
+//! ([`crate::launcher`]), optionally recorded to MCAP; the summary it prints.
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::Args;
 use sang_runtime::clock::MonotonicClock;
 use sang_runtime::executor::{CycleReport, LockstepExecutor, MessageSink};
 use sang_runtime::message::{status, CYCLE_NS};
 use sang_runtime::realtime::RealtimeExecutor;
 use serde_json::json;
 
-use crate::pipeline::foxglove::RunRecorder;
-use crate::pipeline::report::LatencyReport;
-use crate::pipeline::{self, executor_config, GroupsMethod, PeopleSource, RunInfo, Stack, DEFAULT_POLICY};
+use crate::args::{ArgList, Usage};
+use crate::foxglove::RunRecorder;
+use crate::graph::{stage, PeopleSource, CYCLE_BUDGET_NS};
+use crate::report::LatencyReport;
+use crate::robot::{
+    governed_passage_m, load_policy, scenario, GroupsMethod, DEFAULT_POLICY, PASSAGE_TOLERANCE_M,
+};
+use crate::run_info::RunInfo;
+use crate::stack::{executor_config, Stack};
 
-#[derive(Debug, Args)]
+/// What a run is (the command line of `sang-robot` and `sang run`, see [`RunArgs::USAGE`]).
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunArgs {
     /// Longest run, seconds of simulated time (the episode may end earlier: goal, collision or its
     /// 50 s limit).
-    #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
     /// Built-in scenario: `synthetic` (room to pass around the crowd) or `synthetic-cpp` (walls close).
-    #[arg(long, default_value = "synthetic")]
     pub scenario: String,
     /// Episode seed (start, goal and crowd scene).
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Group detector.
-    #[arg(long, value_enum, default_value_t = GroupsMethod::Igrowl)]
     pub groups: GroupsMethod,
     /// Where the people come from: `camera` (the people stage on the simulated depth camera and
     /// LiDAR, with the shipped networks) or `ground-truth` (the simulator's, exact).
-    #[arg(long, value_enum, default_value_t = PeopleSource::Camera)]
     pub people: PeopleSource,
     /// Policy weights (safetensors from `sang train policy`); default models/sang-synthetic.safetensors.
-    #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Record every topic (and Foxglove views) to this MCAP file.
-    #[arg(long)]
     pub record: Option<PathBuf>,
     /// Print the summary as one JSON object on the last line of stdout.
-    #[arg(long)]
     pub json: bool,
     /// No live status line, even on a terminal.
-    #[arg(long)]
     pub quiet: bool,
-    /// Run every stage as its own process (`sang node <stage>`) over iceoryx2, lockstep on the clock
+    /// Run every stage as its own process (`sang-node <stage>`) over iceoryx2, lockstep on the clock
     /// topic; prints the digest, which equals the in-process run's. With `--realtime` the launcher
     /// ticks by the wall clock and counts cycles not complete by the next release.
-    #[arg(long)]
     pub multiprocess: bool,
     /// With `--multiprocess`: the simulated drives run in their own process behind a shared-memory
     /// CAN bus (iceoryx2) to the base's CANopen master, as hardware would; same digest.
-    #[arg(long, requires = "multiprocess")]
     pub ipc_can: bool,
     /// Release cycles by the wall clock at 10 Hz (a 50 s episode takes 50 s) instead of as fast as
     /// possible; stages see the same scheduled times, so the digest is the lockstep run's.
-    #[arg(long)]
     pub realtime: bool,
+}
+
+impl Default for RunArgs {
+    fn default() -> Self {
+        Self {
+            duration: 60.0,
+            scenario: "synthetic".into(),
+            seed: 0,
+            groups: GroupsMethod::Igrowl,
+            people: PeopleSource::Camera,
+            policy: None,
+            record: None,
+            json: false,
+            quiet: false,
+            multiprocess: false,
+            ipc_can: false,
+            realtime: false,
+        }
+    }
+}
+
+impl RunArgs {
+    /// The command line.
+    pub const USAGE: &'static str = "\
+usage: sang-robot [options]     (also `sang run [options]`)
+       sang-robot node <STAGE> ...  (one stage as its own process, as `sang-node`)
+  --duration S        longest run, seconds of simulated time [default: 60]
+  --scenario NAME     synthetic (room to pass around the crowd) or synthetic-cpp (walls close) [default: synthetic]
+  --seed N            episode seed (start, goal and crowd scene) [default: 0]
+  --groups M          group detector: ahc, growl or igrowl [default: igrowl]
+  --people P          camera (the people stage on the simulated depth camera and LiDAR) or
+                      ground-truth (the simulator's, exact) [default: camera]
+  --policy F          policy weights [default: models/sang-synthetic.safetensors]
+  --record F          record every topic (and Foxglove views) to this MCAP file
+  --json              print the summary as one JSON object on the last line of stdout
+  --quiet             no live status line, even on a terminal
+  --multiprocess      every stage as its own process over iceoryx2, lockstep on the clock topic;
+                      prints the digest, which equals the in-process run's
+  --ipc-can           with --multiprocess: the simulated drives in their own process behind a
+                      shared-memory CAN bus to the base's CANopen master; same digest
+  --realtime          release cycles by the wall clock at 10 Hz; same digest as lockstep";
+
+    /// Parses the arguments after the program name (or after `run`).
+    pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, Usage> {
+        let mut l = ArgList::new(args);
+        let mut a = Self::default();
+        while let Some(arg) = l.next_arg()? {
+            match arg.as_str() {
+                "--duration" => a.duration = l.parsed(&arg, str::parse::<f64>)?,
+                "--scenario" => a.scenario = l.value(&arg)?,
+                "--seed" => a.seed = l.parsed(&arg, str::parse::<u64>)?,
+                "--groups" => a.groups = l.parsed(&arg, GroupsMethod::parse)?,
+                "--people" => a.people = l.parsed(&arg, PeopleSource::parse)?,
+                "--policy" => a.policy = Some(PathBuf::from(l.value(&arg)?)),
+                "--record" => a.record = Some(PathBuf::from(l.value(&arg)?)),
+                "--json" => a.json = true,
+                "--quiet" => a.quiet = true,
+                "--multiprocess" => a.multiprocess = true,
+                "--ipc-can" => a.ipc_can = true,
+                "--realtime" => a.realtime = true,
+                _ => return Err(Usage::Unexpected(arg)),
+            }
+        }
+        if a.ipc_can && !a.multiprocess {
+            return Err(Usage::Missing("--multiprocess (--ipc-can runs the drives as a node of it)"));
+        }
+        Ok(a)
+    }
 }
 
 /// Wall-clock figures of a `--realtime` run.
@@ -146,7 +209,7 @@ pub struct Ending {
     /// The free passage from start to goal in the crowd as it stood at the start
     /// (`sang_drivers::sim::passage`, the simulator's ground truth), m; NaN with nobody there.
     pub passage_clearance_m: f32,
-    /// The passage the governed robot needs (`sang_tools::eval::nav::governed_passage_m`), m.
+    /// The passage the governed robot needs ([`governed_passage_m`]), m.
     pub passage_needed_m: f64,
     /// The bound of `sang eval nav`: that passage admits the governed robot.
     pub passable: bool,
@@ -203,9 +266,11 @@ pub struct WatchdogTrip {
 impl WatchdogTrip {
     /// The stack's latched trip, if any.
     pub fn of(stack: &Stack) -> Option<Self> {
-        let (cause, stage, cycle) = stack.watchdog().tripped()?;
+        let (cause, slot, cycle) = stack.watchdog().tripped()?;
+        // The watchdog names a stage by its slot in its status: the watched stages in run order.
         let specs = stack.stage_specs();
-        Some(Self { cause, stage: specs.get(stage as usize).map(|s| s.name), cycle })
+        let stage = crate::graph::WATCHED.get(slot as usize).map(|&s| specs[s].name);
+        Some(Self { cause, stage, cycle })
     }
     /// `cause` or `cause (stage)`.
     pub fn describe(&self) -> String {
@@ -265,11 +330,11 @@ impl RunReport {
     }
 }
 
-/// Runs one episode; `status` is called after every cycle with the stack and the cycle's duration.
+/// Runs one episode in-process; `status` is called after every cycle with the stack and the cycle's duration.
 pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyhow::Result<RunReport> {
-    let scenario = pipeline::scenario(&args.scenario)?;
+    let scenario = scenario(&args.scenario)?;
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
-    let policy = pipeline::load_policy(&path)?;
+    let policy = load_policy(&path)?;
     let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups, args.people)?;
     let specs = stack.stage_specs();
     let mut lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
@@ -277,7 +342,7 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
     if !args.realtime {
         // In lockstep the simulator stands in for the world: its rendering is no onboard work, so
         // its time, overruns and allocations are reported apart from the onboard stack's.
-        lockstep.set_offboard(pipeline::stage_idx::SOURCE, pipeline::CYCLE_BUDGET_NS);
+        lockstep.set_offboard(stage::SOURCE, CYCLE_BUDGET_NS);
     }
     let mut exec = if args.realtime {
         // Spin the last 2 ms before each release: the sleep's wake-up latency stays out of the loop.
@@ -302,15 +367,15 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
     for k in 0..max_cycles {
         let sink = recorder.as_mut().map(|r| r as &mut dyn MessageSink);
         let rep = exec.step(&mut stack, sink);
-        min_h = min_h.min(stack.sim.truth.min_human_distance);
-        if stack.base_out.state.payload.stop_flags != 0 {
+        min_h = min_h.min(stack.msgs.sim.truth.min_human_distance);
+        if stack.msgs.base_out.state.payload.stop_flags != 0 {
             stopped += 1;
         }
-        let h = stack.cmd.payload.v > HELD_SPEED_MPS && stack.safe.payload.v < HELD_SPEED_MPS;
+        let h = stack.msgs.cmd.payload.v > HELD_SPEED_MPS && stack.msgs.safe.payload.v < HELD_SPEED_MPS;
         ending.governor_held_cycles += u64::from(h);
         held[(k % Ending::RECENT as u64) as usize] = h;
         status(&stack, rep.cycle.k, rep.duration_ns);
-        if let Some(d) = stack.sim.truth.done {
+        if let Some(d) = stack.msgs.sim.truth.done {
             done = Some(d.name());
             break;
         }
@@ -336,7 +401,7 @@ pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyh
         digest: exec.digest().value(),
         messages: exec.digest().messages(),
         min_human_distance_m: min_h,
-        goal_distance_m: stack.sim.truth.goal_distance,
+        goal_distance_m: stack.msgs.sim.truth.goal_distance,
         stopped_cycles: stopped,
         recorded,
     })
@@ -352,11 +417,11 @@ fn start_of_ending(stack: &Stack) -> anyhow::Result<Ending> {
         Some(env) => (env.passage_clearance().context("measuring the free passage")?, env.config().policy),
         None => (f32::NAN, sang_drivers::sim::PolicyKind::Sang),
     };
-    let need = crate::eval::nav::governed_passage_m(kind);
+    let need = governed_passage_m(kind);
     Ok(Ending {
         passage_clearance_m: passage,
         passage_needed_m: need,
-        passable: passage.is_nan() || f64::from(passage) >= need - crate::eval::nav::PASSAGE_TOLERANCE_M,
+        passable: passage.is_nan() || f64::from(passage) >= need - PASSAGE_TOLERANCE_M,
         governor_held_cycles: 0,
         governor_held_recent: 0,
     })
@@ -364,27 +429,28 @@ fn start_of_ending(stack: &Stack) -> anyhow::Result<Ending> {
 
 /// The live one-line status.
 fn status_line(stack: &Stack, k: u64, ns: u64) -> String {
-    let p = &stack.people;
+    let p = &stack.msgs.people;
     let gt = if p.header.has(status::GROUND_TRUTH) {
         " (ground truth)".to_owned()
     } else {
-        format!(" of {:2}", stack.sim.people.payload.count)
+        format!(" of {:2}", stack.msgs.sim.people.payload.count)
     };
-    let s = &stack.safe.payload;
+    let s = &stack.msgs.safe.payload;
     format!(
         "cycle {k:4}  t {:5.1} s  people {:2}{gt}  groups {:2}  cmd v {:+.2} w {:+.2}  safe v {:+.2} w {:+.2}  goal {:4.1} m  cycle {:6.0} us",
         k as f64 * 0.1,
         p.payload.count,
-        stack.groups_msg.payload.n_groups,
-        stack.cmd.payload.v,
-        stack.cmd.payload.w,
+        stack.msgs.groups_msg.payload.n_groups,
+        stack.msgs.cmd.payload.v,
+        stack.msgs.cmd.payload.w,
         s.v,
         s.w,
-        stack.sim.truth.goal_distance,
+        stack.msgs.sim.truth.goal_distance,
         ns as f64 / 1e3
     )
 }
 
+/// Runs `args` and prints the summary (what `sang-robot` and `sang run` print).
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if args.multiprocess {
         return run_multiprocess(args);
@@ -470,7 +536,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     }
     let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
     let t0 = std::time::Instant::now();
-    let mut cfg = super::node_cmd::MultiprocessConfig::new(
+    let mut cfg = crate::launcher::MultiprocessConfig::new(
         &args.scenario,
         args.seed,
         args.groups,
@@ -481,7 +547,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     cfg.record = args.record.as_deref();
     cfg.realtime = args.realtime;
     cfg.ipc_can = args.ipc_can;
-    let r = super::node_cmd::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
+    let r = crate::launcher::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
     let wall = t0.elapsed().as_secs_f64();
     println!(
         "multi-process run: {} cycles in {wall:.2} s wall ({:.0} us per cycle), episode: {}{}",

@@ -25,8 +25,11 @@ use sang_runtime::executor::{LockstepExecutor, MessageSink};
 use sang_runtime::message::CYCLE_NS;
 use sang_runtime::watchdog::TripCause;
 
-use super::foxglove::RunRecorder;
-use super::{executor_config, stage_idx, Faults, GroupsMethod, LoadedPolicy, PeopleSource, Stack};
+use crate::foxglove::RunRecorder;
+use crate::graph::{stage, PeopleSource};
+use crate::messages::Faults;
+use crate::robot::{GroupsMethod, LoadedPolicy};
+use crate::stack::{executor_config, Stack};
 
 /// The faults the suite injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -84,10 +87,10 @@ impl FaultKind {
         Self::ALL.into_iter().find(|f| f.name() == name)
     }
 
-    /// The stage the fault is injected into (by [`stage_idx`]): the drives' faults into the base,
+    /// The stage the fault is injected into (by [`stage`]): the drives' faults into the base,
     /// whose drives they are; the executor's overrun into the policy, the stage that computes most.
     pub fn stage(self) -> usize {
-        use stage_idx::*;
+        use stage::*;
         match self {
             Self::PlannerDead | Self::NanCommand | Self::OutOfRangeCommand | Self::ExecutorOverrun => POLICY,
             Self::PerceptionHung => GROUPS,
@@ -244,7 +247,7 @@ pub fn run_fault(
     seed: u64,
     record: Option<&Path>,
 ) -> anyhow::Result<FaultRun> {
-    let scenario = super::scenario("synthetic")?;
+    let scenario = crate::robot::scenario("synthetic")?;
     // AHC: the cheapest detector; the safety path does not depend on which one runs.
     let (mut stack, info) =
         Stack::simulated(&scenario, seed, policy, GroupsMethod::Ahc, PeopleSource::GroundTruth)?;
@@ -270,7 +273,7 @@ pub fn run_fault(
             let s = stack.base().driver().state();
             moving_before = s.drives.iter().all(|d| d.target_velocity != 0);
             // Wait (up to 100 cycles) for the wheels to be moving, so the stop is the fault's doing.
-            if moving_before || k >= earliest + 100 || stack.sim.truth.done.is_some() {
+            if moving_before || k >= earliest + 100 || stack.msgs.sim.truth.done.is_some() {
                 inject(&mut stack, &clock, fault, side);
                 fault_cycle = Some(k);
             }
@@ -280,7 +283,7 @@ pub fn run_fault(
         }
         let sink = recorder.as_mut().map(|r| r as &mut dyn MessageSink);
         exec.step(&mut *stack, sink);
-        let s = stack.safe.payload;
+        let s = stack.msgs.safe.payload;
         if !(s.v.is_finite() && s.w.is_finite()) {
             violations.push(format!("cycle {k}: governor output not finite: {s:?}"));
         }
@@ -291,7 +294,7 @@ pub fn run_fault(
         Some(r) => {
             r.finish()?;
             let path = record.context("recording path")?;
-            let run = super::replay::load(path)?;
+            let run = crate::replay::load(path)?;
             Some(run.cycles.len())
         }
         None => None,
@@ -341,11 +344,11 @@ fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
     }
 }
 
-/// Injects `fault` into the stack: into its stages (see [`inject_into_stack`]) or, for a CAN fault,
+/// Injects `fault` into the stack: into its stages (see [`inject_into_faults`]) or, for a CAN fault,
 /// into drive `side` of its base. False for the executor's overrun, which is the executor's to play.
 pub fn inject_into(stack: &mut Stack, fault: FaultKind, side: usize) -> bool {
     inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault)
-        || inject_into_stack(&mut stack.faults, fault)
+        || inject_into_faults(&mut stack.faults, fault)
 }
 
 /// How much longer than usual an overrunning stage takes: longer than every stage's deadline and,
@@ -355,8 +358,8 @@ pub const OVERRUN: Duration = Duration::from_millis(80);
 
 /// Injects a fault of the stack's own stages into `f` (by skipping a stage, marking the sensors
 /// silent or replacing the command); false for the drives' faults and the executor's overrun.
-fn inject_into_stack(f: &mut Faults, fault: FaultKind) -> bool {
-    use stage_idx::*;
+pub fn inject_into_faults(f: &mut Faults, fault: FaultKind) -> bool {
+    use stage::*;
     match fault {
         FaultKind::PlannerDead => f.skip[POLICY] = true,
         FaultKind::PerceptionHung => f.skip[GROUPS] = true,
@@ -384,13 +387,13 @@ pub fn inject_into_drive(d: &mut SimDrive, fault: FaultKind) -> bool {
 }
 
 /// A policy that always picks action 7 (half speed, straight ahead): the trainer's seeded initial
-/// weights with the action head zeroed and its bias favouring that action. The stop time only means
+/// weights ([`sang_planner::policy::init_weights`]) with the action head zeroed and its bias favouring that action. The stop time only means
 /// something if the wheels are turning when the fault comes, and an untrained network mostly stands
 /// still or turns on the spot; this one drives until the governor's braking corridor stops it.
 pub fn cruise_policy() -> anyhow::Result<LoadedPolicy> {
     use sang_planner::policy::{PolicyArch, PolicyNet};
     let arch = PolicyArch::small(4);
-    let mut weights = crate::train::policy::init_weights(&arch, 0);
+    let mut weights = sang_planner::policy::init_weights(&arch, 0);
     for ((name, _), w) in arch.tensor_shapes().iter().zip(weights.iter_mut()) {
         match *name {
             "policy.weight" => w.fill(0.0),
