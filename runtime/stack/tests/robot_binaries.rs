@@ -3,9 +3,10 @@
 
 use std::process::Command;
 
-/// The digest main's `sang run --people ground-truth --duration 2` printed (see
-/// `tests/replay_fixture.rs`).
-const MAIN_DIGEST: &str = "591c4346a40436f5";
+/// The digest `sang run --people ground-truth --duration 2` prints. It changes only when the run
+/// does on purpose: `591c4346a40436f5` before `d24e007` built the synthetic hall around the scene's
+/// floor (the fixture of `tests/replay_fixture.rs` is that run, and replays bit for bit still).
+const MAIN_DIGEST: &str = "bddac057aa4e63f9";
 
 fn robot(args: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_sang-robot")).args(args).output().unwrap();
