@@ -89,8 +89,10 @@ impl PolicyStage {
         }
     }
     /// Shields the policy with the governor's protective field: an action the field leaves no
-    /// forward speed is not chosen while another is left ([`shielded_action`]).
+    /// forward speed is not chosen while another is left ([`shielded_action`]); the clearance
+    /// shield keeps no more than the field's radius ([`ClearanceShield::within_field`]).
     pub fn with_shield(mut self, governor: SafetyConfig) -> Self {
+        self.clearance = self.clearance.within_field(governor.field_radius());
         self.shield = Some(ProtectiveField::new(governor));
         self
     }
@@ -296,6 +298,22 @@ mod tests {
             })
             .collect();
         PolicyNet::new(arch, weights, BTreeMap::new()).unwrap()
+    }
+
+    #[test]
+    fn behind_the_governor_the_clearance_shield_keeps_no_more_than_its_field() {
+        let governor = SafetyConfig::default();
+        let table = [(0.0f32, 0.0f32); N_ACTIONS];
+        assert_eq!(
+            PolicyStage::new(net(), table).clearance().clearance_m,
+            ClearanceShield::DEFAULT.clearance_m
+        );
+        let st = PolicyStage::new(net(), table).with_shield(governor);
+        assert!(governor.field_radius() < ClearanceShield::DEFAULT.clearance_m);
+        assert_eq!(st.clearance().clearance_m, governor.field_radius());
+        let narrow = ClearanceShield { clearance_m: 0.2, ..ClearanceShield::DEFAULT };
+        assert_eq!(narrow.within_field(governor.field_radius()).clearance_m, 0.2);
+        assert_eq!(narrow.within_field(f32::NAN).clearance_m, 0.2);
     }
 
     #[test]

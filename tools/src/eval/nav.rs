@@ -31,7 +31,7 @@ use sang_planner::reward::{
     centroid, convex_hull, for_each_group, reward, signed_distance_to_hull, RewardInput, RewardParams,
 };
 use sang_planner::shield::ClearanceShield;
-use sang_stack::robot::{actions_of, governed_route};
+use sang_stack::robot::{actions_of, governed_route, safety_config};
 pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -453,7 +453,14 @@ pub fn run_episodes_logged(
     let table = actions_of(opts.policy);
     // Resolved once, not per step: it reads the file's metadata.
     let shield = match driver {
-        Driver::Net(net) => opts.shield.resolve(net),
+        // Governed, the stack's shield keeps no more than the governor's field, as onboard
+        // (`PolicyStage::with_shield`); one given on the command line is taken as it is.
+        Driver::Net(net) => match (opts.shield, opts.governed) {
+            (ShieldChoice::Stack, true) => {
+                opts.shield.resolve(net).map(|s| s.within_field(safety_config(opts.policy).field_radius()))
+            }
+            _ => opts.shield.resolve(net),
+        },
         Driver::Random(_) => None,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(match driver {
