@@ -41,6 +41,11 @@ impl Governed {
         })
     }
 
+    /// The radius of the governor's protective field (footprint plus sensing margin), m.
+    pub fn field_radius(&self) -> f32 {
+        self.gov.config().field_radius()
+    }
+
     /// Back to rest, for a new episode.
     pub fn reset(&mut self) {
         self.gov.reset();

@@ -152,41 +152,29 @@ impl LatencyReport {
 
     /// A table for people.
     pub fn table(&self) -> String {
+        // One row: name, p50 / p99 / p99.9 / max in us, allocations per cycle, errors, overruns.
+        let row = |name: &str, us: [f64; 4], allocs: f64, errors: &dyn std::fmt::Display, overruns: u64| {
+            format!(
+                "{:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8.3} {:>7} {:>9}\n",
+                name, us[0], us[1], us[2], us[3], allocs, errors, overruns
+            )
+        };
         let mut out = format!(
             "{:<8} {:>9} {:>9} {:>9} {:>9} {:>8} {:>7} {:>9}\n",
             "stage", "p50 us", "p99 us", "p99.9 us", "max us", "allocs/c", "errors", "overruns"
         );
         for s in &self.stages {
             let name = if s.onboard { s.name.to_owned() } else { format!("{}*", s.name) };
-            out += &format!(
-                "{:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8.3} {:>7} {:>9}\n",
-                name, s.p50_us, s.p99_us, s.p999_us, s.max_us, s.allocs_per_cycle, s.errors, s.overruns
-            );
+            let us = [s.p50_us, s.p99_us, s.p999_us, s.max_us];
+            out += &row(&name, us, s.allocs_per_cycle, &s.errors, s.overruns);
         }
+        let cycle_us = [self.e2e_p50_us, self.e2e_p99_us, self.e2e_p999_us, self.e2e_max_us];
         if self.offboard().next().is_some() {
             // The whole cycle (with the simulator), then its onboard part.
-            out += &format!(
-                "{:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8.3} {:>7} {:>9}\n",
-                "cycle",
-                self.e2e_p50_us,
-                self.e2e_p99_us,
-                self.e2e_p999_us,
-                self.e2e_max_us,
-                self.all_allocs_per_cycle,
-                "",
-                self.all_deadline_misses
-            );
-            out += &format!(
-                "{:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8.3} {:>7} {:>9}\n",
-                "onboard",
-                self.onboard_p50_us,
-                self.onboard_p99_us,
-                self.onboard_p999_us,
-                self.onboard_max_us,
-                self.allocs_per_cycle,
-                "",
-                self.deadline_misses
-            );
+            out += &row("cycle", cycle_us, self.all_allocs_per_cycle, &"", self.all_deadline_misses);
+            let onboard_us =
+                [self.onboard_p50_us, self.onboard_p99_us, self.onboard_p999_us, self.onboard_max_us];
+            out += &row("onboard", onboard_us, self.allocs_per_cycle, &"", self.deadline_misses);
             let names: Vec<&str> = self.offboard().map(|s| s.name).collect();
             out += &format!(
                 "* simulator ({}), not onboard work: timed apart, left out of the onboard row\n",
@@ -194,17 +182,7 @@ impl LatencyReport {
             );
             return out;
         }
-        out += &format!(
-            "{:<8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8.3} {:>7} {:>9}\n",
-            "cycle",
-            self.e2e_p50_us,
-            self.e2e_p99_us,
-            self.e2e_p999_us,
-            self.e2e_max_us,
-            self.allocs_per_cycle,
-            "",
-            self.deadline_misses
-        );
+        out += &row("cycle", cycle_us, self.allocs_per_cycle, &"", self.deadline_misses);
         out
     }
 }

@@ -31,7 +31,7 @@ use sang_planner::reward::{
     centroid, convex_hull, for_each_group, reward, signed_distance_to_hull, RewardInput, RewardParams,
 };
 use sang_planner::shield::ClearanceShield;
-use sang_stack::robot::{actions_of, governed_route, safety_config};
+use sang_stack::robot::{actions_of, governed_route};
 pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -455,9 +455,9 @@ pub fn run_episodes_logged(
     let shield = match driver {
         // Governed, the stack's shield keeps no more than the governor's field, as onboard
         // (`PolicyStage::with_shield`); one given on the command line is taken as it is.
-        Driver::Net(net) => match (opts.shield, opts.governed) {
-            (ShieldChoice::Stack, true) => {
-                opts.shield.resolve(net).map(|s| s.within_field(safety_config(opts.policy).field_radius()))
+        Driver::Net(net) => match (opts.shield, governed.as_ref()) {
+            (ShieldChoice::Stack, Some(g)) => {
+                opts.shield.resolve(net).map(|s| s.within_field(g.field_radius()))
             }
             _ => opts.shield.resolve(net),
         },
