@@ -227,7 +227,7 @@ impl AhcConfig {
     /// The shipped default: the configuration that `sang eval groups --tune-on
     /// salsa-ps,salsa-cpp,cocktail-party,synth` chose on the four training splits (seed 0, 60 %), each
     /// set weighted equally: o-space centres 0.6 m ahead of each body, centroid linkage, cut at 1.0 m.
-    /// No test frame was looked at; README "Group detection" has the scores and the command.
+    /// No test frame was looked at; docs/groups.md, "Group detection: AHC", has the scores and the command.
     pub const fn tuned() -> Self {
         Self {
             linkage: Linkage::Centroid,

@@ -1,6 +1,6 @@
 //! AHC's group-detection quality on held-out frames, against floors set from measured results
-//! (README "Group detection") minus a margin, so a regression in features, clustering or scoring
-//! shows up here. Real-data cases skip when `../shared/datasets` is absent.
+//! (docs/groups.md, "Group detection: AHC") minus a margin, so a regression in features, clustering
+//! or scoring shows up here. Real-data cases skip when `../shared/datasets` is absent.
 
 use sang_perception::AhcConfig;
 use sang_tools::data::{self, AnnotatedFrame};

@@ -1,6 +1,6 @@
 //! The shipped GROWL / iGROWL models (models/*.safetensors, built into the binary) load, carry the
 //! metadata that says how they were made, and keep their measured quality on SALSA-CPP, which they
-//! never saw (floor = measured minus a margin; README "Group detection: GROWL").
+//! never saw (floor = measured minus a margin; docs/groups.md, "Group detection: GROWL and iGROWL").
 
 use sang_perception::growl::Decoder;
 use sang_tools::data::{self, AnnotatedFrame};
