@@ -6,6 +6,7 @@
 
 pub mod ahc;
 pub mod features;
+pub mod group_space;
 pub mod growl;
 pub mod people;
 pub mod scene;

@@ -58,6 +58,7 @@
 //!   efficiency the thesis's future work asks for. It is continuous in the robot's position and
 //!   smooth wherever the hull distance is.
 
+use sang_perception::group_space::{centroid, convex_hull, for_each_group, signed_distance_to_hull};
 use sang_perception::{Grouping, Person, MAX_PEOPLE};
 
 /// Table 6.1 `r^o_collision`.
@@ -258,32 +259,6 @@ pub fn social_reward(params: &RewardParams, robot: [f32; 2], people: &[Person], 
     }
 }
 
-/// Calls `f` with the member positions of every group of two or more (finite people only).
-pub fn for_each_group(people: &[Person], grouping: &Grouping, mut f: impl FnMut(&[[f32; 2]])) {
-    let labels = grouping.labels();
-    let n = people.len().min(labels.len());
-    let mut members = [[0.0f32; 2]; MAX_PEOPLE];
-    for g in 0..grouping.group_count().min(MAX_PEOPLE) {
-        let mut k = 0;
-        for i in 0..n {
-            if usize::from(labels[i]) == g && people[i].is_finite() && k < MAX_PEOPLE {
-                members[k] = [people[i].x, people[i].y];
-                k += 1;
-            }
-        }
-        if k >= 2 {
-            f(&members[..k]);
-        }
-    }
-}
-
-/// Centroid of `members`.
-pub fn centroid(members: &[[f32; 2]]) -> [f32; 2] {
-    let n = members.len().max(1) as f32;
-    let (sx, sy) = members.iter().fold((0.0, 0.0), |(a, b), m| (a + m[0], b + m[1]));
-    [sx / n, sy / n]
-}
-
 /// Do et al.: strictly inside the circle around the centroid through the farthest member.
 pub fn in_group_circle(robot: [f32; 2], members: &[[f32; 2]]) -> bool {
     if members.len() < 2 {
@@ -360,77 +335,4 @@ pub fn soft_inside(u: f32) -> f32 {
         return 0.0;
     }
     2.0 / (1.0 + u.exp())
-}
-
-fn cross(o: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
-    (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-}
-
-/// Convex hull of `points` (Andrew's monotone chain) into `out`, counter-clockwise, collinear
-/// points dropped; returns the vertex count (1 for one point, 2 for a segment). `points` beyond
-/// `MAX_PEOPLE` are ignored. No allocation.
-pub fn convex_hull(points: &[[f32; 2]], out: &mut [[f32; 2]; MAX_PEOPLE + 1]) -> usize {
-    let n = points.len().min(MAX_PEOPLE);
-    if n == 0 {
-        return 0;
-    }
-    let mut p = [[0.0f32; 2]; MAX_PEOPLE];
-    p[..n].copy_from_slice(&points[..n]);
-    let p = &mut p[..n];
-    p.sort_unstable_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    if n == 1 || p[0] == p[n - 1] {
-        out[0] = p[0];
-        return 1;
-    }
-    let mut k = 0;
-    for &q in p.iter() {
-        while k >= 2 && cross(out[k - 2], out[k - 1], q) <= 0.0 {
-            k -= 1;
-        }
-        out[k] = q;
-        k += 1;
-    }
-    let lower = k + 1;
-    for &q in p.iter().rev().skip(1) {
-        while k >= lower && cross(out[k - 2], out[k - 1], q) <= 0.0 {
-            k -= 1;
-        }
-        out[k] = q;
-        k += 1;
-    }
-    // The last point repeats the first.
-    (k - 1).max(1)
-}
-
-fn segment_distance(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let l2 = dx * dx + dy * dy;
-    let t = if l2 > 0.0 { (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
-    dist(p, [a[0] + t * dx, a[1] + t * dy])
-}
-
-/// Signed distance from `p` to the convex polygon `hull` (counter-clockwise, as
-/// [`convex_hull`] gives): positive outside, negative inside, 0 on the boundary. A one-vertex hull
-/// is a point, a two-vertex hull a segment (never "inside").
-pub fn signed_distance_to_hull(p: [f32; 2], hull: &[[f32; 2]]) -> f32 {
-    match hull.len() {
-        0 => f32::INFINITY,
-        1 => dist(p, hull[0]),
-        n => {
-            let mut d = f32::INFINITY;
-            let mut inside = n >= 3;
-            for i in 0..n {
-                let (a, b) = (hull[i], hull[(i + 1) % n]);
-                d = d.min(segment_distance(p, a, b));
-                if cross(a, b, p) < 0.0 {
-                    inside = false;
-                }
-            }
-            if inside {
-                -d
-            } else {
-                d
-            }
-        }
-    }
 }

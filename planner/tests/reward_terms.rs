@@ -3,9 +3,9 @@
 
 use sang_perception::{Grouping, Person};
 use sang_planner::reward::{
-    continuous_social, convex_hull, eq62_breach, eq62_sums, in_group_circle, local_density, reward,
-    signed_distance_to_hull, social_reward, GoalProgress, RewardInput, RewardParams, RewardTerms, SocialTerm,
-    R_ARRIVAL_DO2019, R_ARRIVAL_SANG, R_COLLISION_HUMAN, R_COLLISION_OBSTACLE, R_PERSONAL_SPACE, R_SOCIAL,
+    continuous_social, eq62_breach, eq62_sums, in_group_circle, local_density, reward, social_reward,
+    GoalProgress, RewardInput, RewardParams, RewardTerms, SocialTerm, R_ARRIVAL_DO2019, R_ARRIVAL_SANG,
+    R_COLLISION_HUMAN, R_COLLISION_OBSTACLE, R_PERSONAL_SPACE, R_SOCIAL,
 };
 
 fn people(pts: &[(f32, f32)]) -> Vec<Person> {
@@ -181,25 +181,6 @@ fn non_finite_input_contributes_nothing_and_does_not_panic() {
         assert!(r.total().is_finite(), "{r:?}");
         assert_eq!(r.goal, 0.0);
     }
-}
-
-#[test]
-fn convex_hull_and_signed_distance() {
-    let mut hull = [[0.0f32; 2]; 65];
-    let n = convex_hull(&[[0.0, 0.0], [2.0, 0.0], [1.0, 1.0], [2.0, 2.0], [0.0, 2.0], [1.0, 0.0]], &mut hull);
-    assert_eq!(n, 4, "{:?}", &hull[..n]);
-    let h = &hull[..n];
-    assert!((signed_distance_to_hull([1.0, 1.0], h) + 1.0).abs() < 1e-6);
-    assert!((signed_distance_to_hull([1.0, 0.5], h) + 0.5).abs() < 1e-6);
-    assert!((signed_distance_to_hull([3.0, 1.0], h) - 1.0).abs() < 1e-6);
-    assert!((signed_distance_to_hull([3.0, 3.0], h) - 2f32.sqrt()).abs() < 1e-6);
-    assert_eq!(signed_distance_to_hull([2.0, 1.0], h), 0.0);
-    // Collinear members: a segment, never inside.
-    let n = convex_hull(&[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], &mut hull);
-    assert_eq!(n, 2);
-    assert!((signed_distance_to_hull([1.0, 0.5], &hull[..n]) - 0.5).abs() < 1e-6);
-    assert_eq!(convex_hull(&[[1.0, 1.0], [1.0, 1.0]], &mut hull), 1);
-    assert_eq!(convex_hull(&[], &mut hull), 0);
 }
 
 #[test]

@@ -34,10 +34,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use sang_drivers::sim::{Env, RobotLimits, Velocity};
-use sang_planner::reward::for_each_group;
+use sang_perception::group_space::{for_each_group, in_ospace};
 
 use crate::eval::episode_log::{EpisodeHeader, EpisodeLog};
-use crate::eval::nav::{drive_episode, in_ospace, Command, EpisodeRecord};
+use crate::eval::nav::{drive_episode, Command, EpisodeRecord};
 
 /// Forward speed change per key press, m/s.
 pub const V_STEP: f32 = 0.25;

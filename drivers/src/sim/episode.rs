@@ -481,6 +481,7 @@ impl Env {
                 self.info.step,
                 &self.world,
                 self.crowd.people().people(),
+                self.crowd.grouping(),
                 [self.robot.x, self.robot.y],
                 self.goal,
             ),

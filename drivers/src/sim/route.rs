@@ -12,6 +12,12 @@
 //! `lookahead_m` along it: the observation's bearing points there instead of at the goal (its
 //! distance stays the goal's).
 //!
+//! With `ospace_steps` above zero the route is group-aware: a cell inside a group's o-space
+//! ([`sang_perception::group_space::in_ospace`], the region the evaluation counts as a breach)
+//! costs that many straight cell steps more, so the route goes round a conversation where the
+//! way round is not much longer and crosses it only where no other way is near (a soft cost, as
+//! the social layers of a navigation costmap; the governor alone decides what is safe).
+//!
 //! Where no such way leads from the robot, the clearance is lowered in steps of
 //! `fallback_step_m` down to `fallback_min_m` and the first clearance at which a way exists is
 //! planned: the robot heads for the widest gap there is (within a step), where people have the most
@@ -30,7 +36,8 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use sang_perception::Person;
+use sang_perception::group_space::{for_each_group, in_ospace, ospace_bounds};
+use sang_perception::{Grouping, Person};
 
 use super::world::World;
 use super::SimError;
@@ -106,6 +113,9 @@ pub struct RouteConfig {
     pub comfort_m: f32,
     /// The most extra cost of a cell next to the clearance, in straight cell steps.
     pub comfort_steps: f32,
+    /// Extra cost of a cell inside a group's o-space, in straight cell steps; 0: the route
+    /// ignores groups.
+    pub ospace_steps: f32,
     /// Where no way keeps `clearance_m`, the clearance is lowered by this much at a time, metres;
     /// 0 turns the fallback off.
     pub fallback_step_m: f32,
@@ -131,6 +141,7 @@ impl RouteConfig {
             // 5 steps or 0.5 m cost synthetic CPP success.
             comfort_m: 0.0,
             comfort_steps: 0.0,
+            ospace_steps: 0.0,
             fallback_step_m: 0.04,
             fallback_min_m: 0.30,
         }
@@ -140,8 +151,11 @@ impl RouteConfig {
         let pos = |v: f32| v.is_finite() && v > 0.0;
         let radius_ok = self.robot_radius_m.is_finite() && self.robot_radius_m >= 0.0;
         let sizes_ok = pos(self.clearance_m) && pos(self.lookahead_m) && pos(self.cell_m);
-        let comfort_ok = [self.comfort_m, self.comfort_steps].iter().all(|v| v.is_finite() && *v >= 0.0)
-            && self.comfort_steps <= 1000.0;
+        let comfort_ok = [self.comfort_m, self.comfort_steps, self.ospace_steps]
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+            && self.comfort_steps <= 1000.0
+            && self.ospace_steps <= 1000.0;
         // A step of at least a millimetre bounds the searches per replan.
         let fallback_ok = (self.fallback_step_m == 0.0 || self.fallback_step_m >= 1e-3)
             && self.fallback_step_m.is_finite()
@@ -172,6 +186,8 @@ pub struct Route {
     cost: Box<[u32]>,
     /// The fallback's field: the largest clearance at which the cell is reached from the goal.
     widest: Box<[f32]>,
+    /// The cell's centre lies in some group's o-space.
+    in_group: Box<[bool]>,
     heap: BinaryHeap<Reverse<(u32, u32)>>,
     goal: [f32; 2],
     /// The clearance the current plan keeps (lower than configured after a fallback).
@@ -193,6 +209,7 @@ impl Route {
             room: vec![f32::NEG_INFINITY; ROUTE_CELLS].into_boxed_slice(),
             cost: vec![UNREACHED; ROUTE_CELLS].into_boxed_slice(),
             widest: vec![f32::NEG_INFINITY; ROUTE_CELLS].into_boxed_slice(),
+            in_group: vec![false; ROUTE_CELLS].into_boxed_slice(),
             // Lazy deletion pushes a cell once per improvement: at most 8 per cell, in practice
             // well under 2. A full heap ends the search early (cells left unreached), it never grows.
             heap: BinaryHeap::with_capacity(2 * ROUTE_CELLS),
@@ -218,17 +235,19 @@ impl Route {
     }
 
     /// The point to head for at step `step` of an episode: replans from `from` on step multiples
-    /// of `replan_steps` (and when nothing is planned), then [`Route::waypoint`].
+    /// of `replan_steps` (and when nothing is planned), then [`Route::waypoint`]. `grouping` is
+    /// parallel to `people`.
     pub fn steer(
         &mut self,
         step: u32,
         world: &World,
         people: &[Person],
+        grouping: &Grouping,
         from: [f32; 2],
         goal: [f32; 2],
     ) -> [f32; 2] {
         if !self.planned || step.is_multiple_of(self.cfg.replan_steps) || goal != self.goal {
-            self.plan(world, people, from, goal);
+            self.plan(world, people, grouping, from, goal);
         }
         self.waypoint(from)
     }
@@ -253,10 +272,19 @@ impl Route {
 
     /// Rebuilds the cost-to-goal field for the crowd as it stands, at the configured clearance
     /// or, where no way keeps it from `from`, at the highest fallback clearance that has one.
-    pub fn plan(&mut self, world: &World, people: &[Person], from: [f32; 2], goal: [f32; 2]) {
+    /// `grouping` (parallel to `people`) places the o-spaces the route avoids.
+    pub fn plan(
+        &mut self,
+        world: &World,
+        people: &[Person],
+        grouping: &Grouping,
+        from: [f32; 2],
+        goal: [f32; 2],
+    ) {
         self.goal = goal;
         self.planned = true;
         self.measure_room(world, people);
+        self.mark_groups(people, grouping);
         self.search(self.cfg.clearance_m);
         let step = self.cfg.fallback_step_m;
         if step == 0.0 || self.entry(from).is_some() {
@@ -353,15 +381,52 @@ impl Route {
         }
     }
 
-    /// Extra cost of leaving the cell (the comfort margin beyond the current clearance), octile units.
+    /// Marks the cells whose centre lies in the o-space of a group of `grouping` (none when the
+    /// route ignores groups): only the cells within each group's bounds are tested.
+    fn mark_groups(&mut self, people: &[Person], grouping: &Grouping) {
+        let n = self.cols * self.rows;
+        self.in_group[..n].fill(false);
+        if self.cfg.ospace_steps == 0.0 || n == 0 {
+            return;
+        }
+        let (x0, y0, cell, cols, rows) = (self.x0, self.y0, self.cell, self.cols, self.rows);
+        // Cell columns (or rows) whose centres lie within [lo, hi] along one axis.
+        let span = |lo: f32, hi: f32, origin: f32, count: usize| {
+            let first = ((lo - origin) / cell - 0.5).ceil().max(0.0);
+            let last = ((hi - origin) / cell - 0.5).floor().min(count as f32 - 1.0);
+            // NaN bounds fail the comparison and give an empty range.
+            if first <= last {
+                first as usize..last as usize + 1
+            } else {
+                0..0
+            }
+        };
+        let in_group = &mut self.in_group;
+        for_each_group(people, grouping, |members| {
+            let [bx0, by0, bx1, by1] = ospace_bounds(members);
+            for r in span(by0, by1, y0, rows) {
+                for c in span(bx0, bx1, x0, cols) {
+                    let centre = [x0 + (c as f32 + 0.5) * cell, y0 + (r as f32 + 0.5) * cell];
+                    let i = r * cols + c;
+                    in_group[i] = in_group[i] || in_ospace(centre, members);
+                }
+            }
+        });
+    }
+
+    /// Extra cost of leaving the cell (the comfort margin beyond the current clearance, and the
+    /// o-space cost), octile units.
     fn extra(&self, i: usize) -> u32 {
         let beyond = self.room[i] - self.clearance;
         let comfort = self.cfg.comfort_m;
-        if comfort > 0.0 && (0.0..comfort).contains(&beyond) {
+        let near = if comfort > 0.0 && (0.0..comfort).contains(&beyond) {
             (self.cfg.comfort_steps * STRAIGHT as f32 * (1.0 - beyond / comfort)).round() as u32
         } else {
             0
-        }
+        };
+        let group =
+            if self.in_group[i] { (self.cfg.ospace_steps * STRAIGHT as f32).round() as u32 } else { 0 };
+        near + group
     }
 
     /// The cost-to-goal field for routes keeping `clearance` from everyone.
@@ -465,7 +530,7 @@ mod tests {
     #[test]
     fn an_empty_hall_heads_straight_for_the_goal() {
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
-        r.plan(&hall(), &[], [1.0, 2.0], [9.0, 2.0]);
+        r.plan(&hall(), &[], &Grouping::default(), [1.0, 2.0], [9.0, 2.0]);
         let p = r.waypoint([1.0, 2.0]);
         assert!((p[1] - 2.0).abs() < 0.06 && (p[0] - 2.0).abs() < 0.1, "{p:?}");
         // Within the lookahead of the goal, the goal itself.
@@ -484,7 +549,7 @@ mod tests {
             y += 0.5;
         }
         let mut r = Route::new(RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) }).unwrap();
-        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [3.0, 1.0], [9.0, 1.0]);
         assert!(r.reachable([3.0, 1.0]));
         assert_eq!(r.clearance(), 0.56);
         let p = r.waypoint([3.0, 1.0]);
@@ -494,12 +559,12 @@ mod tests {
         // goal is the waypoint.
         let tight = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(1.05, 0.3) };
         let mut r = Route::new(RouteConfig { fallback_step_m: 0.0, ..tight }).unwrap();
-        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [3.0, 1.0], [9.0, 1.0]);
         assert!(!r.reachable([3.0, 1.0]));
         assert_eq!(r.waypoint([3.0, 1.0]), [9.0, 1.0]);
         // With it, the route keeps what the gap allows and still leads there.
         let mut r = Route::new(tight).unwrap();
-        r.plan(&hall(), &people, [3.0, 1.0], [9.0, 1.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [3.0, 1.0], [9.0, 1.0]);
         assert!(r.reachable([3.0, 1.0]));
         // The gap between the people at y = 2 and y = 4 keeps 1 m at its centre.
         assert!(r.clearance() < 1.0 && r.clearance() > 0.9, "{}", r.clearance());
@@ -513,7 +578,7 @@ mod tests {
         let people: Vec<Person> = [0.2, 0.8, 1.4, 2.0, 2.6, 3.5].iter().map(|&y| person(5.0, y)).collect();
         let cfg = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.54, 0.25) };
         let mut r = Route::new(cfg).unwrap();
-        r.plan(&hall(), &people, [2.0, 1.0], [8.0, 1.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [2.0, 1.0], [8.0, 1.0]);
         assert!(
             r.clearance() < 0.45 && r.clearance() >= 0.45 - cfg.fallback_step_m - 0.04,
             "{}",
@@ -523,7 +588,7 @@ mod tests {
         assert!(p[1] > 2.0, "heads for the gap, not straight at the goal: {p:?}");
         // Below the lowest fallback clearance there is no route: the goal again.
         let mut r = Route::new(RouteConfig { fallback_min_m: 0.46, ..cfg }).unwrap();
-        r.plan(&hall(), &people, [2.0, 1.0], [8.0, 1.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [2.0, 1.0], [8.0, 1.0]);
         assert!(!r.reachable([2.0, 1.0]));
         assert_eq!(r.waypoint([2.0, 1.0]), [8.0, 1.0]);
     }
@@ -536,20 +601,64 @@ mod tests {
         let shortest = RouteConfig { lookahead_m: 3.0, ..RouteConfig::governed(0.56, 0.3) };
         let (from, goal) = ([3.0, 1.6], [9.0, 1.6]);
         let mut r = Route::new(RouteConfig { comfort_m: 0.0, ..shortest }).unwrap();
-        r.plan(&hall(), &people, from, goal);
+        r.plan(&hall(), &people, &Grouping::default(), from, goal);
         let p = r.waypoint(from);
         assert!((p[1] - 1.6).abs() < 0.2, "the shortest way goes straight through: {p:?}");
         let mut roomy = Route::new(RouteConfig { comfort_m: 0.3, comfort_steps: 4.0, ..shortest }).unwrap();
-        roomy.plan(&hall(), &people, from, goal);
+        roomy.plan(&hall(), &people, &Grouping::default(), from, goal);
         let p = roomy.waypoint(from);
         assert!(p[1] > 2.3, "the comfort margin goes round by the wider gap: {p:?}");
+    }
+
+    /// Every cell the route walks through from `from`, one lookahead of a cell at a time.
+    fn walk(r: &Route, from: [f32; 2]) -> Vec<[f32; 2]> {
+        let mut p = from;
+        let mut path = vec![p];
+        for _ in 0..400 {
+            let next = r.waypoint(p);
+            if next == p || next == r.goal {
+                break;
+            }
+            p = next;
+            path.push(p);
+        }
+        path
+    }
+
+    #[test]
+    fn a_group_aware_route_goes_round_a_conversation_and_crosses_it_only_where_no_way_round_exists() {
+        // A pair talking across the straight way, 1.4 m apart: between them there is room for the
+        // governed robot (0.7 m from each), round them too (the hall is 4 m deep).
+        let people = [person(5.0, 1.3), person(5.0, 2.7), person(8.0, 0.4)];
+        let grouping = Grouping::from_labels(&[0, 0, 1]).unwrap();
+        let members = [[5.0, 1.3], [5.0, 2.7]];
+        let cfg = RouteConfig { lookahead_m: 0.05, ..RouteConfig::governed(0.56, 0.3) };
+        let (from, goal) = ([1.0, 2.0], [9.0, 2.0]);
+        let crossings = |ospace_steps: f32, people: &[Person], grouping: &Grouping| {
+            let mut r = Route::new(RouteConfig { ospace_steps, ..cfg }).unwrap();
+            r.plan(&hall(), people, grouping, from, goal);
+            walk(&r, from).iter().filter(|p| in_ospace(**p, &members)).count()
+        };
+        assert!(crossings(0.0, &people, &grouping) > 10, "unaware, the shortest way runs between them");
+        assert_eq!(crossings(4.0, &people, &grouping), 0, "aware, it goes round");
+        // Without the grouping, the same people are strangers and the route runs between them.
+        assert!(crossings(4.0, &people, &Grouping::singletons(3).unwrap()) > 10);
+        // A wall of people on both sides of the pair: the only way runs between them, and the
+        // group-aware route still takes it (the o-space cost is soft).
+        let mut closed = people.to_vec();
+        for k in 0..4 {
+            closed.push(person(5.0, 0.1 + 0.3 * k as f32 - 0.1));
+            closed.push(person(5.0, 3.0 + 0.3 * k as f32));
+        }
+        let closed_grouping = Grouping::from_labels(&[0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]).unwrap();
+        assert!(crossings(4.0, &closed, &closed_grouping) > 10);
     }
 
     #[test]
     fn a_robot_closer_to_someone_than_the_clearance_still_finds_the_route() {
         let people = [person(3.0, 2.0)];
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
-        r.plan(&hall(), &people, [3.3, 2.0], [9.0, 2.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [3.3, 2.0], [9.0, 2.0]);
         assert!(r.reachable([3.3, 2.0]));
         let p = r.waypoint([3.3, 2.0]);
         assert!(p[0] > 3.3, "{p:?}");
@@ -572,12 +681,12 @@ mod tests {
         for _ in 0..40 {
             let people: Vec<Person> = (0..14).map(|_| person(3.0 + 4.0 * next(), 4.0 * next())).collect();
             let mut r = Route::new(cfg).unwrap();
-            r.plan(&hall(), &people, from, goal);
+            r.plan(&hall(), &people, &Grouping::default(), from, goal);
             let mut expected = cfg.clearance_m;
             loop {
                 let mut plain =
                     Route::new(RouteConfig { clearance_m: expected, fallback_step_m: 0.0, ..cfg }).unwrap();
-                plain.plan(&hall(), &people, from, goal);
+                plain.plan(&hall(), &people, &Grouping::default(), from, goal);
                 if plain.reachable(from) || expected - cfg.fallback_step_m < cfg.fallback_min_m {
                     break;
                 }
@@ -594,10 +703,10 @@ mod tests {
     fn bad_input_never_panics() {
         let mut r = Route::new(RouteConfig::governed(0.56, 0.3)).unwrap();
         let people = [person(f32::NAN, 1.0), person(1e30, -1e30)];
-        r.plan(&hall(), &people, [0.5, f32::NAN], [f32::NAN, 2.0]);
+        r.plan(&hall(), &people, &Grouping::default(), [0.5, f32::NAN], [f32::NAN, 2.0]);
         assert_eq!(r.waypoint([f32::INFINITY, 0.0])[1], 2.0);
         let huge = World::new(0.0, 0.0, 1000.0, 800.0, [0.0; 4]);
-        r.plan(&huge, &people, [10.0, 10.0], [900.0, 400.0]);
+        r.plan(&huge, &people, &Grouping::default(), [10.0, 10.0], [900.0, 400.0]);
         let p = r.waypoint([10.0, 10.0]);
         assert!(p[0].is_finite() && p[1].is_finite());
         assert!(Route::new(RouteConfig { cell_m: 0.0, ..RouteConfig::governed(0.5, 0.3) }).is_err());

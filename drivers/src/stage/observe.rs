@@ -175,6 +175,7 @@ impl ObserveStage {
                 u32::try_from(cycle.k).unwrap_or(u32::MAX),
                 &self.cfg.world,
                 self.frame.people(),
+                &self.grouping,
                 [pose.x, pose.y],
                 self.cfg.goal,
             ),

@@ -214,6 +214,11 @@ pub fn governed_passage_m(kind: PolicyKind) -> f64 {
 /// The route the governed stack heads along ([`sang_drivers::sim::route`]): the shortest way to
 /// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
 /// through is what the governor lets it pass.
+///
+/// The route ignores groups (`ospace_steps` 0): a group-aware route
+/// ([`RouteConfig::ospace_steps`], `sang eval nav --route-ospace-steps`) went round conversations,
+/// with 15-35 % fewer o-space breaches on synthetic CPP, but reached the goal less often where
+/// nobody stands aside (docs/navigation.md, "A group-aware route").
 pub fn governed_route(kind: PolicyKind) -> RouteConfig {
     RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
 }

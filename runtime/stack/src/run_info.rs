@@ -84,6 +84,7 @@ impl RunInfo {
             put("route_cell_m", bits(r.cell_m));
             put("route_comfort_m", bits(r.comfort_m));
             put("route_comfort_steps", bits(r.comfort_steps));
+            put("route_ospace_steps", bits(r.ospace_steps));
             put("route_fallback_step_m", bits(r.fallback_step_m));
             put("route_fallback_min_m", bits(r.fallback_min_m));
         }
@@ -163,6 +164,8 @@ impl RunInfo {
                         cell_m: f("route_cell_m")?,
                         comfort_m: f("route_comfort_m")?,
                         comfort_steps: f("route_comfort_steps")?,
+                        // Recordings made before the route went round groups.
+                        ospace_steps: f_or("route_ospace_steps", 0.0)?,
                         // Recordings made before the fallback headed for the goal where no way
                         // kept the clearance.
                         fallback_step_m: f_or("route_fallback_step_m", 0.0)?,

@@ -22,14 +22,13 @@ use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_drivers::sim::{
-    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, StepInfo, VecEnv, Velocity, N_ACTIONS,
-    OBS_LEN,
+    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, RouteConfig, StepInfo, VecEnv, Velocity,
+    N_ACTIONS, OBS_LEN,
 };
 use sang_drivers::synthetic::CrowdConfig;
+use sang_perception::group_space::{centroid, for_each_group, in_ospace};
 use sang_planner::policy::{LstmState, PolicyNet};
-use sang_planner::reward::{
-    centroid, convex_hull, for_each_group, reward, signed_distance_to_hull, RewardInput, RewardParams,
-};
+use sang_planner::reward::{reward, RewardInput, RewardParams};
 use sang_planner::shield::ClearanceShield;
 use sang_stack::robot::{actions_of, governed_route};
 pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};
@@ -168,25 +167,6 @@ impl EpisodeRecord {
     }
 }
 
-/// The o-space of a group for the breach count: the convex hull of its members for three or
-/// more; for a pair (whose hull is a segment with no inside) the disc with the pair's segment as
-/// its diameter, the space between two people talking.
-pub fn in_ospace(p: [f32; 2], members: &[[f32; 2]]) -> bool {
-    match members.len() {
-        0 | 1 => false,
-        2 => {
-            let c = centroid(members);
-            let r = 0.5 * ((members[0][0] - members[1][0]).hypot(members[0][1] - members[1][1]));
-            (p[0] - c[0]).hypot(p[1] - c[1]) < r
-        }
-        _ => {
-            let mut hull = [[0.0f32; 2]; sang_perception::MAX_PEOPLE + 1];
-            let n = convex_hull(members, &mut hull);
-            signed_distance_to_hull(p, &hull[..n]) < 0.0
-        }
-    }
-}
-
 /// What an evaluation runs on.
 #[derive(Debug, Clone)]
 pub struct NavEvalOptions {
@@ -210,6 +190,10 @@ pub struct NavEvalOptions {
     /// Governed, the goal bearing follows the route the governor lets the robot drive
     /// ([`governed_route`]), as in `sang run`; off, it points at the goal.
     pub route: bool,
+    /// For a policy that sees groups (SANG), the route's extra cost of a cell inside a group's
+    /// o-space, in straight cell steps ([`sang_drivers::sim::RouteConfig::ospace_steps`]); 0, as
+    /// in `sang run`: the route ignores groups.
+    pub route_ospace_steps: f32,
 }
 
 impl NavEvalOptions {
@@ -226,6 +210,7 @@ impl NavEvalOptions {
             shield: ShieldChoice::Stack,
             crowd_params: CrowdParams::default(),
             route: true,
+            route_ospace_steps: 0.0,
         }
     }
 }
@@ -412,7 +397,9 @@ pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     let mut config = EnvConfig::new(opts.policy, opts.setting.world());
     config.t_max_steps = opts.t_max_steps;
     config.crowd = opts.crowd_params;
-    config.route = (opts.governed && opts.route).then(|| governed_route(opts.policy));
+    let ospace_steps = if opts.policy.sees_group_labels() { opts.route_ospace_steps } else { 0.0 };
+    config.route =
+        (opts.governed && opts.route).then(|| RouteConfig { ospace_steps, ..governed_route(opts.policy) });
     let (gen_seed, _) = eval_seeds(opts.seed);
     let source = match &opts.crowd {
         Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
@@ -1014,16 +1001,5 @@ mod tests {
         assert!((w.t + 4.057_513_356_003_445_5).abs() < 1e-9, "{w:?}");
         assert!((w.p - 0.005_679_927_940_888_946).abs() < 1e-6, "{w:?}");
         assert!(welch(&[1.0], &[2.0, 3.0]).p.is_nan());
-    }
-
-    #[test]
-    fn ospace_is_the_hull_or_the_pair_disc() {
-        let tri = [[0.0, 0.0], [2.0, 0.0], [1.0, 2.0]];
-        assert!(in_ospace([1.0, 0.5], &tri));
-        assert!(!in_ospace([1.0, -0.1], &tri));
-        let pair = [[0.0, 0.0], [2.0, 0.0]];
-        assert!(in_ospace([1.0, 0.9], &pair));
-        assert!(!in_ospace([1.0, 1.1], &pair));
-        assert!(!in_ospace([0.0, 0.0], &[[0.0, 0.0]]));
     }
 }

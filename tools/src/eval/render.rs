@@ -19,7 +19,7 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use sang_planner::reward::convex_hull;
+use sang_perception::group_space::convex_hull;
 
 use super::episode_log::EpisodeLog;
 
