@@ -87,3 +87,30 @@ impl CanBus for SocketCanBus {
         }
     }
 }
+
+/// What needs no kernel CAN interface: the frame conversions both ways, and opening an interface
+/// that is not there (a clear error, whether or not the kernel has SocketCAN at all).
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_convert_to_socketcan_and_back_unchanged() {
+        let frames = [
+            CanFrame::new(0x201, &[0x0f, 0x00, 0x10, 0x27, 0x00, 0x00]).unwrap(),
+            CanFrame::new(0x080, &[]).unwrap(),
+            CanFrame::new_extended(0x1234_5678, &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap(),
+            CanFrame::new_remote(0x701, 1).unwrap(),
+        ];
+        for f in frames {
+            let s = to_socketcan(&f).unwrap();
+            assert_eq!(from_socketcan(&s), Some(f), "{f:?}");
+        }
+        assert_eq!(to_socketcan(&CanFrame::new_error(ERR_CLASS_BUSOFF, &[0; 8]).unwrap()), None);
+    }
+
+    #[test]
+    fn an_interface_that_is_not_there_is_an_error_not_a_panic() {
+        assert!(SocketCanBus::open("sangnosuch0").is_err());
+    }
+}

@@ -177,10 +177,17 @@ impl SimBase {
     /// A base with `cfg`, its drives powered off (they boot during the first cycles), cycles of
     /// `period` split into `ticks` drive steps.
     pub fn new(cfg: BaseConfig, period: Duration, ticks: u32) -> Result<Self, ConfigError> {
+        Ok(Self::with_driver(BaseDriver::new(cfg)?, period, ticks))
+    }
+    /// A base whose master is `master` (e.g. [`BaseDriver::with_devices`], booting each drive from
+    /// the DCF the robot configuration names for it), otherwise as [`SimBase::new`]. The simulated
+    /// drives are the built-in ones on the master's node ids.
+    pub fn with_driver(master: BaseDriver, period: Duration, ticks: u32) -> Self {
+        let cfg = *master.config();
         let ticks = ticks.max(1);
-        Ok(Self {
+        Self {
             cfg,
-            master: BaseDriver::new(cfg)?,
+            master,
             // Port 0 master, 1 left drive, 2 right drive.
             bus: MemBus::new(3, BUS_DEPTH),
             drives: [
@@ -194,7 +201,7 @@ impl SimBase {
             candump: None,
             mission_start: Duration::ZERO,
             boot_cycles: 0,
-        })
+        }
     }
     /// The boot phase, before the mission's cycle 0 (see the module documentation): boot cycles
     /// from power-on, the master's with no command and then the drives' period, until the master
@@ -459,16 +466,21 @@ pub struct MasterBase<B: CanBus> {
 impl<B: CanBus> MasterBase<B> {
     /// The master with `cfg` on `bus`, cycles of `period`.
     pub fn new(cfg: BaseConfig, bus: B, period: Duration) -> Result<Self, ConfigError> {
-        Ok(Self {
+        Ok(Self::with_driver(BaseDriver::new(cfg)?, bus, period))
+    }
+    /// The master `master` (e.g. [`BaseDriver::with_devices`]) on `bus`, cycles of `period`.
+    pub fn with_driver(master: BaseDriver, bus: B, period: Duration) -> Self {
+        let cfg = *master.config();
+        Self {
             cfg,
-            master: BaseDriver::new(cfg)?,
+            master,
             bus,
             missing_commands: 0,
             watchdog_stops: 0,
             candump: None,
             period,
             mission_start: Duration::ZERO,
-        })
+        }
     }
     /// The master's half of boot cycle `b` ([`SimBase::boot`]): the drives' half
     /// ([`DriveRig::boot_cycle`]) runs after it, and the master's next boot cycle after that. Once
@@ -500,6 +512,10 @@ impl<B: CanBus> MasterBase<B> {
     /// The master.
     pub fn driver(&self) -> &BaseDriver {
         &self.master
+    }
+    /// The master, e.g. to request a reset after a latched stop.
+    pub fn driver_mut(&mut self) -> &mut BaseDriver {
+        &mut self.master
     }
     /// Cycles without a fresh safe command.
     pub fn missing_commands(&self) -> u64 {
