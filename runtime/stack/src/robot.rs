@@ -21,10 +21,20 @@ use sang_perception::stage::GroupDetector;
 use sang_planner::policy::PolicyNet;
 use sang_planner::safety::{RobotSafetySpec, SafetyConfig};
 
-/// Where `sang run` and `sang-robot` look for the SANG policy when none is given (resolved at
-/// compile time: the repository's `models/`).
+use crate::config::Models;
+
+/// The repository's copy of the shipped SANG policy, where a build from this tree finds it (a path
+/// into the build tree: on a robot it is not there, and [`resolve_policy`] looks elsewhere first).
 pub const DEFAULT_POLICY: &str =
     concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/sang-synthetic.safetensors");
+
+/// The shipped SANG policy's file name (beside the binary in `models/`, and in the repository).
+pub const SHIPPED_POLICY_FILE: &str = "sang-synthetic.safetensors";
+/// The path [`load_policy`] reads as the copy of the shipped policy built into the binary (what
+/// [`resolve_policy`] falls back to, and what a recording of such a run names).
+pub const BUILT_IN_POLICY: &str = "built-in:sang-synthetic.safetensors";
+/// The shipped policy, built into the binary so that it runs wherever it is copied.
+const SHIPPED_POLICY: &[u8] = include_bytes!("../../../models/sang-synthetic.safetensors");
 
 /// The shipped GROWL (one member) and iGROWL (5-fold ensemble) detectors, trained by `sang train
 /// growl` on 60 % of SALSA-PS (seed 0; derived from SALSA, CC BY-NC-SA 3.0: see their metadata and
@@ -44,15 +54,37 @@ pub fn shipped_growl(ensemble: bool) -> anyhow::Result<GrowlModel> {
 
 /// The people stage with the shipped networks and the default camera and LiDAR leg detector.
 pub fn people_stage() -> anyhow::Result<PeopleStage> {
-    let detector = PersonDetector::from_bytes(SHIPPED_DETECTOR).context("loading the shipped detector")?;
-    let orientation = OrientationEstimator::from_bytes(SHIPPED_ORIENTATION)
-        .context("loading the shipped orientation network")?;
+    people_stage_with(&Models::default())
+}
+
+/// The people stage with `models`' networks (the shipped ones where a file is not named).
+pub fn people_stage_with(models: &Models) -> anyhow::Result<PeopleStage> {
+    let read =
+        |p: &Option<PathBuf>, shipped: &'static [u8]| -> anyhow::Result<std::borrow::Cow<'static, [u8]>> {
+            Ok(match p {
+                Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?.into(),
+                None => shipped.into(),
+            })
+        };
+    let which =
+        |p: &Option<PathBuf>| p.as_ref().map_or_else(|| "the built-in".into(), |p| p.display().to_string());
+    let detector = PersonDetector::from_bytes(&read(&models.detector, SHIPPED_DETECTOR)?)
+        .with_context(|| format!("loading {} person detector", which(&models.detector)))?;
+    let orientation = OrientationEstimator::from_bytes(&read(&models.orientation, SHIPPED_ORIENTATION)?)
+        .with_context(|| format!("loading {} orientation network", which(&models.orientation)))?;
     Ok(PeopleStage::new(
         DepthCameraConfig::default().camera,
         detector,
         orientation,
         LegDetectorConfig::default(),
     ))
+}
+
+/// Which networks `models` names, for the run's start-up message.
+pub fn describe_models(models: &Models) -> String {
+    let which =
+        |p: &Option<PathBuf>| p.as_ref().map_or_else(|| "built in".into(), |p| p.display().to_string());
+    format!("person detector {}, orientation network {}", which(&models.detector), which(&models.orientation))
 }
 
 /// The group detector of a run.
@@ -144,12 +176,17 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// Reads the policy at `path` (safetensors written by `sang train policy`).
+/// Reads the policy at `path` (safetensors written by `sang train policy`); [`BUILT_IN_POLICY`] is
+/// the copy of the shipped policy built into the binary.
 pub fn load_policy(path: &Path) -> anyhow::Result<LoadedPolicy> {
+    if path == Path::new(BUILT_IN_POLICY) {
+        let net =
+            PolicyNet::from_safetensors_bytes(SHIPPED_POLICY).context("the built-in policy does not load")?;
+        return Ok(LoadedPolicy { net, path: path.to_path_buf(), fnv: fnv1a(SHIPPED_POLICY) });
+    }
     if !path.exists() {
         bail!(
-            "SANG policy {} not found: the trained policy ships as models/sang-synthetic.safetensors once \
-             the A2C trainer lands; until then pass --policy FILE (a file written by `sang train policy`)",
+            "SANG policy {} not found (pass --policy FILE, a file written by `sang train policy`)",
             path.display()
         );
     }
@@ -157,6 +194,34 @@ pub fn load_policy(path: &Path) -> anyhow::Result<LoadedPolicy> {
     let net = PolicyNet::from_safetensors_bytes(&bytes)
         .with_context(|| format!("loading policy {}", path.display()))?;
     Ok(LoadedPolicy { net, path: path.to_path_buf(), fnv: fnv1a(&bytes) })
+}
+
+/// The policy file of a run, resolved at run time: the one `named` (a flag or the robot
+/// configuration, which must exist), else the shipped policy as a file, looked for in `models/`
+/// beside the binary, `../models/` beside it (an installed tree) and the repository this binary was
+/// built from ([`DEFAULT_POLICY`]), else the copy built into the binary ([`BUILT_IN_POLICY`]).
+/// Returns the path [`load_policy`] reads and why that one, for the run's start-up message.
+pub fn resolve_policy(named: Option<(&Path, &str)>) -> (PathBuf, String) {
+    if let Some((p, by)) = named {
+        return (p.to_path_buf(), format!("named by {by}"));
+    }
+    let beside = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf));
+    let candidates = beside
+        .iter()
+        .flat_map(|d| [d.join("models"), d.join("../models")])
+        .map(|d| d.join(SHIPPED_POLICY_FILE))
+        .chain([PathBuf::from(DEFAULT_POLICY)]);
+    let mut looked = Vec::new();
+    for c in candidates {
+        if c.is_file() {
+            return (c, "the shipped policy".into());
+        }
+        looked.push(c.display().to_string());
+    }
+    (
+        PathBuf::from(BUILT_IN_POLICY),
+        format!("the copy built into the binary: no {SHIPPED_POLICY_FILE} in {}", looked.join(", ")),
+    )
 }
 
 /// The policy kind a network is for: SANG reads four ray channels (with group labels), Do et al. three.
@@ -221,4 +286,23 @@ pub fn governed_route(kind: PolicyKind) -> RouteConfig {
 /// Seed of the simulated camera's noise in an episode seeded `seed`.
 pub fn camera_seed(seed: u64) -> u64 {
     seed ^ 0xca3e_5eed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_built_in_policy_is_the_shipped_file_and_is_the_last_resort() {
+        let built_in = load_policy(Path::new(BUILT_IN_POLICY)).unwrap();
+        let file = load_policy(Path::new(DEFAULT_POLICY)).unwrap();
+        assert_eq!(built_in.fnv, file.fnv);
+        // In this repository the shipped file is found, and named as such.
+        let (path, why) = resolve_policy(None);
+        assert_eq!((path.as_path(), why.as_str()), (Path::new(DEFAULT_POLICY), "the shipped policy"));
+        let (path, why) = resolve_policy(Some((Path::new("p.safetensors"), "--policy")));
+        assert_eq!((path, why.as_str()), (PathBuf::from("p.safetensors"), "named by --policy"));
+        let e = load_policy(Path::new("no/such.safetensors")).unwrap_err().to_string();
+        assert!(e.contains("no/such.safetensors not found"), "{e}");
+    }
 }
