@@ -18,6 +18,9 @@ pub enum Usage {
     /// A flag without its value.
     #[error("{0} needs a value")]
     NoValue(String),
+    /// A robot configuration that does not load (every wrong key named).
+    #[error("{0}")]
+    Config(String),
     /// A value that does not parse.
     #[error("{flag} {value:?}: {why}")]
     Bad {
@@ -96,6 +99,11 @@ pub fn exit_code<A>(
         Err(Usage::Help) => {
             println!("{usage}");
             std::process::ExitCode::SUCCESS
+        }
+        Err(Usage::Config(e)) => {
+            // The file's errors say what is wrong, each with its key: the usage would hide them.
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(2)
         }
         Err(e) => {
             eprintln!("error: {e}\n{usage}");

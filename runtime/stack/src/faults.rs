@@ -347,7 +347,7 @@ fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
 /// Injects `fault` into the stack: into its stages (see [`inject_into_faults`]) or, for a CAN fault,
 /// into drive `side` of its base. False for the executor's overrun, which is the executor's to play.
 pub fn inject_into(stack: &mut Stack, fault: FaultKind, side: usize) -> bool {
-    inject_into_drive(&mut stack.base_mut().drives_mut()[side], fault)
+    stack.base_mut().sim_mut().is_some_and(|b| inject_into_drive(&mut b.drives_mut()[side], fault))
         || inject_into_faults(&mut stack.faults, fault)
 }
 

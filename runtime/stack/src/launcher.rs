@@ -20,6 +20,7 @@ use sang_runtime::message::{ClockTick, EpisodeStatus, Header, Stamped, CYCLE_NS}
 use sang_runtime::stage::Cycle;
 use sang_runtime::topics::{self, idx};
 
+use crate::config::{BaseBus, RobotConfig};
 use crate::faults::FaultKind;
 use crate::foxglove::RunRecorder;
 use crate::graph::{PeopleSource, NODE_STAGES};
@@ -28,7 +29,7 @@ use crate::node::{
 };
 use crate::replay;
 use crate::robot::{load_policy, scenario, GroupsMethod};
-use crate::stack::{booted_base, simulated_run};
+use crate::stack::{booted_sim_base, simulated_run};
 use crate::transport::{cycle_of, subscriber, wake_service, AnySub, Input, Waiter, CLOCK_SILENCE};
 
 /// The fingerprint of the onboard code this binary was built from (see `build.rs`).
@@ -118,6 +119,9 @@ pub struct MultiprocessConfig<'a> {
     /// Pin each node to one of the CPUs this process may use, round-robin in cycle order, and
     /// sample after every cycle which CPU each node last ran on.
     pub pin: bool,
+    /// The robot configuration every node reads (`--config`; flags given here override it). Its
+    /// `base.bus = "ipc"` runs the drives node as `ipc_can` does.
+    pub config: Option<&'a Path>,
 }
 
 impl<'a> MultiprocessConfig<'a> {
@@ -144,6 +148,7 @@ impl<'a> MultiprocessConfig<'a> {
             on_sigusr1: None,
             ipc_can: false,
             pin: false,
+            config: None,
         }
     }
 }
@@ -269,6 +274,11 @@ pub fn run_multiprocess_with(
 ) -> anyhow::Result<MultiprocessReport> {
     let policy = cfg.policy;
     let loaded = load_policy(policy)?;
+    let robot = match cfg.config {
+        Some(path) => RobotConfig::load(path)?,
+        None => RobotConfig::default(),
+    };
+    let ipc_can = cfg.ipc_can || robot.bus == BaseBus::Ipc;
     // Fail here, with the in-process message, rather than in seven children. The launcher sees every
     // message, so it records them as the in-process run does (same metadata: the configuration is
     // built the same way the nodes build it).
@@ -277,7 +287,13 @@ pub fn run_multiprocess_with(
         None => {
             let scenario = scenario(cfg.scenario)?;
             let (info, _) = simulated_run(&scenario, cfg.seed, &loaded, cfg.groups, cfg.people, false)?;
-            crate::RunInfo { base_boot_cycles: Some(booted_base()?.boot_cycles()), ..info }
+            // The simulated drives boot the same way in the launcher as in the base's nodes; real
+            // ones take what they take.
+            let boot = match robot.bus {
+                BaseBus::Sim | BaseBus::Ipc => Some(booted_sim_base(&robot)?.boot_cycles()),
+                BaseBus::SocketCan(_) => None,
+            };
+            crate::RunInfo { base_boot_cycles: boot, ..info }
         }
     };
     if info.people == PeopleSource::Camera && cfg.realtime {
@@ -299,7 +315,7 @@ pub fn run_multiprocess_with(
     let (program, program_args) = node_program()?;
     let mut children = Children(Vec::new());
     let bus = format!("{prefix}-can");
-    let drives: &[&'static str] = if cfg.ipc_can { &[DRIVES_NODE] } else { &[] };
+    let drives: &[&'static str] = if ipc_can { &[DRIVES_NODE] } else { &[] };
     let allowed = if cfg.pin {
         sang_runtime::affinity::allowed_cpus().context("reading the CPU affinity")?
     } else {
@@ -326,10 +342,13 @@ pub fn run_multiprocess_with(
         if let (Some(c), "base") = (cfg.candump, name) {
             cmd.arg("--candump").arg(c);
         }
-        if cfg.ipc_can && (name == "base" || name == DRIVES_NODE) {
+        if ipc_can && (name == "base" || name == DRIVES_NODE) {
             cmd.args(["--can-bus", &bus]);
         }
-        if let Some(f) = cfg.on_sigusr1.filter(|&f| fault_node(f, cfg.ipc_can) == id) {
+        if let Some(c) = cfg.config {
+            cmd.arg("--config").arg(c);
+        }
+        if let Some(f) = cfg.on_sigusr1.filter(|&f| fault_node(f, ipc_can) == id) {
             cmd.args(["--on-sigusr1", f.name()]);
         }
         if let Some(&cpu) = allowed.get(i % allowed.len().max(1)) {

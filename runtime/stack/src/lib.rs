@@ -7,6 +7,7 @@
 //! UI or a command-line framework (`tests/onboard_tree.rs`).
 
 pub mod args;
+pub mod base;
 pub mod config;
 pub mod faults;
 pub mod foxglove;

@@ -8,7 +8,7 @@
 //! both.
 
 use sang_drivers::can::master::{STOP_BUS_OFF, STOP_DRIVE_FAULT, STOP_HEARTBEAT_LOST};
-use sang_drivers::stage::{BaseInput, ObserveInput, ObserveStage, SimBase, SimBaseOutput, SimOutput};
+use sang_drivers::stage::{BaseInput, ObserveInput, ObserveStage, SimBaseOutput, SimOutput};
 use sang_perception::people::stage::{PeopleInput, PeopleStage};
 use sang_perception::stage::GroupsStage;
 use sang_planner::stage::{PolicyInput, PolicyStage, SafetyInput, SafetyStage};
@@ -112,7 +112,7 @@ pub enum StageMut<'a> {
     /// [`stage::WATCHDOG`].
     Watchdog(&'a mut Watchdog),
     /// [`stage::BASE`].
-    Base(&'a mut SimBase),
+    Base(&'a mut crate::base::RobotBase),
 }
 
 impl StageMut<'_> {

@@ -42,10 +42,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use sang_drivers::can::{BaseConfig, CandumpWriter, IpcCanBus};
+use sang_drivers::can::{CandumpWriter, IpcCanBus};
 use sang_drivers::stage::base::{boot_cycle_start, BootProgress, MAX_BOOT_CYCLES};
 use sang_drivers::stage::ObserveStage;
-use sang_drivers::stage::{CandumpSink, DriveRig, MasterBase, SimBase};
+use sang_drivers::stage::{CandumpSink, DriveRig, MasterBase};
 use sang_perception::people::stage::PeopleStage;
 use sang_perception::stage::GroupsStage;
 use sang_planner::stage::{PolicyStage, SafetyStage};
@@ -56,14 +56,16 @@ use sang_runtime::topics::{self, idx};
 use sang_runtime::watchdog::Watchdog;
 
 use crate::args::{ArgList, Usage};
+use crate::base::{RobotBase, RobotBus};
+use crate::config::RobotConfig;
 use crate::faults::{inject_into_drive, inject_into_faults, FaultKind, OVERRUN};
 use crate::graph::{self, stage, Lag, PeopleSource, NODE_STAGES};
 use crate::messages::{Alone, Faults, Messages, StageMut};
 use crate::replay::{self, ReplaySource};
-use crate::robot::{load_policy, people_stage, policy_kind, scenario, GroupsMethod};
+use crate::robot::{load_policy, people_stage_with, policy_kind, scenario, GroupsMethod};
 use crate::stack::{
-    booted_base, groups_stage, observe_stage, policy_stage, safety_stage, simulated_run, watchdog_stage,
-    Source,
+    booted_robot_base, groups_stage, observe_stage, policy_stage, safety_stage, simulated_run,
+    watchdog_stage, Source,
 };
 use crate::transport::{publisher, subscriber, wake_service, Input, Waiter, CLOCK_SILENCE, TICK_CHECK};
 
@@ -167,6 +169,10 @@ pub struct NodeArgs {
     /// drives node with `--can-bus`); a drive fault hits the left drive for an even seed, else the
     /// right; `executor_overrun` makes the policy node take [`OVERRUN`] longer every cycle.
     pub on_sigusr1: Option<FaultKind>,
+    /// The robot configuration (`robot.toml`): the base's geometry, node ids and DCFs, the
+    /// networks. The run's other flags (scenario, seed, groups, people, policy) are given as flags
+    /// and override it, as on `sang-robot`'s command line.
+    pub config: Option<PathBuf>,
 }
 
 impl NodeArgs {
@@ -184,7 +190,8 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
   --recording F         replay this recording (every stage configured from its metadata)
   --candump F           base node: log the CAN bus to F (candump format, wall-clock stamps)
   --can-bus NAME        base and drives nodes: talk over this shared-memory CAN bus
-  --on-sigusr1 FAULT    SIGUSR1 injects this fault (a `sang bench faults` name) into the node's stage";
+  --on-sigusr1 FAULT    SIGUSR1 injects this fault (a `sang bench faults` name) into the node's stage
+  --config F            the robot configuration (robot.toml): base, DCFs, networks; flags override it";
 
     /// Parses the arguments after the program name.
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, Usage> {
@@ -202,6 +209,7 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
             candump: None,
             can_bus: None,
             on_sigusr1: None,
+            config: None,
         };
         let (mut prefix, mut policy, mut stage) = (None, None, None);
         while let Some(arg) = l.next_arg()? {
@@ -217,6 +225,7 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
                 "--candump" => a.candump = Some(PathBuf::from(l.value(&arg)?)),
                 "--can-bus" => a.can_bus = Some(l.value(&arg)?),
                 "--on-sigusr1" => a.on_sigusr1 = Some(l.parsed(&arg, parse_fault)?),
+                "--config" => a.config = Some(PathBuf::from(l.value(&arg)?)),
                 s if !s.starts_with('-') && stage.is_none() => stage = Some(arg),
                 _ => return Err(Usage::Unexpected(arg)),
             }
@@ -263,9 +272,9 @@ enum NodeStage {
     Policy(Box<PolicyStage>),
     Safety(Box<SafetyStage>),
     Watchdog(Box<Watchdog>),
-    Base(Box<SimBase>),
+    Base(Box<RobotBase>),
     /// The CANopen master on the shared-memory bus.
-    Master(Box<MasterBase<IpcCanBus>>),
+    Master(Box<MasterBase<RobotBus>>),
     /// The simulated drives on the shared-memory bus.
     Drives(Box<DriveRig<IpcCanBus>>),
 }
@@ -273,6 +282,10 @@ enum NodeStage {
 impl NodeStage {
     /// Builds node `id`'s stage, and only it, for the run `a` describes.
     fn build(id: usize, a: &NodeArgs) -> anyhow::Result<(Self, PeopleSource)> {
+        let robot = match &a.config {
+            Some(path) => RobotConfig::load(path)?,
+            None => RobotConfig::default(),
+        };
         let policy = load_policy(&a.policy)?;
         let kind = policy_kind(&policy.net);
         let (info, source) = match &a.recording {
@@ -306,21 +319,20 @@ impl NodeStage {
         // port can receive it.
         let node = match (id, &a.can_bus) {
             (stage::SOURCE, _) => Self::Source(source.context("the source")?),
-            (stage::PEOPLE, _) => Self::People(Box::new(people_stage()?)),
+            (stage::PEOPLE, _) => Self::People(Box::new(people_stage_with(&robot.models)?)),
             (stage::GROUPS, _) => Self::Groups(Box::new(groups_stage(&info)?)),
             (stage::OBSERVE, _) => Self::Observe(Box::new(observe_stage(&info)?)),
             (stage::POLICY, _) => Self::Policy(Box::new(policy_stage(policy.net))),
             (stage::SAFETY, _) => Self::Safety(Box::new(safety_stage(kind)?)),
             (stage::WATCHDOG, _) => Self::Watchdog(Box::new(watchdog_stage())),
             (stage::BASE, Some(bus)) => {
-                let port = IpcCanBus::open(bus, 0)?;
-                let mut m =
-                    MasterBase::new(BaseConfig::default(), port, period).context("base configuration")?;
+                let port = RobotBus::Ipc(IpcCanBus::open(bus, 0)?);
+                let mut m = MasterBase::with_driver(robot.base_driver()?, port, period);
                 m.set_candump(candump);
                 Self::Master(Box::new(m))
             }
             (stage::BASE, None) => {
-                let mut base = booted_base()?;
+                let mut base = booted_robot_base(&robot)?;
                 if let Some(b) = info.base_boot_cycles.filter(|&b| b != base.boot_cycles()) {
                     bail!(
                         "the base booted in {} cycles, the recording's in {b}: its base is not this one",
@@ -332,7 +344,7 @@ impl NodeStage {
             }
             (DRIVES_ID, Some(bus)) => {
                 let ports = [IpcCanBus::open(bus, 1)?, IpcCanBus::open(bus, 2)?];
-                Self::Drives(Box::new(DriveRig::new(BaseConfig::default(), ports, period, 10)))
+                Self::Drives(Box::new(DriveRig::new(robot.base, ports, period, 10)))
             }
             (DRIVES_ID, None) => bail!("the drives node needs --can-bus"),
             _ => bail!("no node {id}"),
@@ -414,7 +426,7 @@ impl NodeStage {
     fn inject(&mut self, faults: &mut Faults, fault: FaultKind, side: usize) {
         let _ = match self {
             Self::Drives(d) => inject_into_drive(&mut d.drives_mut()[side], fault),
-            Self::Base(b) => inject_into_drive(&mut b.drives_mut()[side], fault),
+            Self::Base(b) => b.sim_mut().is_some_and(|b| inject_into_drive(&mut b.drives_mut()[side], fault)),
             Self::Master(_) => false,
             _ => inject_into_faults(faults, fault),
         };

@@ -13,11 +13,12 @@ use sang_runtime::realtime::RealtimeExecutor;
 use serde_json::json;
 
 use crate::args::{ArgList, Usage};
+use crate::config::{BaseBus, RobotConfig};
 use crate::foxglove::RunRecorder;
 use crate::graph::{stage, PeopleSource, CYCLE_BUDGET_NS};
 use crate::report::LatencyReport;
 use crate::robot::{
-    governed_passage_m, load_policy, scenario, GroupsMethod, DEFAULT_POLICY, PASSAGE_TOLERANCE_M,
+    governed_passage_m, load_policy, resolve_policy, scenario, GroupsMethod, PASSAGE_TOLERANCE_M,
 };
 use crate::run_info::RunInfo;
 use crate::stack::{executor_config, Stack};
@@ -55,6 +56,12 @@ pub struct RunArgs {
     /// Release cycles by the wall clock at 10 Hz (a 50 s episode takes 50 s) instead of as fast as
     /// possible; stages see the same scheduled times, so the digest is the lockstep run's.
     pub realtime: bool,
+    /// The robot configuration file (`--config robot.toml`), passed on to the nodes of a
+    /// multi-process run.
+    pub config: Option<PathBuf>,
+    /// What it says (the defaults without one): the base, the networks, and the defaults of the
+    /// flags above, which override it.
+    pub robot: RobotConfig,
 }
 
 impl Default for RunArgs {
@@ -72,6 +79,8 @@ impl Default for RunArgs {
             multiprocess: false,
             ipc_can: false,
             realtime: false,
+            config: None,
+            robot: RobotConfig::default(),
         }
     }
 }
@@ -79,15 +88,18 @@ impl Default for RunArgs {
 impl RunArgs {
     /// The command line.
     pub const USAGE: &'static str = "\
-usage: sang-robot [options]     (also `sang run [options]`)
+usage: sang-robot [--config robot.toml] [options]     (also `sang run [options]`)
        sang-robot node <STAGE> ...  (one stage as its own process, as `sang-node`)
+  --config F          the robot configuration (docs/robot_config.md): base, sensors, perception,
+                      models; the options below override it, their defaults are the file's
   --duration S        longest run, seconds of simulated time [default: 60]
   --scenario NAME     synthetic (room to pass around the crowd) or synthetic-cpp (walls close) [default: synthetic]
   --seed N            episode seed (start, goal and crowd scene) [default: 0]
   --groups M          group detector: ahc, growl or igrowl [default: igrowl]
   --people P          camera (the people stage on the simulated depth camera and LiDAR) or
                       ground-truth (the simulator's, exact) [default: camera]
-  --policy F          policy weights [default: models/sang-synthetic.safetensors]
+  --policy F          policy weights [default: models/sang-synthetic.safetensors beside the binary
+                      or in the repository, else the copy built in]
   --record F          record every topic (and Foxglove views) to this MCAP file
   --json              print the summary as one JSON object on the last line of stdout
   --quiet             no live status line, even on a terminal
@@ -99,10 +111,24 @@ usage: sang-robot [options]     (also `sang run [options]`)
 
     /// Parses the arguments after the program name (or after `run`).
     pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Self, Usage> {
-        let mut l = ArgList::new(args);
+        let args: Vec<String> = args.into_iter().collect();
         let mut a = Self::default();
+        // The file first: it is the base, and the flags override it wherever they stand.
+        if let Some(path) = config_flag(&args)? {
+            let robot = RobotConfig::load(&path).map_err(|e| Usage::Config(e.to_string()))?;
+            (a.scenario, a.seed, a.groups, a.people) =
+                (robot.scenario.clone(), robot.seed, robot.groups, robot.people);
+            if robot.bus == BaseBus::Ipc {
+                (a.multiprocess, a.ipc_can) = (true, true);
+            }
+            (a.config, a.robot) = (Some(path), robot);
+        }
+        let mut l = ArgList::new(args);
         while let Some(arg) = l.next_arg()? {
             match arg.as_str() {
+                "--config" => {
+                    l.value(&arg)?;
+                }
                 "--duration" => a.duration = l.parsed(&arg, str::parse::<f64>)?,
                 "--scenario" => a.scenario = l.value(&arg)?,
                 "--seed" => a.seed = l.parsed(&arg, str::parse::<u64>)?,
@@ -122,6 +148,41 @@ usage: sang-robot [options]     (also `sang run [options]`)
             return Err(Usage::Missing("--multiprocess (--ipc-can runs the drives as a node of it)"));
         }
         Ok(a)
+    }
+}
+
+/// The value of `--config` (or `--config=F`), if given.
+fn config_flag(args: &[String]) -> Result<Option<PathBuf>, Usage> {
+    let mut found = None;
+    for (i, a) in args.iter().enumerate() {
+        if a == "--config" {
+            let v = args.get(i + 1).ok_or_else(|| Usage::NoValue(a.clone()))?;
+            found = Some(PathBuf::from(v));
+        } else if let Some(v) = a.strip_prefix("--config=") {
+            found = Some(PathBuf::from(v));
+        }
+    }
+    Ok(found)
+}
+
+impl RunArgs {
+    /// The policy file of the run and why that one ([`resolve_policy`]): `--policy`, else the
+    /// configuration's `models.policy`, else the shipped policy.
+    pub fn policy_file(&self) -> (PathBuf, String) {
+        let by_config = self.config.as_ref().map(|c| format!("models.policy in {}", c.display()));
+        let named = match (&self.policy, &self.robot.models.policy, &by_config) {
+            (Some(p), _, _) => Some((p.as_path(), "--policy")),
+            (None, Some(p), Some(by)) => Some((p.as_path(), by.as_str())),
+            (None, Some(p), None) => Some((p.as_path(), "models.policy")),
+            _ => None,
+        };
+        resolve_policy(named)
+    }
+
+    /// Release cycles by the wall clock: `--realtime`, and always with real drives (a SocketCAN
+    /// base), which must not be commanded faster than 10 Hz.
+    pub fn wall_clock(&self) -> bool {
+        self.realtime || matches!(self.robot.bus, BaseBus::SocketCan(_))
     }
 }
 
@@ -333,18 +394,20 @@ impl RunReport {
 /// Runs one episode in-process; `status` is called after every cycle with the stack and the cycle's duration.
 pub fn execute(args: &RunArgs, mut status: impl FnMut(&Stack, u64, u64)) -> anyhow::Result<RunReport> {
     let scenario = scenario(&args.scenario)?;
-    let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
+    let (path, _) = args.policy_file();
     let policy = load_policy(&path)?;
-    let (mut stack, info) = Stack::simulated(&scenario, args.seed, &policy, args.groups, args.people)?;
+    let (mut stack, info) =
+        Stack::simulated_on(&scenario, args.seed, &policy, args.groups, args.people, &args.robot)?;
+    let realtime = args.wall_clock();
     let specs = stack.stage_specs();
     let mut lockstep = LockstepExecutor::new(executor_config(&specs), MonotonicClock::default())
         .context("building the executor")?;
-    if !args.realtime {
+    if !realtime {
         // In lockstep the simulator stands in for the world: its rendering is no onboard work, so
         // its time, overruns and allocations are reported apart from the onboard stack's.
         lockstep.set_offboard(stage::SOURCE, CYCLE_BUDGET_NS);
     }
-    let mut exec = if args.realtime {
+    let mut exec = if realtime {
         // Spin the last 2 ms before each release: the sleep's wake-up latency stays out of the loop.
         Exec::Realtime(Box::new(RealtimeExecutor::new(lockstep, CYCLE_NS, 2_000_000)?))
     } else {
@@ -452,6 +515,16 @@ fn status_line(stack: &Stack, k: u64, ns: u64) -> String {
 
 /// Runs `args` and prints the summary (what `sang-robot` and `sang run` print).
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let (policy, why) = args.policy_file();
+    eprintln!("policy: {} ({why})", policy.display());
+    if let Some(c) = &args.config {
+        eprintln!(
+            "robot: {}: base on {}, {}",
+            c.display(),
+            args.robot.bus.name(),
+            crate::robot::describe_models(&args.robot.models)
+        );
+    }
     if args.multiprocess {
         return run_multiprocess(args);
     }
@@ -534,7 +607,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     if !(args.duration.is_finite() && args.duration >= 0.0) {
         anyhow::bail!("--duration must be a finite number of seconds >= 0, got {}", args.duration);
     }
-    let path = args.policy.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_POLICY));
+    let (path, _) = args.policy_file();
     let t0 = std::time::Instant::now();
     let mut cfg = crate::launcher::MultiprocessConfig::new(
         &args.scenario,
@@ -545,8 +618,9 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
     );
     cfg.people = args.people;
     cfg.record = args.record.as_deref();
-    cfg.realtime = args.realtime;
+    cfg.realtime = args.wall_clock();
     cfg.ipc_can = args.ipc_can;
+    cfg.config = args.config.as_deref();
     let r = crate::launcher::run_multiprocess_with(&cfg, &mut |_, _, _| Ok(true), None)?;
     let wall = t0.elapsed().as_secs_f64();
     println!(
@@ -565,7 +639,7 @@ fn run_multiprocess(args: &RunArgs) -> anyhow::Result<()> {
         h.max() as f64 / 1e3
     );
     println!("digest {:016x} over {} messages", r.digest, r.messages);
-    if args.realtime {
+    if cfg.realtime {
         println!(
             "real time: {} cycles not complete by the next release, tick lateness max {:.1} us",
             r.incomplete_cycles,

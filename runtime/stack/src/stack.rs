@@ -14,7 +14,6 @@
 use std::time::Duration;
 
 use anyhow::{bail, Context};
-use sang_drivers::can::BaseConfig;
 use sang_drivers::sensors::DepthCameraConfig;
 use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind};
 use sang_drivers::stage::{ObserveConfig, ObserveStage, SimBase, SimSource};
@@ -28,11 +27,14 @@ use sang_runtime::message::{DepthImage, Stamped, CYCLE_NS};
 use sang_runtime::topics;
 use sang_runtime::watchdog::{Watchdog, WatchdogConfig};
 
+use crate::base::{RobotBase, RobotBus};
+use crate::config::{BaseBus, RobotConfig};
 use crate::graph::{self, stage, stage_specs, PeopleSource, CYCLE_BUDGET_NS, N_STAGES, SOURCE_BUDGET_NS};
 use crate::messages::{Faults, Messages, StageMut};
 use crate::replay::ReplaySource;
 use crate::robot::{
-    actions_of, camera_seed, governed_route, people_stage, policy_kind, safety_config, LoadedPolicy, Scenario,
+    actions_of, camera_seed, governed_route, people_stage_with, policy_kind, safety_config, LoadedPolicy,
+    Scenario,
 };
 use crate::run_info::RunInfo;
 
@@ -133,10 +135,32 @@ pub fn simulated_run(
 /// for 2.9 s of its time limit while the crowd moved; see `sang_drivers::stage::base` for why the
 /// boot is not made faster instead.
 pub fn booted_base() -> anyhow::Result<SimBase> {
-    let mut base = SimBase::new(BaseConfig::default(), Duration::from_nanos(CYCLE_NS), 10)
-        .context("base configuration")?;
+    booted_sim_base(&RobotConfig::default())
+}
+
+/// [`booted_base`] with `robot`'s base configuration and DCFs.
+pub fn booted_sim_base(robot: &RobotConfig) -> anyhow::Result<SimBase> {
+    let driver = robot.base_driver()?;
+    let mut base = SimBase::with_driver(driver, Duration::from_nanos(CYCLE_NS), 10);
     base.boot().context("booting the base before the mission")?;
     Ok(base)
+}
+
+/// The base `robot.bus` names, booted: the simulated one ([`booted_sim_base`]), or the master on a
+/// SocketCAN interface, booted in real time ([`crate::base::boot_in_real_time`]). The shared-memory
+/// bus (`ipc`) has its drives in a node of the multi-process run, which boots it there.
+pub fn booted_robot_base(robot: &RobotConfig) -> anyhow::Result<RobotBase> {
+    match &robot.bus {
+        BaseBus::Sim => Ok(RobotBase::Sim(Box::new(booted_sim_base(robot)?))),
+        BaseBus::Ipc => {
+            bail!("base.bus = \"ipc\": the simulated drives run as a node of the multi-process run (--multiprocess)")
+        }
+        bus @ BaseBus::SocketCan(_) => {
+            let mut m = crate::base::master_on(robot.base_driver()?, RobotBus::open(bus, "")?);
+            crate::base::boot_in_real_time(&mut m)?;
+            Ok(RobotBase::Master(Box::new(m)))
+        }
+    }
 }
 
 /// The policy stage of `net`, shielded with its robot's governor configuration.
@@ -175,7 +199,7 @@ struct Stages {
     policy: PolicyStage,
     safety: SafetyStage,
     watchdog: Watchdog,
-    base: SimBase,
+    base: RobotBase,
 }
 
 impl Stages {
@@ -220,15 +244,27 @@ impl Stack {
         groups: crate::robot::GroupsMethod,
         people: PeopleSource,
     ) -> anyhow::Result<(Box<Self>, RunInfo)> {
+        Self::simulated_on(scenario, seed, policy, groups, people, &RobotConfig::default())
+    }
+
+    /// [`Stack::simulated`] on `robot`'s base (bus, geometry, DCFs) with `robot`'s networks.
+    pub fn simulated_on(
+        scenario: &Scenario,
+        seed: u64,
+        policy: &LoadedPolicy,
+        groups: crate::robot::GroupsMethod,
+        people: PeopleSource,
+        robot: &RobotConfig,
+    ) -> anyhow::Result<(Box<Self>, RunInfo)> {
         let (info, sim) = simulated_run(scenario, seed, policy, groups, people, true)?;
-        let stack = Self::build(Source::Sim(Box::new(sim)), &info, policy.net.clone())?;
+        let stack = Self::build(Source::Sim(Box::new(sim)), &info, policy.net.clone(), robot)?;
         let info = RunInfo { base_boot_cycles: Some(stack.stages.base.boot_cycles()), ..info };
         Ok((stack, info))
     }
 
     /// A replay of a recording made with `info`, feeding `source`.
     pub fn replayed(source: ReplaySource, info: &RunInfo, net: PolicyNet) -> anyhow::Result<Box<Self>> {
-        let stack = Self::build(Source::Replay(source), info, net)?;
+        let stack = Self::build(Source::Replay(source), info, net, &RobotConfig::default())?;
         let booted = stack.stages.base.boot_cycles();
         if let Some(b) = info.base_boot_cycles.filter(|&b| b != booted) {
             bail!("the base booted in {booted} cycles, the recording's in {b}: its base is not this one");
@@ -236,11 +272,16 @@ impl Stack {
         Ok(stack)
     }
 
-    /// The stack with its base booted ([`booted_base`]).
-    fn build(source: Source, info: &RunInfo, net: PolicyNet) -> anyhow::Result<Box<Self>> {
+    /// The stack with its base booted ([`booted_robot_base`]).
+    fn build(
+        source: Source,
+        info: &RunInfo,
+        net: PolicyNet,
+        robot: &RobotConfig,
+    ) -> anyhow::Result<Box<Self>> {
         let kind = policy_kind(&net);
         let people = match info.people {
-            PeopleSource::Camera => Some(Box::new(people_stage()?)),
+            PeopleSource::Camera => Some(Box::new(people_stage_with(&robot.models)?)),
             PeopleSource::GroundTruth => None,
         };
         let stages = Stages {
@@ -251,7 +292,7 @@ impl Stack {
             policy: policy_stage(net),
             safety: safety_stage(kind)?,
             watchdog: watchdog_stage(),
-            base: booted_base()?,
+            base: booted_robot_base(robot)?,
         };
         Ok(Box::new(Self {
             stages,
@@ -276,12 +317,12 @@ impl Stack {
             Source::Replay(_) => None,
         }
     }
-    /// The simulated base (driver state, drives).
-    pub fn base(&self) -> &SimBase {
+    /// The base (driver state; the simulated drives with [`RobotBase::sim`]).
+    pub fn base(&self) -> &RobotBase {
         &self.stages.base
     }
-    /// The simulated base, for fault injection on its bus and drives and for its candump log.
-    pub fn base_mut(&mut self) -> &mut SimBase {
+    /// The base, for fault injection on the simulated bus and drives and for its candump log.
+    pub fn base_mut(&mut self) -> &mut RobotBase {
         &mut self.stages.base
     }
     /// The watchdog (latched cause, trips).

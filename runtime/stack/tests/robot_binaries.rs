@@ -33,3 +33,62 @@ fn sang_node_reports_the_onboard_fingerprint_the_launcher_checks() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("missing --policy"));
 }
+
+/// The shipped example, `robot.toml` at the repository's root.
+const SHIPPED_CONFIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robot.toml");
+
+#[test]
+fn the_shipped_robot_toml_runs_the_simulated_robot_as_the_defaults_do() {
+    let r = robot(&[
+        "--config",
+        SHIPPED_CONFIG,
+        "--people",
+        "ground-truth",
+        "--duration",
+        "2",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!((r["digest"].as_str(), r["cycles"].as_u64()), (Some(MAIN_DIGEST), Some(20)));
+    assert_eq!(r["scenario"], "synthetic");
+}
+
+#[test]
+fn the_configuration_is_the_base_and_the_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("robot.toml");
+    std::fs::write(&cfg, "[sensors]\nseed = 3\n[perception]\npeople = \"ground-truth\"\ngroups = \"ahc\"\n")
+        .unwrap();
+    let cfg = cfg.to_str().unwrap();
+    let r = robot(&["--config", cfg, "--duration", "0.5", "--quiet", "--json"]);
+    assert_eq!(
+        (r["seed"].as_u64(), r["groups"].as_str(), r["people_source"].as_str()),
+        (Some(3), Some("ahc"), Some("ground-truth"))
+    );
+    let r = robot(&[
+        "--seed",
+        "4",
+        "--config",
+        cfg,
+        "--groups",
+        "growl",
+        "--duration",
+        "0.5",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!((r["seed"].as_u64(), r["groups"].as_str()), (Some(4), Some("growl")));
+}
+
+#[test]
+fn a_wrong_configuration_names_every_wrong_key_and_runs_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("robot.toml");
+    std::fs::write(&cfg, "[base]\nwheel_radius_m = -1\n[base.left]\nnod = 1\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sang-robot")).arg("--config").arg(&cfg).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("base.wheel_radius_m: expected a positive number, got -1"), "{err}");
+    assert!(err.contains("base.left.nod: unknown key"), "{err}");
+    assert!(out.stdout.is_empty(), "ran: {}", String::from_utf8_lossy(&out.stdout));
+}

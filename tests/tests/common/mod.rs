@@ -41,5 +41,6 @@ pub fn run_args(policy: &Path, seed: u64, duration: f64, record: Option<PathBuf>
         realtime: false,
         multiprocess: false,
         ipc_can: false,
+        ..RunArgs::default()
     }
 }
