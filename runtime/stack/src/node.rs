@@ -515,7 +515,7 @@ fn boot_split_base(
                     if let Some(log) = m.candump_mut() {
                         let _ = std::io::Write::flush(log.writer_mut());
                     }
-                    bail!("node {mine}: {e}");
+                    bail!("node {mine}: {e}; no drive was started and no wheel was commanded");
                 }
             }
             let period_ns = if ready { 0 } else { CYCLE_NS };
@@ -540,6 +540,25 @@ fn boot_split_base(
         }
     }
     bail!("boot: the base was not ready after {MAX_BOOT_CYCLES} boot cycles")
+}
+
+/// What the simulated drives were sent: SDO writes, RPDOs, and whether a velocity ever came.
+fn drives_summary(drives: &[sang_drivers::can::SimDrive; 2]) -> String {
+    let each: Vec<String> = drives
+        .iter()
+        .map(|d| {
+            let s = d.stats();
+            format!(
+                "node {}: {} SDO writes, {} RPDOs ({} with a non-zero velocity), state {:?}",
+                d.config().node_id,
+                s.sdo_writes,
+                s.rpdos,
+                s.velocity_rpdos,
+                d.state()
+            )
+        })
+        .collect();
+    each.join("; ")
 }
 
 /// Counters a node prints when it ends (stderr), for diagnosis.
@@ -592,8 +611,17 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         .iter()
         .map(|&t| Ok((t, publisher(&node, &a.prefix, t)?)))
         .collect::<anyhow::Result<_>>()?;
-    if !boot_split_base(&mut runner, &node, &wake, &a.prefix)? {
-        return Ok(());
+    // iceoryx2 installs its SIGINT/SIGTERM handler on first use: before the boot phase, so that a
+    // node ended while it boots (a drives node whose master gave up) ends cleanly and says so.
+    let _ = node.interrupted();
+    let booted = boot_split_base(&mut runner, &node, &wake, &a.prefix);
+    if !matches!(booted, Ok(true)) {
+        // A boot that failed or was ended: the drives node says what its drives were sent, which
+        // for a failed boot is SDOs and no command.
+        if let NodeStage::Drives(d) = &runner {
+            eprintln!("node drives: {}", drives_summary(d.drives()));
+        }
+        return booted.map(|_| ());
     }
     // The clock subscriber comes last: the launcher starts ticking once every node has one, by which
     // time every other port of every node exists (and a base split over two nodes has booted).

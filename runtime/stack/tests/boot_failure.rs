@@ -1,0 +1,119 @@
+//! A boot that fails across two processes, as `base.bus = "ipc"` runs the base: the CANopen master
+//! in a `sang-node base`, the simulated drives in a `sang-node drives`, over the shared-memory CAN
+//! bus, the left drive's DCF named by the robot configuration. The drive's side refuses the boot
+//! (its SDO server aborts a write to an object it does not have; or its identity is not the one the
+//! DCF is for). The master's node ends with an error that names the node, the object and the abort
+//! code; its candump log holds the boot's SDOs and not one RPDO, SYNC or NMT start; the drives
+//! node, ended, reports that neither drive received an RPDO.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+
+use sang_drivers::can::candump::parse_line;
+use sang_drivers::can::eds::BASE_DRIVE_DCF;
+
+/// What the two nodes said and what went over the bus.
+struct Boot {
+    master: Output,
+    drives: String,
+    log: String,
+}
+
+/// Boots the base of `robot.toml` (beside it: `bad.dcf` = `dcf`) split over two `sang-node`
+/// processes, to the master's end.
+fn boot_split(name: &str, dcf: &str) -> Boot {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("bad.dcf"), dcf).unwrap();
+    let config = dir.path().join("robot.toml");
+    std::fs::write(&config, "[base]\nbus = \"ipc\"\n\n[base.left]\ndcf = \"bad.dcf\"\n").unwrap();
+    let log = dir.path().join("can.log");
+    let prefix = format!("sang-boot-{name}-{}", std::process::id());
+    let bus = format!("{prefix}-can");
+    let node = |stage: &str| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_sang-node"));
+        c.args([stage, "--prefix", &prefix, "--policy", sang_stack::robot::BUILT_IN_POLICY])
+            .args(["--people", "ground-truth", "--can-bus", &bus])
+            .arg("--config")
+            .arg(&config)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        c
+    };
+    let drives = node("drives").spawn().unwrap();
+    let master = node("base").arg("--candump").arg(&log).output().unwrap();
+    // The drives node waits for a boot cycle that never comes; SIGTERM ends it cleanly.
+    // SAFETY: kill(2) on our own child's pid.
+    let rc = unsafe { libc::kill(drives.id() as libc::pid_t, libc::SIGTERM) };
+    assert_eq!(rc, 0);
+    let drives = drives.wait_with_output().unwrap();
+    Boot {
+        master,
+        drives: String::from_utf8_lossy(&drives.stderr).into_owned(),
+        log: std::fs::read_to_string(Path::new(&log)).unwrap_or_default(),
+    }
+}
+
+/// The boot went wrong before any motion: SDOs on the bus, no NMT start, no SYNC, no RPDO; neither
+/// drive received an RPDO.
+fn assert_wheels_never_commanded(b: &Boot) {
+    let frames: Vec<_> = b.log.lines().map(|l| parse_line(l).unwrap().frame).collect();
+    assert!(frames.iter().any(|f| (0x601..=0x602).contains(&f.id())), "no SDO request:\n{}", b.log);
+    let commanded: Vec<_> = frames
+        .iter()
+        .filter(|f| {
+            let nmt_start = f.id() == 0 && f.data().first() == Some(&0x01);
+            nmt_start || f.id() == 0x080 || (0x201..=0x202).contains(&f.id())
+        })
+        .collect();
+    assert!(commanded.is_empty(), "NMT start, SYNC or RPDO after a failed boot: {commanded:?}\n{}", b.log);
+    for node in [1, 2] {
+        assert!(
+            b.drives.contains(&format!("node {node}: "))
+                && !b.drives.contains(&format!("node {node}: 0 SDO")),
+            "{}",
+            b.drives
+        );
+    }
+    assert_eq!(b.drives.matches(" 0 RPDOs (0 with a non-zero velocity)").count(), 2, "{}", b.drives);
+}
+
+#[test]
+fn a_drive_that_aborts_an_sdo_of_its_dcf_stops_the_boot_naming_node_object_and_abort_code() {
+    let dcf = format!(
+        "{BASE_DRIVE_DCF}\n[2001]\nParameterName=Vendor tuning (the simulated drive has no such object)\n\
+         ObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=0\nParameterValue=5\nPDOMapping=0\n"
+    );
+    let b = boot_split("abort", &dcf);
+    let err = String::from_utf8_lossy(&b.master.stderr);
+    assert_eq!(b.master.status.code(), Some(1), "{err}");
+    for part in [
+        "the base did not boot",
+        "node 1: SDO write of 0x2001:00 aborted by the drive: 0x06020000",
+        "no wheel was commanded",
+    ] {
+        assert!(err.contains(part), "{part:?} not in:\n{err}");
+    }
+    assert_wheels_never_commanded(&b);
+}
+
+#[test]
+fn a_drive_that_is_not_the_one_its_dcf_describes_is_never_configured_nor_commanded() {
+    let dcf = BASE_DRIVE_DCF.replace("ProductNumber=0x00000402", "ProductNumber=0x00000403");
+    assert_ne!(dcf, BASE_DRIVE_DCF);
+    let b = boot_split("identity", &dcf);
+    let err = String::from_utf8_lossy(&b.master.stderr);
+    assert_eq!(b.master.status.code(), Some(1), "{err}");
+    assert!(err.contains("node 1: identity 0x1018 reports vendor"), "{err}");
+    assert!(err.contains("the description is for vendor 0x00534e47 product 0x00000403"), "{err}");
+    // Identity is read before anything is written: the left drive got no SDO write at all.
+    assert!(b.drives.contains("node 1: 0 SDO writes"), "{}", b.drives);
+    let frames: Vec<_> = b.log.lines().map(|l| parse_line(l).unwrap().frame).collect();
+    assert!(
+        !frames
+            .iter()
+            .any(|f| f.id() == 0 && f.data().first() == Some(&0x01) || (0x201..=0x202).contains(&f.id())),
+        "{}",
+        b.log
+    );
+    assert!(b.drives.matches(" 0 RPDOs (0 with a non-zero velocity)").count() == 2, "{}", b.drives);
+}
