@@ -469,10 +469,8 @@ fn socketcan_interface(iface: &str) -> Result<String, String> {
     if cfg!(feature = "socketcan") {
         Ok(iface.to_owned())
     } else {
-        Err(format!(
-            "\"sim\" or \"ipc\": {iface:?} would be a SocketCAN interface, and this build has no SocketCAN \
-             support (build sang-stack with --features socketcan)"
-        ))
+        Err("\"sim\" or \"ipc\" (a SocketCAN interface needs a build of sang-stack with --features socketcan)"
+            .into())
     }
 }
 

@@ -92,3 +92,13 @@ fn a_wrong_configuration_names_every_wrong_key_and_runs_nothing() {
     assert!(err.contains("base.left.nod: unknown key"), "{err}");
     assert!(out.stdout.is_empty(), "ran: {}", String::from_utf8_lossy(&out.stdout));
 }
+
+#[test]
+fn base_bus_ipc_runs_the_drives_in_their_own_process_with_mains_digest() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("robot.toml");
+    std::fs::write(&cfg, "[base]\nbus = \"ipc\"\n[perception]\npeople = \"ground-truth\"\n").unwrap();
+    let r = robot(&["--config", cfg.to_str().unwrap(), "--duration", "2", "--quiet", "--json"]);
+    assert_eq!(r["multiprocess"], true);
+    assert_eq!((r["digest"].as_str(), r["cycles"].as_u64()), (Some(MAIN_DIGEST), Some(20)));
+}
