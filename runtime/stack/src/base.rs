@@ -217,4 +217,51 @@ mod tests {
         }
         assert!(RobotBus::open(&BaseBus::Sim, "").is_err());
     }
+
+    /// The master alone (here on the shared-memory bus, as a SocketCAN base would be on its
+    /// interface) with the drives on the other end: the plant motion is the velocity the drives
+    /// report, stamped with the cycle and not ground truth.
+    #[test]
+    fn the_master_alone_moves_the_simulated_robot_by_the_velocity_its_drives_report() {
+        use sang_drivers::can::BaseConfig;
+        use sang_drivers::stage::DriveRig;
+        use sang_runtime::message::{SafeCommand, Stamped};
+
+        let bus = format!("test-robot-base-{}", std::process::id());
+        let period = Duration::from_nanos(CYCLE_NS);
+        let driver = BaseDriver::new(BaseConfig::default()).unwrap();
+        let mut master = master_on(driver, RobotBus::Ipc(IpcCanBus::open(&bus, 0).unwrap()));
+        let ports = [IpcCanBus::open(&bus, 1).unwrap(), IpcCanBus::open(&bus, 2).unwrap()];
+        let mut rig = DriveRig::new(BaseConfig::default(), ports, period, 10);
+        let mut cycles = None;
+        for b in 0..MAX_BOOT_CYCLES {
+            let p = master.boot_cycle(b);
+            assert!(!matches!(p, BootProgress::Failed(_)), "{p:?}");
+            let ready = matches!(p, BootProgress::Ready { .. });
+            rig.boot_cycle(b, ready);
+            if let BootProgress::Ready { cycles: c } = p {
+                cycles = Some(c);
+                break;
+            }
+        }
+        let mut base = RobotBase::Master(Box::new(master));
+        assert_eq!(Some(base.boot_cycles()), cycles);
+        assert!(base.sim().is_none());
+        let (mut out, mut motion, mut input) =
+            (SimBaseOutput::default(), Stamped::<PlantMotion>::default(), BaseInput::default());
+        for k in 0..30 {
+            let c = Cycle { k, t_ns: k * CYCLE_NS };
+            input.safe = Stamped::new(c.header(), SafeCommand { v: 0.4, w: 0.0, flags: 0, reserved: 0 });
+            input.watchdog.header = c.header();
+            base.process(c, &input, &mut out).unwrap();
+            rig.process(c, &(), &mut motion).unwrap();
+            let h = out.motion.header;
+            assert!(h.usable() && h.cycle == k && !h.has(status::GROUND_TRUTH), "{h:?}");
+            assert_eq!(
+                (out.motion.payload.v, out.motion.payload.w),
+                (out.state.payload.v, out.state.payload.w)
+            );
+        }
+        assert!((out.motion.payload.v - 0.4).abs() < 0.05, "{:?}", out.motion);
+    }
 }
