@@ -7,6 +7,7 @@
 pub mod ahc;
 pub mod features;
 pub mod growl;
+pub mod ospace;
 pub mod people;
 pub mod scene;
 pub mod stage;
@@ -19,4 +20,5 @@ pub use features::{
     BoxObservation, FeatureError, FeatureMatrix, ImageFeatures, Orientation, ParseChoiceError,
     TopDownFeatures, MAX_FEATURES,
 };
+pub use ospace::{OspaceConfig, OspaceDetector, OspaceError, OspaceReport, StrideScale};
 pub use scene::{wrap_angle, CapacityExceeded, Frame, Grouping, Person, MAX_PEOPLE};

@@ -51,6 +51,14 @@ job("lovo-ahc", 1, [*LOVO, "--method", "ahc"], "AHC, tuned on the other venues",
     "grid search (15,498 configurations) on the other three venues, each weighted equally")
 job("lovo-ahc-ns", 1, [*LOVO, "--method", "ahc", *NS], "AHC, frames at one spacing",
     "every frame stretched to a median nearest-neighbour distance of 0.7 m before tuning and scoring")
+OSP = [*LOVO, "--method", "ospace"]
+job("lovo-ospace-metric", 1, [*OSP, "--stride-scale", "metric"], "O-space votes, tuned on the other venues",
+    "each person votes for an o-space centre a stride ahead; groups minimise distance + a cost per group, "
+    "with visibility; stride, label cost, visibility and orientation searched (900 configurations) in metres")
+job("lovo-ospace-spacing", 1, [*OSP, "--stride-scale", "spacing"], "O-space votes, stride in frame spacings",
+    "the same search with stride, visibility and the root of the label cost in multiples of the frame's "
+    "median nearest-neighbour distance (per-frame scale normalisation)")
+job("lovo-ospace", 1, OSP, "O-space votes, either scale", "both searches together; each fold keeps the better on its training venues")
 job("lovo-growl", 1, [*LOVO, "--method", "growl", *AL], "GROWL", "the shipped recipe, trained on the other venues")
 job("lovo-growl-syn", 2, [*LOVO, "--method", "growl", *AL, *SYN], "GROWL + generated scenes",
     "+ 400 generated reception scenes (the default crowd configuration)")
@@ -161,7 +169,8 @@ def targets() -> list[str]:
 def tried() -> list[str]:
     m = means()
     lines = ["| detector | what changes | mean F1@2/3 | against its baseline |", "| --- | --- | ---: | --- |"]
-    base = {"lovo-ahc-ns": "lovo-ahc", "lovo-ahc-synv": "lovo-ahc", "lovo-growl-spacing-synv": "lovo-growl-synv",
+    base = {"lovo-ospace-spacing": "lovo-ospace-metric", "lovo-ospace": "lovo-ospace-metric",
+            "lovo-ahc-ns": "lovo-ahc", "lovo-ahc-synv": "lovo-ahc", "lovo-growl-spacing-synv": "lovo-growl-synv",
             "lovo-igrowl-spacing-synv": "lovo-growl-spacing-synv"}
     for name, label, what in ROWS:
         ref = base.get(name, "lovo-growl" if name.startswith("lovo-growl-") else None)
@@ -320,9 +329,12 @@ def document() -> list[str]:
         "## Robustness to measurement noise",
         "",
         *robustness(),
-        "## What each fold learnt from (AHC: the configuration it chose)",
+        "## What each fold learnt from (AHC and o-space: the configuration it chose)",
         "",
         *folds("lovo-ahc"),
+        *folds("lovo-ospace-metric"),
+        *folds("lovo-ospace-spacing"),
+        *folds("lovo-ospace"),
         "",
         "## Commands",
         "",

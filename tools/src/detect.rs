@@ -5,6 +5,7 @@ use std::time::Instant;
 use anyhow::Context;
 use sang_perception::ahc::{AhcConfig, AhcDetector};
 use sang_perception::growl::{Decoder, GrowlDetector, GrowlModel};
+use sang_perception::ospace::{OspaceConfig, OspaceDetector};
 use sang_perception::{Frame, Grouping};
 
 use crate::data::AnnotatedFrame;
@@ -37,6 +38,58 @@ pub fn run_ahc(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result
     let start = Instant::now();
     for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
         detector.detect(frame, out).with_context(|| format!("AHC failed on frame t={}", frame.t))?;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();
+    Ok(DetectorRun { groups, us_per_frame: 1e6 * elapsed / onboard.len().max(1) as f64 })
+}
+
+/// Runs the o-space detector on every frame. Frames are converted up front so the timing covers
+/// detection alone. People it could not use (non-finite input) are counted and reported once.
+pub fn run_ospace(config: &OspaceConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun> {
+    let onboard: Vec<Frame> = frames.iter().map(|f| onboard_frame(f)).collect::<anyhow::Result<_>>()?;
+    let mut detector = OspaceDetector::new(*config).context("invalid o-space configuration")?;
+    let mut groupings = vec![Grouping::default(); onboard.len()];
+    let mut non_finite = 0;
+    let start = Instant::now();
+    for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
+        let report =
+            detector.detect(frame, out).with_context(|| format!("o-space failed on frame t={}", frame.t))?;
+        non_finite += report.non_finite;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    if non_finite > 0 {
+        eprintln!(
+            "o-space: {non_finite} person-frame(s) had a non-finite position or orientation and stood alone"
+        );
+    }
+    let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();
+    Ok(DetectorRun { groups, us_per_frame: 1e6 * elapsed / onboard.len().max(1) as f64 })
+}
+
+/// GROWL's link probabilities blended with the o-space detector's co-membership (1 for a pair it
+/// puts in one group, 0 otherwise) with weight `weight`, decoded by average linkage
+/// ([`GrowlDetector::detect_blended`]). The timing covers both detectors.
+pub fn run_growl_ospace(
+    model: &GrowlModel,
+    ospace: &OspaceConfig,
+    weight: f32,
+    frames: &[&AnnotatedFrame],
+) -> anyhow::Result<DetectorRun> {
+    let onboard: Vec<Frame> = frames.iter().map(|f| onboard_frame(f)).collect::<anyhow::Result<_>>()?;
+    let mut growl = GrowlDetector::new(model, Decoder::AverageLinkage);
+    let mut votes = OspaceDetector::new(*ospace).context("invalid o-space configuration")?;
+    let mut together = Grouping::default();
+    let mut groupings = vec![Grouping::default(); onboard.len()];
+    let start = Instant::now();
+    for (frame, out) in onboard.iter().zip(groupings.iter_mut()) {
+        votes
+            .detect(frame, &mut together)
+            .with_context(|| format!("o-space failed on frame t={}", frame.t))?;
+        let labels = together.labels();
+        growl
+            .detect_blended(frame, weight, |i, j| f32::from(u8::from(labels[i] == labels[j])), out)
+            .with_context(|| format!("GROWL failed on frame t={}", frame.t))?;
     }
     let elapsed = start.elapsed().as_secs_f64();
     let groups = onboard.iter().zip(&groupings).map(|(f, g)| ids_of(f, g)).collect();

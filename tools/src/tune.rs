@@ -4,9 +4,10 @@
 use indicatif::{ProgressBar, ProgressStyle};
 use sang_perception::ahc::{AhcConfig, Linkage, Selection};
 use sang_perception::features::{Orientation, TopDownFeatures};
+use sang_perception::ospace::{OspaceConfig, StrideScale};
 
 use crate::data::AnnotatedFrame;
-use crate::detect::run_ahc;
+use crate::detect::{run_ahc, run_ospace, DetectorRun};
 use crate::eval::groups::{evaluate, FramePair, GroupEvaluation};
 
 /// Every configuration the search tries.
@@ -118,4 +119,100 @@ pub fn score_config(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::R
         .filter_map(|(d, f)| f.groups.as_ref().map(|t| FramePair::new(d, t)))
         .collect();
     Ok(evaluate(&pairs))
+}
+
+/// Every o-space configuration the search tries at the given scales: strides, label costs
+/// (squared units: a group explains votes to within 0.2-1.1 units) and visibility radii in the
+/// scale's units (metres, or the frame's median nearest-neighbour distances).
+pub fn ospace_grid(orientations: &[Orientation], scales: &[StrideScale]) -> Vec<OspaceConfig> {
+    let mut out = Vec::new();
+    for &scale in scales {
+        // A metre-scale stride of 0.3-1.0 m; in spacings, the same span around SALSA's 0.7 m.
+        let strides: Vec<f32> = match scale {
+            StrideScale::Metric => (6..=20).map(|i| i as f32 * 0.05).collect(),
+            StrideScale::Spacing => (8..=30).step_by(2).map(|i| i as f32 * 0.05).collect(),
+        };
+        let unit2 = match scale {
+            StrideScale::Metric => 1.0,
+            StrideScale::Spacing => 1.0 / (0.7f32 * 0.7),
+        };
+        let reach: [f32; 10] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.2];
+        let visibility: [f32; 3] = match scale {
+            StrideScale::Metric => [0.0, 0.15, 0.3],
+            StrideScale::Spacing => [0.0, 0.2, 0.4],
+        };
+        for &stride in &strides {
+            for r in reach {
+                for &v in &visibility {
+                    for &orientation in orientations {
+                        out.push(OspaceConfig {
+                            stride,
+                            scale,
+                            label_cost: r * r * unit2,
+                            visibility: v,
+                            orientation,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Scores every configuration with `run` on each training set and keeps the best by mean F1@2/3
+/// over the sets, then mean GTM (each set weighs the same, as in [`tune`]). `run` sees only the
+/// frames of `train_sets`.
+pub fn search<C: Copy>(
+    what: &str,
+    configs: &[C],
+    train_sets: &[Vec<&AnnotatedFrame>],
+    progress: bool,
+    mut run: impl FnMut(&C, &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun>,
+) -> anyhow::Result<(C, Score)> {
+    anyhow::ensure!(
+        !train_sets.is_empty()
+            && train_sets.iter().all(|s| !s.is_empty() && s.iter().all(|f| f.groups.is_some())),
+        "tuning needs annotated frames in every training set"
+    );
+    let bar = if progress { ProgressBar::new(configs.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "tuning {what} {{bar:40}} {{pos}}/{{len}} configs, eta {{eta}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut best: Option<(C, Score)> = None;
+    for config in configs {
+        let mut sum = Score { f1_t23: 0.0, gtm: 0.0 };
+        for train in train_sets {
+            let detected = run(config, train)?;
+            let pairs: Vec<FramePair> = detected
+                .groups
+                .iter()
+                .zip(train)
+                .filter_map(|(d, f)| f.groups.as_ref().map(|t| FramePair::new(d, t)))
+                .collect();
+            let e = evaluate(&pairs);
+            sum.f1_t23 += e.f1_t23;
+            sum.gtm += e.gtm;
+        }
+        let n = train_sets.len() as f64;
+        let score = Score { f1_t23: sum.f1_t23 / n, gtm: sum.gtm / n };
+        if best.as_ref().is_none_or(|(_, o)| score > *o) {
+            best = Some((*config, score));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    best.ok_or_else(|| anyhow::anyhow!("the {what} tuning grid is empty"))
+}
+
+/// The o-space configuration of `configs` that scores best on `train_sets`.
+pub fn tune_ospace(
+    configs: &[OspaceConfig],
+    train_sets: &[Vec<&AnnotatedFrame>],
+    progress: bool,
+) -> anyhow::Result<(OspaceConfig, Score)> {
+    search("o-space", configs, train_sets, progress, |c, frames| run_ospace(c, frames))
 }

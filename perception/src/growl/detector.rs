@@ -174,6 +174,32 @@ impl GrowlDetector {
         }
     }
 
+    /// Groups `frame`'s people by average-linkage decoding (cut at 0.5, as [`Decoder::AverageLinkage`])
+    /// of GROWL's link probability blended with outside pairwise evidence in [0, 1]:
+    /// `(1 - weight) p(i, j) + weight evidence(i, j)`, `weight` clamped to [0, 1] (non-finite: 0).
+    /// Issue 20 blends in o-space co-membership (`sang eval groups --ospace-blend`): with weight w, a
+    /// pair the o-space detector puts together links from p >= (0.5 - w) / (1 - w), any other pair
+    /// from p >= 0.5 / (1 - w). Allocation-free; on error `out` is left unchanged.
+    pub fn detect_blended(
+        &mut self,
+        frame: &Frame,
+        weight: f32,
+        evidence: impl Fn(usize, usize) -> f32,
+        out: &mut Grouping,
+    ) -> Result<(), GrowlError> {
+        self.run(frame.people(), true, None)?;
+        let n = self.n;
+        let inv_k = 1.0 / self.kernels.len() as f32;
+        let w = if weight.is_finite() { weight.clamp(0.0, 1.0) } else { 0.0 };
+        let s = &mut *self.scratch;
+        average_linkage(
+            n,
+            |i, j| 1.0 - ((1.0 - w) * s.prob_sum[i][j] * inv_k + w * evidence(i, j).clamp(0.0, 1.0)),
+            &mut s.cluster,
+            out,
+        )
+    }
+
     /// Runs every member on `people`, filling the pairwise probabilities and votes read by
     /// [`probability`](Self::probability) and [`votes`](Self::votes). Allocation-free.
     pub fn predict(&mut self, people: &[Person]) -> Result<(), GrowlError> {

@@ -9,12 +9,14 @@ use serde_json::{json, Value};
 
 use super::ahc_args::{flags_of, AhcArgs};
 use super::growl_args::GrowlArgs;
+use super::ospace_args::{ospace_flags_of, OspaceArgs};
 use crate::data::{self, AnnotatedFrame};
-use crate::detect::{run_ahc, run_growl_truth_graph, run_growl_with};
+use crate::detect::{run_ahc, run_growl_ospace, run_growl_truth_graph, run_growl_with, run_ospace};
 use crate::eval::groups::{evaluate, evaluate_thesis_code, FramePair, GroupEvaluation};
 use crate::eval::split::{parse_ordered, SplitPart, SplitRule};
 use crate::tune;
 use sang_perception::growl::{Decoder, GrowlModel};
+use sang_perception::ospace::StrideScale;
 
 /// The group detectors `sang` can run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -25,6 +27,9 @@ pub enum Method {
     Growl,
     /// iGROWL: the 5-fold GROWL ensemble.
     Igrowl,
+    /// O-space voting: each person votes for a centre a stride ahead; groups minimise a distance
+    /// plus per-group cost with visibility (issue 20), allocation-free.
+    Ospace,
 }
 
 impl Method {
@@ -33,6 +38,7 @@ impl Method {
             Self::Ahc => "ahc",
             Self::Growl => "growl",
             Self::Igrowl => "igrowl",
+            Self::Ospace => "ospace",
         }
     }
 }
@@ -91,6 +97,14 @@ pub struct EvalGroupsArgs {
     pub ahc: AhcArgs,
     #[command(flatten)]
     pub growl: GrowlArgs,
+    #[command(flatten)]
+    pub ospace: OspaceArgs,
+    /// Leave-one-venue-out, GROWL / iGROWL: also tune the o-space detector on each fold's training
+    /// venues and decode GROWL's link probabilities blended with its co-membership with weight W
+    /// (average linkage; see `GrowlDetector::detect_blended`). W is fixed here, not tuned: scored on
+    /// its own training frames GROWL is overconfident, so a weight chosen there would say little.
+    #[arg(long, value_name = "W")]
+    pub ospace_blend: Option<f32>,
     /// Score these groups (JSON lines `{"t": .., "groups": [[..], ..]}`) instead of running a method.
     #[arg(long)]
     pub predictions: Option<PathBuf>,
@@ -272,6 +286,7 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         return run_lovo(args);
     }
     let dataset_arg = args.dataset.as_deref().context("--dataset is required (or --protocol lovo)")?;
+    anyhow::ensure!(args.ospace_blend.is_none(), "--ospace-blend applies to --protocol leave-one-venue-out");
     anyhow::ensure!(
         !((args.tune || !args.tune_on.is_empty()) && args.predictions.is_some()),
         "--tune chooses a method's parameters; it cannot apply to --predictions"
@@ -297,7 +312,7 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         tune_datasets.iter().map(|d| d.frames.iter().filter(|f| f.groups.is_some()).collect()).collect();
     // Retrained GROWL models learn from --train-on's training part; when that is the evaluated
     // dataset, the same split seed keeps its test part unseen.
-    let growl_train = if args.method != Method::Ahc
+    let growl_train = if matches!(args.method, Method::Growl | Method::Igrowl)
         && (args.growl.retrain || args.runs > 1)
         && args.predictions.is_none()
     {
@@ -347,6 +362,16 @@ pub fn run(args: &EvalGroupsArgs) -> anyhow::Result<()> {
             Some(pred) => {
                 anyhow::ensure!(extra_sets.is_empty(), "--also-test needs a method, not --predictions");
                 (join_predictions(pred, &frames)?, f64::NAN, "predictions".to_string())
+            }
+            None if args.method == Method::Ospace => {
+                anyhow::ensure!(
+                    !args.tune && args.tune_on.is_empty() && extra_sets.is_empty(),
+                    "the o-space detector is tuned under --protocol lovo only; --tune, --tune-on and \
+                     --also-test apply to AHC and GROWL"
+                );
+                let config = args.ospace.config();
+                let run = run_ospace(&config, &frames)?;
+                (run.groups, run.us_per_frame, format!("ospace {}", ospace_flags_of(&config)))
             }
             None if args.method == Method::Ahc => {
                 let config = if args.tune || !args.tune_on.is_empty() {
@@ -466,6 +491,12 @@ fn run_lovo(args: &EvalGroupsArgs) -> anyhow::Result<()> {
     if let Some(m) = args.normalise_spacing {
         anyhow::ensure!(m.is_finite() && m > 0.0, "--normalise-spacing must be a positive distance");
     }
+    if let Some(w) = args.ospace_blend {
+        anyhow::ensure!(
+            matches!(args.method, Method::Growl | Method::Igrowl) && (0.0..=1.0).contains(&w),
+            "--ospace-blend W (0 to 1) blends o-space evidence into GROWL or iGROWL"
+        );
+    }
     let load_venue = |spec: &str| -> anyhow::Result<Venue> {
         let mut frames = data::load(spec)?.frames;
         if let Some(m) = args.normalise_spacing {
@@ -508,8 +539,12 @@ fn run_lovo(args: &EvalGroupsArgs) -> anyhow::Result<()> {
             trained_on.join(", ")
         );
         let (run, config_flags) = match args.method {
+            Method::Ospace => {
+                let (best, _) = tune_fold_ospace(args, &fold, r)?;
+                (run_ospace(&best, &fold.test)?, format!("ospace {}", ospace_flags_of(&best)))
+            }
             Method::Ahc => {
-                let sets: Vec<Vec<&AnnotatedFrame>> = fold.train.iter().map(|s| s.frames.clone()).collect();
+                let sets = fold.training_sets();
                 let orientations = orientations_for(sets.iter().flatten().copied());
                 let tuned = tune::tune(&tune::grid(&orientations), &sets, !args.json)?;
                 eprintln!(
@@ -534,7 +569,16 @@ fn run_lovo(args: &EvalGroupsArgs) -> anyhow::Result<()> {
                     if variant.is_empty() { "" } else { " " },
                     variant
                 );
-                (run_growl_with(&model, args.growl.decoder, &fold.test)?, flags)
+                match args.ospace_blend {
+                    None => (run_growl_with(&model, args.growl.decoder, &fold.test)?, flags),
+                    Some(w) => {
+                        let (best, score) = tune_fold_ospace(args, &fold, r)?;
+                        let flags =
+                            format!("{flags} --ospace-blend {w} with ospace {}", ospace_flags_of(&best));
+                        eprintln!("fold {r}: o-space tuned (training F1@2/3 {:.3}); {flags}", score.f1_t23);
+                        (run_growl_ospace(&model, &best, w, &fold.test)?, flags)
+                    }
+                }
             }
         };
         let result = RunResult {
@@ -552,6 +596,27 @@ fn run_lovo(args: &EvalGroupsArgs) -> anyhow::Result<()> {
         results.push(result);
     }
     report_lovo(args, &results)
+}
+
+/// The o-space configuration that scores best on the fold's training sets (never its held-out
+/// venue), searched at `--stride-scale` (both scales when absent).
+fn tune_fold_ospace(
+    args: &EvalGroupsArgs,
+    fold: &crate::eval::lovo::Fold,
+    r: usize,
+) -> anyhow::Result<(sang_perception::ospace::OspaceConfig, tune::Score)> {
+    let sets = fold.training_sets();
+    let orientations = orientations_for(sets.iter().flatten().copied());
+    let scales = args.ospace.stride_scale.map_or(StrideScale::ALL.to_vec(), |s| vec![s]);
+    let grid = tune::ospace_grid(&orientations, &scales);
+    let (best, score) = tune::tune_ospace(&grid, &sets, !args.json)?;
+    eprintln!(
+        "fold {r}: o-space tuned over {} configs: {} (training F1@2/3 {:.3})",
+        grid.len(),
+        ospace_flags_of(&best),
+        score.f1_t23
+    );
+    Ok((best, score))
 }
 
 /// Per venue (mean and standard deviation over its runs) and the mean over venues.

@@ -9,8 +9,9 @@ use clap::Args;
 use super::ahc_args::{flags_of, AhcArgs};
 use super::eval_groups::Method;
 use super::growl_args::GrowlArgs;
+use super::ospace_args::{ospace_flags_of, OspaceArgs};
 use crate::data::{self, AnnotatedFrame};
-use crate::detect::{run_ahc, run_growl_with};
+use crate::detect::{run_ahc, run_growl_with, run_ospace};
 
 #[derive(Debug, Args)]
 pub struct GroupsArgs {
@@ -20,6 +21,8 @@ pub struct GroupsArgs {
     pub ahc: AhcArgs,
     #[command(flatten)]
     pub growl: GrowlArgs,
+    #[command(flatten)]
+    pub ospace: OspaceArgs,
     /// Frames to group: a frames JSON-lines file or any dataset argument; `-` or absent reads
     /// JSON lines from standard input.
     #[arg(long)]
@@ -38,6 +41,7 @@ pub fn run(args: &GroupsArgs) -> anyhow::Result<()> {
     let config = args.ahc.config();
     let run = match args.method {
         Method::Ahc => run_ahc(&config, &refs)?,
+        Method::Ospace => run_ospace(&args.ospace.config(), &refs)?,
         Method::Growl | Method::Igrowl => {
             anyhow::ensure!(!args.growl.retrain, "--retrain belongs to `sang eval groups`");
             let model = args.growl.load(args.method == Method::Igrowl)?;
@@ -60,6 +64,7 @@ pub fn run(args: &GroupsArgs) -> anyhow::Result<()> {
         frames.len(),
         match args.method {
             Method::Ahc => format!("ahc {}", flags_of(&config)),
+            Method::Ospace => format!("ospace {}", ospace_flags_of(&args.ospace.config())),
             m => format!("{} --decoder {}", m.name(), args.growl.decoder.name()),
         },
         run.us_per_frame

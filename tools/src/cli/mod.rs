@@ -13,6 +13,7 @@ pub mod faults_cmd;
 pub mod faults_mp;
 pub mod groups_cmd;
 pub mod growl_args;
+pub mod ospace_args;
 pub mod replay_cmd;
 pub mod teleop_cmd;
 pub mod train_cmd;

@@ -72,6 +72,11 @@ impl<'a> Fold<'a> {
         self.train.iter().flat_map(|s| s.frames.iter().copied()).collect()
     }
 
+    /// The training sets' frames, one list per set: all a per-fold tuning may score.
+    pub fn training_sets(&self) -> Vec<Vec<&'a AnnotatedFrame>> {
+        self.train.iter().map(|s| s.frames.clone()).collect()
+    }
+
     /// The training sets as `label (N frames)`, for reports and checkpoints.
     pub fn describe_training(&self) -> Vec<String> {
         self.train.iter().map(|s| format!("{} ({} frames)", s.label, s.frames.len())).collect()
@@ -168,6 +173,37 @@ mod tests {
                 assert!(!venues[held_out].frames.iter().any(|g| std::ptr::eq(f, g)));
             }
             assert_eq!(fold.train_frames().len(), 5 * venues.len());
+        }
+    }
+
+    #[test]
+    fn per_fold_tuning_scores_training_frames_only() {
+        use crate::detect::DetectorRun;
+        use crate::tune::{ospace_grid, search, tune_ospace};
+        use sang_perception::features::Orientation;
+        use sang_perception::ospace::StrideScale;
+        let venues = [venue("a", 1.0), venue("b", 2.0), venue("c", 3.0)];
+        let synth = venue("generated", 4.0);
+        let configs = [1u8, 2, 3];
+        for held_out in 0..venues.len() {
+            let fold = Fold::new(&venues, held_out, Some(&synth)).unwrap();
+            // What the o-space tuning of `run_lovo` scores: `fold.training_sets()`, through `search`.
+            let mut seen: Vec<*const AnnotatedFrame> = Vec::new();
+            search("spy", &configs, &fold.training_sets(), false, |_, frames| {
+                seen.extend(frames.iter().map(|f| *f as *const AnnotatedFrame));
+                Ok(DetectorRun {
+                    groups: frames.iter().map(|f| f.groups.clone().unwrap_or_default()).collect(),
+                    us_per_frame: 0.0,
+                })
+            })
+            .unwrap();
+            assert_eq!(seen.len(), configs.len() * fold.train_frames().len());
+            for f in &seen {
+                assert!(!venues[held_out].frames.iter().any(|g| std::ptr::eq(*f, g)), "fold {held_out}");
+                assert!(fold.train_frames().iter().any(|g| std::ptr::eq(*f, *g)));
+            }
+            let grid = ospace_grid(&[Orientation::Body], &[StrideScale::Spacing]);
+            assert!(tune_ospace(&grid[..4], &fold.training_sets(), false).is_ok());
         }
     }
 
