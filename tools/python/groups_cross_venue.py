@@ -72,6 +72,9 @@ job("lovo-growl-spacing", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normal
     "GROWL, spacing edge feature", "first edge feature: distance over the median nearest-neighbour distance, not over the RMS spread")
 job("lovo-growl-spacing-synv", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV],
     "GROWL, spacing edge feature + generated venues", "the two changes that helped CocktailParty most, together")
+job("lovo-growl-spacing-synv-ospace", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV,
+    "--ospace-blend", "0.3", "--stride-scale", "metric"], "GROWL, spacing + generated venues, blended with o-space",
+    "link probability 0.7 p + 0.3 x (o-space co-membership, o-space tuned on the training venues); weight fixed beforehand")
 job("lovo-ahc-synv", 1, [*LOVO, "--method", "ahc", *SYNV], "AHC, + generated venues",
     "the same search with the 400 generated-venue scenes as a fourth tuning set")
 job("lovo-igrowl-spacing-synv", 1, [*LOVO, "--method", "igrowl", *AL, "--spacing-normalised", *SYNV],
@@ -171,7 +174,8 @@ def tried() -> list[str]:
     lines = ["| detector | what changes | mean F1@2/3 | against its baseline |", "| --- | --- | ---: | --- |"]
     base = {"lovo-ospace-spacing": "lovo-ospace-metric", "lovo-ospace": "lovo-ospace-metric",
             "lovo-ahc-ns": "lovo-ahc", "lovo-ahc-synv": "lovo-ahc", "lovo-growl-spacing-synv": "lovo-growl-synv",
-            "lovo-igrowl-spacing-synv": "lovo-growl-spacing-synv"}
+            "lovo-igrowl-spacing-synv": "lovo-growl-spacing-synv",
+            "lovo-growl-spacing-synv-ospace": "lovo-growl-spacing-synv"}
     for name, label, what in ROWS:
         ref = base.get(name, "lovo-growl" if name.startswith("lovo-growl-") else None)
         val = f"{100 * m[name]:.1f}" if name in m else "not run"
@@ -246,6 +250,13 @@ FINDINGS = [
     "  stays below GCFF with one fixed parameter set on the mean; adding generated venues as a tuning",
     "  set (`lovo-ahc-synv`), AHC on frames at one spacing (`lovo-ahc-ns`) and the iGROWL ensemble",
     "  (`lovo-igrowl-spacing-synv`) are listed as jobs but were not run in this session.",
+    "- **O-space votes** (`lovo-ospace-*`, `sang eval groups --method ospace`): geometry, no learning; per fold",
+    "  the stride, label cost, visibility radius and orientation are searched on the training venues only.",
+    "  Folds finished in the session that built it are in the table; with SALSA-PS held out it scored",
+    "  89.8 (metres: stride 0.7 m, label cost 1 m^2, visibility 0.15 m, body orientation), above GCFF",
+    "  fixed (88.3) and tuned (88.5) there, where every learnt detector stays below 73. The per-frame",
+    "  spacing variant (`lovo-ospace-spacing`), the choice of scale per fold (`lovo-ospace`) and GROWL",
+    "  links blended with o-space co-membership (`lovo-growl-spacing-synv-ospace`) were not run yet.",
     "- **Not reached:** none of issue 20's targets; the best row is listed above with its per-venue gaps.",
     "  Not tried yet: o-space evidence inside GROWL (an o-space edge feature, or the AHC o-space",
     "  distance blended into the decoder), ensembles with one member per training venue, groups of 7-8",
