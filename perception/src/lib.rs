@@ -8,6 +8,7 @@ pub mod ahc;
 pub mod features;
 pub mod group_space;
 pub mod growl;
+pub mod ospace;
 pub mod people;
 pub mod scene;
 pub mod stage;
@@ -20,4 +21,5 @@ pub use features::{
     BoxObservation, FeatureError, FeatureMatrix, ImageFeatures, Orientation, ParseChoiceError,
     TopDownFeatures, MAX_FEATURES,
 };
+pub use ospace::{OspaceConfig, OspaceDetector, OspaceError, OspaceReport, StrideScale};
 pub use scene::{wrap_angle, CapacityExceeded, Frame, Grouping, Person, MAX_PEOPLE};

@@ -51,6 +51,14 @@ job("lovo-ahc", 1, [*LOVO, "--method", "ahc"], "AHC, tuned on the other venues",
     "grid search (15,498 configurations) on the other three venues, each weighted equally")
 job("lovo-ahc-ns", 1, [*LOVO, "--method", "ahc", *NS], "AHC, frames at one spacing",
     "every frame stretched to a median nearest-neighbour distance of 0.7 m before tuning and scoring")
+OSP = [*LOVO, "--method", "ospace"]
+job("lovo-ospace-metric", 1, [*OSP, "--stride-scale", "metric"], "O-space votes, tuned on the other venues",
+    "each person votes for an o-space centre a stride ahead; groups minimise distance + a cost per group, "
+    "with visibility; stride, label cost, visibility and orientation searched (900 configurations) in metres")
+job("lovo-ospace-spacing", 1, [*OSP, "--stride-scale", "spacing"], "O-space votes, stride in frame spacings",
+    "the same search with stride, visibility and the root of the label cost in multiples of the frame's "
+    "median nearest-neighbour distance (per-frame scale normalisation)")
+job("lovo-ospace", 1, OSP, "O-space votes, either scale", "both searches together; each fold keeps the better on its training venues")
 job("lovo-growl", 1, [*LOVO, "--method", "growl", *AL], "GROWL", "the shipped recipe, trained on the other venues")
 job("lovo-growl-syn", 2, [*LOVO, "--method", "growl", *AL, *SYN], "GROWL + generated scenes",
     "+ 400 generated reception scenes (the default crowd configuration)")
@@ -64,6 +72,9 @@ job("lovo-growl-spacing", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normal
     "GROWL, spacing edge feature", "first edge feature: distance over the median nearest-neighbour distance, not over the RMS spread")
 job("lovo-growl-spacing-synv", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV],
     "GROWL, spacing edge feature + generated venues", "the two changes that helped CocktailParty most, together")
+job("lovo-growl-spacing-synv-ospace", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV,
+    "--ospace-blend", "0.3", "--stride-scale", "metric"], "GROWL, spacing + generated venues, blended with o-space",
+    "link probability 0.7 p + 0.3 x (o-space co-membership, o-space tuned on the training venues); weight fixed beforehand")
 job("lovo-ahc-synv", 1, [*LOVO, "--method", "ahc", *SYNV], "AHC, + generated venues",
     "the same search with the 400 generated-venue scenes as a fourth tuning set")
 job("lovo-igrowl-spacing-synv", 1, [*LOVO, "--method", "igrowl", *AL, "--spacing-normalised", *SYNV],
@@ -161,8 +172,10 @@ def targets() -> list[str]:
 def tried() -> list[str]:
     m = means()
     lines = ["| detector | what changes | mean F1@2/3 | against its baseline |", "| --- | --- | ---: | --- |"]
-    base = {"lovo-ahc-ns": "lovo-ahc", "lovo-ahc-synv": "lovo-ahc", "lovo-growl-spacing-synv": "lovo-growl-synv",
-            "lovo-igrowl-spacing-synv": "lovo-growl-spacing-synv"}
+    base = {"lovo-ospace-spacing": "lovo-ospace-metric", "lovo-ospace": "lovo-ospace-metric",
+            "lovo-ahc-ns": "lovo-ahc", "lovo-ahc-synv": "lovo-ahc", "lovo-growl-spacing-synv": "lovo-growl-synv",
+            "lovo-igrowl-spacing-synv": "lovo-growl-spacing-synv",
+            "lovo-growl-spacing-synv-ospace": "lovo-growl-spacing-synv"}
     for name, label, what in ROWS:
         ref = base.get(name, "lovo-growl" if name.startswith("lovo-growl-") else None)
         val = f"{100 * m[name]:.1f}" if name in m else "not run"
@@ -237,6 +250,21 @@ FINDINGS = [
     "  stays below GCFF with one fixed parameter set on the mean; adding generated venues as a tuning",
     "  set (`lovo-ahc-synv`), AHC on frames at one spacing (`lovo-ahc-ns`) and the iGROWL ensemble",
     "  (`lovo-igrowl-spacing-synv`) are listed as jobs but were not run in this session.",
+    "- **O-space votes** (`lovo-ospace-metric`, `sang eval groups --method ospace`): geometry, no learning;",
+    "  per fold the stride, label cost, visibility radius and orientation are searched (900",
+    "  configurations) on the training venues only. Mean 79.5, the best row so far and above GCFF with",
+    "  one fixed set (76.8), with no learnt part: SALSA-PS 89.8 (above GCFF fixed 88.3 and tuned 88.5,",
+    "  where every learnt row stays below 73), SALSA-CPP 76.7 (GCFF fixed 68.8), Synth 84.2 (GCFF fixed",
+    "  63.2, but the learnt rows reach 92-98.5); CocktailParty 67.4 stays far below GCFF fixed (86.9),",
+    "  so it is above GCFF fixed on 3 of the 4 venues and above GCFF tuned on SALSA-PS only. Every fold",
+    "  chose stride 0.6-0.7 m and visibility 0.15 m; the label cost (0.64-1.44 m^2) is what moves.",
+    "- **Per-frame spacing** (`lovo-ospace-spacing`: stride, visibility and the root of the label cost in",
+    "  the frame's median nearest-neighbour distances) helps: mean 80.9 against 79.5, CocktailParty",
+    "  +2.4 and Synth +5.7, SALSA-PS -1.1 and SALSA-CPP -1.6. Every fold chose stride 1.0 spacing,",
+    "  visibility 0.4 and (3 of 4) the largest label cost of the grid: visibility and label cost sit at",
+    "  the grid's edge, so a wider grid may do better. The scale chosen per fold (`lovo-ospace`) and GROWL",
+    "  links blended with o-space co-membership (`lovo-growl-spacing-synv-ospace`) are listed but were",
+    "  not run in the session that built the detector.",
     "- **Not reached:** none of issue 20's targets; the best row is listed above with its per-venue gaps.",
     "  Not tried yet: o-space evidence inside GROWL (an o-space edge feature, or the AHC o-space",
     "  distance blended into the decoder), ensembles with one member per training venue, groups of 7-8",
@@ -320,9 +348,12 @@ def document() -> list[str]:
         "## Robustness to measurement noise",
         "",
         *robustness(),
-        "## What each fold learnt from (AHC: the configuration it chose)",
+        "## What each fold learnt from (AHC and o-space: the configuration it chose)",
         "",
         *folds("lovo-ahc"),
+        *folds("lovo-ospace-metric"),
+        *folds("lovo-ospace-spacing"),
+        *folds("lovo-ospace"),
         "",
         "## Commands",
         "",
