@@ -311,7 +311,7 @@ impl OspaceDetector {
         let [px, py] = self.position[i];
         let (sx, sy) = (centre[0] - px, centre[1] - py);
         let len2 = sx * sx + sy * sy;
-        if !(len2 > 0.0) || !len2.is_finite() {
+        if len2 <= 0.0 || !len2.is_finite() {
             return false;
         }
         (0..n).any(|j| {

@@ -214,5 +214,5 @@ pub fn tune_ospace(
     train_sets: &[Vec<&AnnotatedFrame>],
     progress: bool,
 ) -> anyhow::Result<(OspaceConfig, Score)> {
-    search("o-space", configs, train_sets, progress, |c, frames| run_ospace(c, frames))
+    search("o-space", configs, train_sets, progress, run_ospace)
 }
