@@ -155,8 +155,8 @@ def targets() -> list[str]:
         f"Best detector under the protocol (highest mean F1@2/3 over the four held-out venues): "
         f"**{label}** (`{best}`)" + (
             "; within 2 points of it: " + ", ".join(f"`{n}` ({100 * m[n]:.1f})" for n in m if n != best and m[best] - m[n] < 0.02)
-            + ", a difference smaller than the spread between training seeds (below), so the ranking among"
-            " them is not established." if any(n != best and m[best] - m[n] < 0.02 for n in m) else "."),
+            + ": the trained rows among them vary more than that between training seeds (below), so the"
+            " ranking among them is not established; the o-space rows are deterministic (no training seed)." if any(n != best and m[best] - m[n] < 0.02 for n in m) else "."),
         "",
         "| target | measured | met? |",
         "| --- | --- | --- |",
