@@ -16,7 +16,9 @@
 //! ([`sang_perception::group_space::in_ospace`], the region the evaluation counts as a breach)
 //! costs that many straight cell steps more, so the route goes round a conversation where the
 //! way round is not much longer and crosses it only where no other way is near (a soft cost, as
-//! the social layers of a navigation costmap; the governor alone decides what is safe).
+//! the social layers of a navigation costmap; the governor alone decides what is safe). Only
+//! while a way keeps the full clearance: where the fallback had to lower it, heading for the
+//! widest gap regardless of groups reached the goal more often (issue 19, docs/navigation.md).
 //!
 //! Where no such way leads from the robot, the clearance is lowered in steps of
 //! `fallback_step_m` down to `fallback_min_m` and the first clearance at which a way exists is
@@ -424,8 +426,14 @@ impl Route {
         } else {
             0
         };
-        let group =
-            if self.in_group[i] { (self.cfg.ospace_steps * STRAIGHT as f32).round() as u32 } else { 0 };
+        // Only while a way keeps the full clearance: where the fallback lowered it, people must step
+        // aside for the robot anyway, and it heads for the widest gap as without groups.
+        let full = self.clearance >= self.cfg.clearance_m;
+        let group = if full && self.in_group[i] {
+            (self.cfg.ospace_steps * STRAIGHT as f32).round() as u32
+        } else {
+            0
+        };
         near + group
     }
 
@@ -652,6 +660,22 @@ mod tests {
         }
         let closed_grouping = Grouping::from_labels(&[0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]).unwrap();
         assert!(crossings(4.0, &closed, &closed_grouping) > 10);
+        // Closer together, the pair leaves less than the clearance: the fallback plans at a lower
+        // one, and there the route ignores groups (the widest gap, as without them).
+        // A stranger above them leaves a second gap as narrow, which a group cost would prefer.
+        let mut tight = vec![person(5.0, 1.5), person(5.0, 2.5), person(8.0, 0.4), person(5.0, 3.5)];
+        tight.extend((0..4).map(|k| person(5.0, 0.3 * k as f32)));
+        let tight_grouping = Grouping::from_labels(&[0, 0, 1, 2, 3, 4, 5, 6]).unwrap();
+        let tight_members = [[5.0, 1.5], [5.0, 2.5]];
+        let walk_at = |ospace_steps: f32| {
+            let mut r = Route::new(RouteConfig { ospace_steps, ..cfg }).unwrap();
+            r.plan(&hall(), &tight, &tight_grouping, from, goal);
+            assert!(r.clearance() < cfg.clearance_m, "{}", r.clearance());
+            walk(&r, from)
+        };
+        let plain = walk_at(0.0);
+        assert!(plain.iter().any(|p| in_ospace(*p, &tight_members)), "the widest gap is the pair's");
+        assert_eq!(walk_at(4.0), plain);
     }
 
     #[test]

@@ -280,10 +280,10 @@ pub fn governed_passage_m(kind: PolicyKind) -> f64 {
 /// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
 /// through is what the governor lets it pass.
 ///
-/// The route ignores groups (`ospace_steps` 0): a group-aware route
-/// ([`RouteConfig::ospace_steps`], `sang eval nav --route-ospace-steps`) went round conversations,
-/// with 15-35 % fewer o-space breaches on synthetic CPP, but reached the goal less often where
-/// nobody stands aside (docs/navigation.md, "A group-aware route").
+/// The route ignores groups (`ospace_steps` 0). A group-aware route
+/// ([`RouteConfig::ospace_steps`], `sang eval nav --route-ospace-steps 4`) measured better, with
+/// fewer o-space breaches at the same success (docs/navigation.md, "A group-aware route"), and is
+/// the next default; switching changes every `sang run` digest and the campaigns to re-measure.
 pub fn governed_route(kind: PolicyKind) -> RouteConfig {
     RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
 }
