@@ -72,37 +72,17 @@ pub fn tune(
     train_sets: &[Vec<&AnnotatedFrame>],
     progress: bool,
 ) -> anyhow::Result<Tuned> {
-    anyhow::ensure!(
-        !train_sets.is_empty()
-            && train_sets.iter().all(|s| !s.is_empty() && s.iter().all(|f| f.groups.is_some())),
-        "tuning needs annotated frames in every training set"
-    );
-    let bar = if progress { ProgressBar::new(configs.len() as u64) } else { ProgressBar::hidden() };
-    bar.set_style(
-        ProgressStyle::with_template("tuning AHC {bar:40} {pos}/{len} configs, eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
     let mut best: Option<(AhcConfig, Score)> = None;
     let mut best_ch: Option<(AhcConfig, Score)> = None;
     let better = |s: Score, old: &Option<(AhcConfig, Score)>| old.as_ref().is_none_or(|(_, o)| s > *o);
-    for config in configs {
-        let mut sum = Score { f1_t23: 0.0, gtm: 0.0 };
-        for train in train_sets {
-            let e = score_config(config, train)?;
-            sum.f1_t23 += e.f1_t23;
-            sum.gtm += e.gtm;
-        }
-        let n = train_sets.len() as f64;
-        let score = Score { f1_t23: sum.f1_t23 / n, gtm: sum.gtm / n };
+    score_grid("AHC", configs, train_sets, progress, run_ahc, |config, score| {
         if better(score, &best) {
             best = Some((*config, score));
         }
         if config.selection == Selection::CalinskiHarabasz && better(score, &best_ch) {
             best_ch = Some((*config, score));
         }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
+    })?;
     match (best, best_ch) {
         (Some(best), Some(best_ch)) => Ok(Tuned { best, best_ch, tried: configs.len() }),
         _ => anyhow::bail!("the tuning grid has no CH configuration"),
@@ -111,14 +91,18 @@ pub fn tune(
 
 /// One configuration's evaluation on annotated frames.
 pub fn score_config(config: &AhcConfig, frames: &[&AnnotatedFrame]) -> anyhow::Result<GroupEvaluation> {
-    let run = run_ahc(config, frames)?;
+    Ok(evaluate_run(&run_ahc(config, frames)?, frames))
+}
+
+/// A detector run scored against the annotations of the frames it ran on.
+fn evaluate_run(run: &DetectorRun, frames: &[&AnnotatedFrame]) -> GroupEvaluation {
     let pairs: Vec<FramePair> = run
         .groups
         .iter()
         .zip(frames)
         .filter_map(|(d, f)| f.groups.as_ref().map(|t| FramePair::new(d, t)))
         .collect();
-    Ok(evaluate(&pairs))
+    evaluate(&pairs)
 }
 
 /// Every o-space configuration the search tries at the given scales: strides, label costs
@@ -168,8 +152,27 @@ pub fn search<C: Copy>(
     configs: &[C],
     train_sets: &[Vec<&AnnotatedFrame>],
     progress: bool,
-    mut run: impl FnMut(&C, &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun>,
+    run: impl FnMut(&C, &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun>,
 ) -> anyhow::Result<(C, Score)> {
+    let mut best: Option<(C, Score)> = None;
+    score_grid(what, configs, train_sets, progress, run, |config, score| {
+        if best.as_ref().is_none_or(|(_, o)| score > *o) {
+            best = Some((*config, score));
+        }
+    })?;
+    best.ok_or_else(|| anyhow::anyhow!("the {what} tuning grid is empty"))
+}
+
+/// Runs every configuration with `run` on each training set, with a progress bar, and hands each
+/// configuration's mean (F1@2/3, GTM) over the sets to `keep`.
+fn score_grid<C>(
+    what: &str,
+    configs: &[C],
+    train_sets: &[Vec<&AnnotatedFrame>],
+    progress: bool,
+    mut run: impl FnMut(&C, &[&AnnotatedFrame]) -> anyhow::Result<DetectorRun>,
+    mut keep: impl FnMut(&C, Score),
+) -> anyhow::Result<()> {
     anyhow::ensure!(
         !train_sets.is_empty()
             && train_sets.iter().all(|s| !s.is_empty() && s.iter().all(|f| f.groups.is_some())),
@@ -182,30 +185,19 @@ pub fn search<C: Copy>(
         ))
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut best: Option<(C, Score)> = None;
     for config in configs {
         let mut sum = Score { f1_t23: 0.0, gtm: 0.0 };
         for train in train_sets {
-            let detected = run(config, train)?;
-            let pairs: Vec<FramePair> = detected
-                .groups
-                .iter()
-                .zip(train)
-                .filter_map(|(d, f)| f.groups.as_ref().map(|t| FramePair::new(d, t)))
-                .collect();
-            let e = evaluate(&pairs);
+            let e = evaluate_run(&run(config, train)?, train);
             sum.f1_t23 += e.f1_t23;
             sum.gtm += e.gtm;
         }
         let n = train_sets.len() as f64;
-        let score = Score { f1_t23: sum.f1_t23 / n, gtm: sum.gtm / n };
-        if best.as_ref().is_none_or(|(_, o)| score > *o) {
-            best = Some((*config, score));
-        }
+        keep(config, Score { f1_t23: sum.f1_t23 / n, gtm: sum.gtm / n });
         bar.inc(1);
     }
     bar.finish_and_clear();
-    best.ok_or_else(|| anyhow::anyhow!("the {what} tuning grid is empty"))
+    Ok(())
 }
 
 /// The o-space configuration of `configs` that scores best on `train_sets`.
