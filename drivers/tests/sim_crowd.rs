@@ -210,3 +210,69 @@ fn people_never_walk_into_the_robot_from_beside_or_behind() {
     assert!(collisions > 10, "the scripted driver should still run into people ({collisions})");
     assert!(walked_in.is_empty(), "people walked into the robot from behind: {walked_in:?}");
 }
+
+/// Nobody walks into a robot standing still, even pressed between it and a wall (ORCA does not see
+/// walls; the hall clamps its step) or squeezed by people who stand still (ORCA's fallback relaxes
+/// the robot's constraint too). Each case: a robot at rest, one person within its avoidance radius
+/// whose track runs straight through the robot, people standing close behind that person, and in
+/// half the cases the hall's wall touching the person.
+#[test]
+fn people_squeezed_against_a_standing_robot_do_not_step_into_it() {
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+    let robot = RobotAgent { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, radius: 0.25 };
+    let keep = robot.radius + CrowdParams::default().orca_margin_m + HUMAN_RADIUS_M;
+    let ring = prop::collection::vec((-1.2f32..1.2, 0.5f32..0.62), 0..6);
+    let case = (0.0f32..std::f32::consts::TAU, 0.52f32..0.64, ring, any::<bool>());
+    let mut runner = TestRunner::new(Config { cases: 400, failure_persistence: None, ..Config::default() });
+    runner
+        .run(&case, |(bearing, start, ring, wall)| {
+            let (c, s) = (bearing.cos(), bearing.sin());
+            let walker = [Person::new(0, start * c, start * s, 0.0), Person::new(0, -2.0 * c, -2.0 * s, 0.0)];
+            // The wall below the walker, touching it (if it clears the robot's disc).
+            let floor_y = walker[0].y - HUMAN_RADIUS_M;
+            let y_min = if wall && floor_y < -robot.radius { floor_y } else { -10.0 };
+            let world = World::new(-10.0, y_min, 10.0, 10.0, [0.0; 4]);
+            // Standing people on the walker's far side from the robot, `gap` from it.
+            let mut standing = Vec::new();
+            for (k, (da, gap)) in ring.iter().enumerate() {
+                let a = bearing + da;
+                let p =
+                    Person::new(1 + k as u32, walker[0].x + gap * a.cos(), walker[0].y + gap * a.sin(), 0.0);
+                let apart = standing.iter().all(|q: &Person| (q.x - p.x).hypot(q.y - p.y) > 0.5);
+                if apart && p.x.hypot(p.y) > 0.6 && p.y - HUMAN_RADIUS_M >= y_min {
+                    standing.push(p);
+                }
+            }
+            let at = |t: f64, w: Person| {
+                let mut people = vec![w];
+                people.extend(&standing);
+                let labels: Vec<usize> = (0..people.len()).collect();
+                frame(t, &people, &labels)
+            };
+            let rec = CrowdRecording {
+                name: "squeeze".into(),
+                frames: vec![at(0.0, walker[0]), at(2.0, walker[1])],
+            };
+            let tracks = Arc::new(CrowdTracks::from_recording(&rec).unwrap());
+            let mut crowd = Crowd::new(tracks, CrowdParams::default()).unwrap();
+            crowd.reset(0.0);
+            let mut floor = [f32::INFINITY; MAX_SLOTS];
+            for (slot, f) in floor.iter_mut().enumerate().take(crowd.tracks().track_count()) {
+                let h = crowd.human(slot).unwrap();
+                *f = keep.min(h.x.hypot(h.y));
+            }
+            for k in 1..=40 {
+                crowd.step(k as f64 * 0.1, &robot, &world);
+                for (slot, f) in floor.iter().enumerate().take(crowd.tracks().track_count()) {
+                    let h = crowd.human(slot).unwrap();
+                    let d = h.x.hypot(h.y);
+                    prop_assert!(d >= f - 1e-3, "step {}: person {} at {:.4} m, kept {:.4} m", k, slot, d, f);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+const MAX_SLOTS: usize = 8;

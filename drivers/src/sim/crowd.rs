@@ -20,7 +20,9 @@
 //! into a collision-free velocity with respect to the robot (which takes no responsibility: people cannot count on a robot yielding) and
 //! to other humans within `neighbour_radius_m` (on-track humans take none either; two avoiding
 //! humans share it); the robot's radius is grown by `orca_margin_m` = 0.05 m so bodies do not
-//! graze. It keeps avoiding while the robot is within `release_radius_m`; afterwards it
+//! graze. A step that would still end that close to the robot (ORCA does not see the hall's walls,
+//! and squeezed it relaxes the robot's constraint) is cut back: people never walk into the robot,
+//! though a robot may drive into them. It keeps avoiding while the robot is within `release_radius_m`; afterwards it
 //! walks back (`Returning`) at up to `return_speed_mps` faster than the track itself moves and
 //! snaps onto the track when within one step of it. Humans never leave the hall.
 //!
@@ -532,7 +534,9 @@ impl Crowd {
                 d_robot < p.avoid_radius_m || (h.mode != HumanMode::OnTrack && d_robot < p.release_radius_m);
             if avoiding {
                 let (vx, vy) = self.avoid(s, &h, &snapshot, robot, (tx, ty), d_robot);
-                let (nx, ny) = world.clamp_inside(h.x + vx * DT_S, h.y + vy * DT_S, HUMAN_RADIUS_M);
+                let to = world.clamp_inside(h.x + vx * DT_S, h.y + vy * DT_S, HUMAN_RADIUS_M);
+                let keep = robot.radius + p.orca_margin_m + HUMAN_RADIUS_M;
+                let (nx, ny) = keep_off_robot((h.x, h.y), to, robot, keep, world);
                 h.vx = (nx - h.x) / DT_S;
                 h.vy = (ny - h.y) / DT_S;
                 h.x = nx;
@@ -700,4 +704,42 @@ impl Crowd {
     pub fn orca_calls(&self) -> u64 {
         self.orca_calls
     }
+}
+
+/// Where a person stepping from `from` towards `to` ends, never closer to the robot's centre than
+/// `keep` (ORCA's distance) or than where it began, whichever is less.
+///
+/// ORCA does not know the hall's walls: the step it picks may go round the robot on a wall's side,
+/// and clamping that step inside the hall leaves the part that walks into the robot (CPP episode
+/// 423 of evaluation seed 1: a person pressed to the wall walked back to its place into the robot
+/// that had stopped, 0.495 m). Squeezed against people standing still (who take no avoidance
+/// responsibility), ORCA's fallback may relax the robot's constraint too. A real person stops
+/// rather than walk into a machine: the step is cut back onto that circle round the robot, or not
+/// made where the circle lies outside the hall. A robot that drives into a person still collides.
+fn keep_off_robot(
+    from: (f32, f32),
+    to: (f32, f32),
+    robot: &RobotAgent,
+    keep: f32,
+    world: &World,
+) -> (f32, f32) {
+    let d = |(x, y): (f32, f32)| (x - robot.x).hypot(y - robot.y);
+    let floor = keep.min(d(from));
+    let d_to = d(to);
+    if d_to >= floor {
+        return to;
+    }
+    if d_to > 1e-4 {
+        let k = floor / d_to;
+        let onto = world.clamp_inside(
+            robot.x + (to.0 - robot.x) * k,
+            robot.y + (to.1 - robot.y) * k,
+            HUMAN_RADIUS_M,
+        );
+        // Rounding may leave `onto` a hair inside the circle; only a clear miss (a wall) keeps `from`.
+        if d(onto) >= floor * (1.0 - 1e-5) {
+            return onto;
+        }
+    }
+    from
 }
