@@ -280,13 +280,22 @@ pub fn governed_passage_m(kind: PolicyKind) -> f64 {
 /// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
 /// through is what the governor lets it pass.
 ///
-/// The route ignores groups (`ospace_steps` 0). A group-aware route
-/// ([`RouteConfig::ospace_steps`], `sang eval nav --route-ospace-steps 4`) measured better, with
-/// fewer o-space breaches at the same success (docs/navigation.md, "A group-aware route"), and is
-/// the next default; switching changes every `sang run` digest and the campaigns to re-measure.
+/// For a policy that sees groups (SANG) the route is group-aware: a cell inside a group's o-space
+/// costs [`ROUTE_OSPACE_STEPS`] cells more while a way keeps the full clearance
+/// ([`RouteConfig::ospace_steps`]), so the robot is steered round conversations where it can be.
+/// Do et al. sees no groups and keeps the plain route.
 pub fn governed_route(kind: PolicyKind) -> RouteConfig {
-    RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
+    let ospace_steps = if kind.sees_group_labels() { ROUTE_OSPACE_STEPS } else { 0.0 };
+    RouteConfig {
+        ospace_steps,
+        ..RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
+    }
 }
+
+/// The group-aware route's extra cost of an o-space cell, in straight cell steps. Chosen on
+/// evaluation seed 7 (300 CPP episodes: breaches 7.76 with the plain route, 6.61 / 6.14 / 6.38 /
+/// 6.52 at 2 / 4 / 8 / 16) and measured on seeds 0-2 (docs/navigation.md, "A group-aware route").
+pub const ROUTE_OSPACE_STEPS: f32 = 4.0;
 
 /// Seed of the simulated camera's noise in an episode seeded `seed`.
 pub fn camera_seed(seed: u64) -> u64 {

@@ -57,11 +57,11 @@ pub struct EvalNavArgs {
     /// governor lets the robot drive (`sang_drivers::sim::route`; what `sang run` does).
     #[arg(long)]
     pub no_route: bool,
-    /// Governed, make the route of a policy that sees groups (SANG) go round conversations: a cell
-    /// inside a group's o-space costs this many cells more (0, as in `sang run`: it ignores
-    /// groups). Do et al. sees no groups and keeps the plain route.
-    #[arg(long, default_value_t = 0.0)]
-    pub route_ospace_steps: f32,
+    /// Governed, how much the route of a policy that sees groups (SANG) avoids conversations: a
+    /// cell inside a group's o-space costs this many cells more (default: the stack's, 4, as in
+    /// `sang run`; 0 for the plain route). Do et al. sees no groups and keeps the plain route.
+    #[arg(long)]
+    pub route_ospace_steps: Option<f32>,
     /// Mask every action that would bring the robot's centre closer than this to what the scan
     /// sees, metres (`sang_planner::shield`), instead of the policy's own (its file's, else the
     /// default 0.3 m).

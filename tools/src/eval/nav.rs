@@ -191,9 +191,9 @@ pub struct NavEvalOptions {
     /// ([`governed_route`]), as in `sang run`; off, it points at the goal.
     pub route: bool,
     /// For a policy that sees groups (SANG), the route's extra cost of a cell inside a group's
-    /// o-space, in straight cell steps ([`sang_drivers::sim::RouteConfig::ospace_steps`]); 0, as
-    /// in `sang run`: the route ignores groups.
-    pub route_ospace_steps: f32,
+    /// o-space, in straight cell steps ([`sang_drivers::sim::RouteConfig::ospace_steps`]) instead
+    /// of the stack's ([`governed_route`]; `None`: as in `sang run`).
+    pub route_ospace_steps: Option<f32>,
 }
 
 impl NavEvalOptions {
@@ -210,7 +210,7 @@ impl NavEvalOptions {
             shield: ShieldChoice::Stack,
             crowd_params: CrowdParams::default(),
             route: true,
-            route_ospace_steps: 0.0,
+            route_ospace_steps: None,
         }
     }
 }
@@ -397,9 +397,13 @@ pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     let mut config = EnvConfig::new(opts.policy, opts.setting.world());
     config.t_max_steps = opts.t_max_steps;
     config.crowd = opts.crowd_params;
-    let ospace_steps = if opts.policy.sees_group_labels() { opts.route_ospace_steps } else { 0.0 };
-    config.route =
-        (opts.governed && opts.route).then(|| RouteConfig { ospace_steps, ..governed_route(opts.policy) });
+    config.route = (opts.governed && opts.route).then(|| {
+        let stack = governed_route(opts.policy);
+        match opts.route_ospace_steps {
+            Some(ospace_steps) if opts.policy.sees_group_labels() => RouteConfig { ospace_steps, ..stack },
+            _ => stack,
+        }
+    });
     let (gen_seed, _) = eval_seeds(opts.seed);
     let source = match &opts.crowd {
         Some(rec) => CrowdSource::recording(rec).context("preparing the crowd recording")?,
