@@ -386,6 +386,51 @@ pub fn inject_into_drive(d: &mut SimDrive, fault: FaultKind) -> bool {
     true
 }
 
+/// A fault of a drive's side of the boot (CiA 302), played by the simulated drive from power-on:
+/// what a drive that is not what the robot expects does to the master's boot. The drives node plays
+/// it on the left drive (`sang-node drives --drive-boot-fault NAME`), so the boot fails across two
+/// processes as it would on a real bus; the master must end with an error naming the node and leave
+/// the wheels uncommanded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveBootFault {
+    /// The drive answers no SDO: every transfer of the boot times out.
+    SdoTimeout,
+    /// 0x1000 reports a CiA 401 I/O module, not a CiA 402 drive.
+    WrongDeviceType,
+    /// The drive never sends its boot-up message (unpowered, or on another bus).
+    NoBootUp,
+}
+
+impl DriveBootFault {
+    /// Every boot fault, in the order `--drive-boot-fault`'s help lists them.
+    pub const ALL: [Self; 3] = [Self::SdoTimeout, Self::WrongDeviceType, Self::NoBootUp];
+    /// The device type [`DriveBootFault::WrongDeviceType`] reports: profile 401 (generic I/O).
+    pub const WRONG_DEVICE_TYPE: u32 = 0x0001_0191;
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SdoTimeout => "sdo-timeout",
+            Self::WrongDeviceType => "wrong-device-type",
+            Self::NoBootUp => "no-boot-up",
+        }
+    }
+
+    /// The fault named `name`, if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|f| f.name() == name)
+    }
+
+    /// Makes drive `d` play the fault from now on.
+    pub fn apply(self, d: &mut SimDrive) {
+        match self {
+            Self::SdoTimeout => d.set_sdo_silent(true),
+            Self::WrongDeviceType => d.set_device_type(Self::WRONG_DEVICE_TYPE),
+            Self::NoBootUp => d.set_never_boots(true),
+        }
+    }
+}
+
 /// A policy that always picks action 7 (half speed, straight ahead): the trainer's seeded initial
 /// weights ([`sang_planner::policy::init_weights`]) with the action head zeroed and its bias favouring that action. The stop time only means
 /// something if the wheels are turning when the fault comes, and an untrained network mostly stands

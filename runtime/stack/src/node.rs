@@ -58,7 +58,7 @@ use sang_runtime::watchdog::Watchdog;
 use crate::args::{ArgList, Usage};
 use crate::base::{RobotBase, RobotBus};
 use crate::config::RobotConfig;
-use crate::faults::{inject_into_drive, inject_into_faults, FaultKind, OVERRUN};
+use crate::faults::{inject_into_drive, inject_into_faults, DriveBootFault, FaultKind, OVERRUN};
 use crate::graph::{self, stage, Lag, PeopleSource, NODE_STAGES};
 use crate::messages::{Alone, Faults, Messages, StageMut};
 use crate::replay::{self, ReplaySource};
@@ -169,6 +169,9 @@ pub struct NodeArgs {
     /// drives node with `--can-bus`); a drive fault hits the left drive for an even seed, else the
     /// right; `executor_overrun` makes the policy node take [`OVERRUN`] longer every cycle.
     pub on_sigusr1: Option<FaultKind>,
+    /// Drives node: the left drive (node 1) plays this fault of its side of the boot from
+    /// power-on ([`DriveBootFault`]), for testing a boot that fails across processes.
+    pub drive_boot_fault: Option<DriveBootFault>,
     /// The robot configuration (`robot.toml`): the base's geometry, node ids and DCFs, the
     /// networks. The run's other flags (scenario, seed, groups, people, policy) are given as flags
     /// and override it, as on `sang-robot`'s command line.
@@ -191,6 +194,7 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
   --candump F           base node: log the CAN bus to F (candump format, wall-clock stamps)
   --can-bus NAME        base and drives nodes: talk over this shared-memory CAN bus
   --on-sigusr1 FAULT    SIGUSR1 injects this fault (a `sang bench faults` name) into the node's stage
+  --drive-boot-fault F  drives node: the left drive plays sdo-timeout, wrong-device-type or no-boot-up
   --config F            the robot configuration (robot.toml): base, DCFs, networks; flags override it";
 
     /// Parses the arguments after the program name.
@@ -209,6 +213,7 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
             candump: None,
             can_bus: None,
             on_sigusr1: None,
+            drive_boot_fault: None,
             config: None,
         };
         let (mut prefix, mut policy, mut stage) = (None, None, None);
@@ -225,6 +230,7 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
                 "--candump" => a.candump = Some(PathBuf::from(l.value(&arg)?)),
                 "--can-bus" => a.can_bus = Some(l.value(&arg)?),
                 "--on-sigusr1" => a.on_sigusr1 = Some(l.parsed(&arg, parse_fault)?),
+                "--drive-boot-fault" => a.drive_boot_fault = Some(l.parsed(&arg, parse_boot_fault)?),
                 "--config" => a.config = Some(PathBuf::from(l.value(&arg)?)),
                 s if !s.starts_with('-') && stage.is_none() => stage = Some(arg),
                 _ => return Err(Usage::Unexpected(arg)),
@@ -241,6 +247,13 @@ fn parse_fault(name: &str) -> Result<FaultKind, String> {
     FaultKind::from_name(name).ok_or_else(|| {
         let names: Vec<&str> = FaultKind::ALL.iter().map(|f| f.name()).collect();
         format!("unknown fault {name:?}; one of {}", names.join(", "))
+    })
+}
+
+fn parse_boot_fault(name: &str) -> Result<DriveBootFault, String> {
+    DriveBootFault::from_name(name).ok_or_else(|| {
+        let names: Vec<&str> = DriveBootFault::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown drive boot fault {name:?}; one of {}", names.join(", "))
     })
 }
 
@@ -344,7 +357,11 @@ impl NodeStage {
             }
             (DRIVES_ID, Some(bus)) => {
                 let ports = [IpcCanBus::open(bus, 1)?, IpcCanBus::open(bus, 2)?];
-                Self::Drives(Box::new(DriveRig::new(robot.base, ports, period, 10)))
+                let mut rig = DriveRig::new(robot.base, ports, period, 10);
+                if let Some(f) = a.drive_boot_fault {
+                    f.apply(&mut rig.drives_mut()[0]);
+                }
+                Self::Drives(Box::new(rig))
             }
             (DRIVES_ID, None) => bail!("the drives node needs --can-bus"),
             _ => bail!("no node {id}"),
@@ -590,6 +607,9 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         if fault_node(f, a.can_bus.is_some()) != id {
             bail!("--on-sigusr1 {}: the fault is not node {}'s to inject", f.name(), a.stage);
         }
+    }
+    if let (Some(f), false) = (a.drive_boot_fault, id == DRIVES_ID) {
+        bail!("--drive-boot-fault {}: only the drives node plays a drive's boot fault", f.name());
     }
     let (mut runner, people) = NodeStage::build(id, a)?;
     let mut msgs = Messages::new(people);

@@ -1,10 +1,12 @@
 //! A boot that fails across two processes, as `base.bus = "ipc"` runs the base: the CANopen master
 //! in a `sang-node base`, the simulated drives in a `sang-node drives`, over the shared-memory CAN
-//! bus, the left drive's DCF named by the robot configuration. The drive's side refuses the boot
-//! (its SDO server aborts a write to an object it does not have; or its identity is not the one the
-//! DCF is for). The master's node ends with an error that names the node, the object and the abort
-//! code; its candump log holds the boot's SDOs and not one RPDO, SYNC or NMT start; the drives
-//! node, ended, reports that neither drive received an RPDO.
+//! bus, the left drive's DCF named by the robot configuration. The drive's side refuses the boot:
+//! its SDO server aborts a write to an object it does not have; its identity is not the one the DCF
+//! is for; it answers no SDO; it is not a CiA 402 drive; it never sends its boot-up message (the
+//! last three played by the drives node, `--drive-boot-fault`). The master's node ends with an
+//! error that names the node (and the object and abort code where there is one); its candump log
+//! holds not one RPDO, SYNC or NMT start; the drives node, ended, reports that neither drive
+//! received an RPDO.
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -20,8 +22,8 @@ struct Boot {
 }
 
 /// Boots the base of `robot.toml` (beside it: `bad.dcf` = `dcf`) split over two `sang-node`
-/// processes, to the master's end.
-fn boot_split(name: &str, dcf: &str) -> Boot {
+/// processes, to the master's end; the drives node gets `drive_args` too.
+fn boot_split(name: &str, dcf: &str, drive_args: &[&str]) -> Boot {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("bad.dcf"), dcf).unwrap();
     let config = dir.path().join("robot.toml");
@@ -39,7 +41,7 @@ fn boot_split(name: &str, dcf: &str) -> Boot {
             .stderr(Stdio::piped());
         c
     };
-    let drives = node("drives").spawn().unwrap();
+    let drives = node("drives").args(drive_args).spawn().unwrap();
     let master = node("base").arg("--candump").arg(&log).output().unwrap();
     // The drives node waits for a boot cycle that never comes; SIGTERM ends it cleanly.
     // SAFETY: kill(2) on our own child's pid.
@@ -53,19 +55,11 @@ fn boot_split(name: &str, dcf: &str) -> Boot {
     }
 }
 
-/// The boot went wrong before any motion: SDOs on the bus, no NMT start, no SYNC, no RPDO; neither
-/// drive received an RPDO.
+/// The boot went wrong before any motion: SDOs to both drives on the bus, no NMT start, no SYNC,
+/// no RPDO; neither drive received an RPDO.
 fn assert_wheels_never_commanded(b: &Boot) {
     let frames: Vec<_> = b.log.lines().map(|l| parse_line(l).unwrap().frame).collect();
     assert!(frames.iter().any(|f| (0x601..=0x602).contains(&f.id())), "no SDO request:\n{}", b.log);
-    let commanded: Vec<_> = frames
-        .iter()
-        .filter(|f| {
-            let nmt_start = f.id() == 0 && f.data().first() == Some(&0x01);
-            nmt_start || f.id() == 0x080 || (0x201..=0x202).contains(&f.id())
-        })
-        .collect();
-    assert!(commanded.is_empty(), "NMT start, SYNC or RPDO after a failed boot: {commanded:?}\n{}", b.log);
     for node in [1, 2] {
         assert!(
             b.drives.contains(&format!("node {node}: "))
@@ -74,6 +68,20 @@ fn assert_wheels_never_commanded(b: &Boot) {
             b.drives
         );
     }
+    assert_no_motion(b);
+}
+
+/// No NMT start, SYNC or RPDO on the bus; neither drive received an RPDO.
+fn assert_no_motion(b: &Boot) {
+    let frames: Vec<_> = b.log.lines().map(|l| parse_line(l).unwrap().frame).collect();
+    let commanded: Vec<_> = frames
+        .iter()
+        .filter(|f| {
+            let nmt_start = f.id() == 0 && f.data().first() == Some(&0x01);
+            nmt_start || f.id() == 0x080 || (0x201..=0x202).contains(&f.id())
+        })
+        .collect();
+    assert!(commanded.is_empty(), "NMT start, SYNC or RPDO after a failed boot: {commanded:?}\n{}", b.log);
     assert_eq!(b.drives.matches(" 0 RPDOs (0 with a non-zero velocity)").count(), 2, "{}", b.drives);
 }
 
@@ -83,7 +91,7 @@ fn a_drive_that_aborts_an_sdo_of_its_dcf_stops_the_boot_naming_node_object_and_a
         "{BASE_DRIVE_DCF}\n[2001]\nParameterName=Vendor tuning (the simulated drive has no such object)\n\
          ObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=0\nParameterValue=5\nPDOMapping=0\n"
     );
-    let b = boot_split("abort", &dcf);
+    let b = boot_split("abort", &dcf, &[]);
     let err = String::from_utf8_lossy(&b.master.stderr);
     assert_eq!(b.master.status.code(), Some(1), "{err}");
     for part in [
@@ -100,20 +108,42 @@ fn a_drive_that_aborts_an_sdo_of_its_dcf_stops_the_boot_naming_node_object_and_a
 fn a_drive_that_is_not_the_one_its_dcf_describes_is_never_configured_nor_commanded() {
     let dcf = BASE_DRIVE_DCF.replace("ProductNumber=0x00000402", "ProductNumber=0x00000403");
     assert_ne!(dcf, BASE_DRIVE_DCF);
-    let b = boot_split("identity", &dcf);
+    let b = boot_split("identity", &dcf, &[]);
     let err = String::from_utf8_lossy(&b.master.stderr);
     assert_eq!(b.master.status.code(), Some(1), "{err}");
     assert!(err.contains("node 1: identity 0x1018 reports vendor"), "{err}");
     assert!(err.contains("the description is for vendor 0x00534e47 product 0x00000403"), "{err}");
     // Identity is read before anything is written: the left drive got no SDO write at all.
     assert!(b.drives.contains("node 1: 0 SDO writes"), "{}", b.drives);
-    let frames: Vec<_> = b.log.lines().map(|l| parse_line(l).unwrap().frame).collect();
-    assert!(
-        !frames
-            .iter()
-            .any(|f| f.id() == 0 && f.data().first() == Some(&0x01) || (0x201..=0x202).contains(&f.id())),
-        "{}",
-        b.log
-    );
-    assert!(b.drives.matches(" 0 RPDOs (0 with a non-zero velocity)").count() == 2, "{}", b.drives);
+    assert_no_motion(&b);
+}
+
+/// The master's node failed the boot with an error holding every one of `parts`, the left drive
+/// got no SDO write, and no wheel moved.
+fn assert_refused(b: &Boot, parts: &[&str]) {
+    let err = String::from_utf8_lossy(&b.master.stderr);
+    assert_eq!(b.master.status.code(), Some(1), "{err}");
+    for part in [&["the base did not boot"][..], parts, &["no wheel was commanded"]].concat() {
+        assert!(err.contains(part), "{part:?} not in:\n{err}");
+    }
+    assert!(b.drives.contains("node 1: 0 SDO writes"), "{}", b.drives);
+    assert_no_motion(b);
+}
+
+#[test]
+fn a_drive_that_answers_no_sdo_times_the_boot_out_and_is_never_commanded() {
+    let b = boot_split("sdo-timeout", BASE_DRIVE_DCF, &["--drive-boot-fault", "sdo-timeout"]);
+    assert_refused(&b, &["node 1: SDO read of 0x1000:00 timed out after", "without an answer"]);
+}
+
+#[test]
+fn a_drive_that_is_not_cia_402_is_never_configured_nor_commanded() {
+    let b = boot_split("device-type", BASE_DRIVE_DCF, &["--drive-boot-fault", "wrong-device-type"]);
+    assert_refused(&b, &["node 1: device type 0x1000 = 0x00010191, profile 401, not CiA 402"]);
+}
+
+#[test]
+fn a_drive_that_never_boots_up_fails_the_boot_naming_it() {
+    let b = boot_split("no-boot-up", BASE_DRIVE_DCF, &["--drive-boot-fault", "no-boot-up"]);
+    assert_refused(&b, &["node 1: no boot-up message within"]);
 }
