@@ -75,6 +75,9 @@ job("lovo-growl-spacing-synv", 1, [*LOVO, "--method", "growl", *AL, "--spacing-n
 job("lovo-growl-spacing-synv-ospace", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV,
     "--ospace-blend", "0.3", "--stride-scale", "metric"], "GROWL, spacing + generated venues, blended with o-space",
     "link probability 0.7 p + 0.3 x (o-space co-membership, o-space tuned on the training venues); weight fixed beforehand")
+job("lovo-growl-spacing-synv-ospace-spacing", 1, [*LOVO, "--method", "growl", *AL, "--spacing-normalised", *SYNV,
+    "--ospace-blend", "0.3", "--stride-scale", "spacing"], "GROWL, spacing + generated venues, blended with o-space in spacings",
+    "the row above with the o-space detector's strides in frame spacings (the better o-space row alone)")
 job("lovo-ahc-synv", 1, [*LOVO, "--method", "ahc", *SYNV], "AHC, + generated venues",
     "the same search with the 400 generated-venue scenes as a fourth tuning set")
 job("lovo-igrowl-spacing-synv", 1, [*LOVO, "--method", "igrowl", *AL, "--spacing-normalised", *SYNV],
