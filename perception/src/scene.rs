@@ -6,8 +6,9 @@
 
 use core::f32::consts::PI;
 
-/// The most people one frame carries. SALSA has 18, a busy reception rarely more than 40 in range.
-pub const MAX_PEOPLE: usize = 64;
+/// The most people one frame carries: the [`sang_runtime::message::People`] message's capacity,
+/// defined there once. SALSA has 18, a busy reception rarely more than 40 in range.
+pub use sang_runtime::message::MAX_PEOPLE;
 
 /// One person seen from above: metres and radians counter-clockwise from +x, in the scene's frame.
 #[repr(C)]

@@ -2,14 +2,12 @@
 //! [`sang_runtime::stage::Stage`]. Built once (detector, frame and grouping buffers), then
 //! allocation-free per cycle like the detectors it wraps.
 
-use sang_runtime::message::{Groups, People, PersonMsg, Stamped, MAX_PEOPLE as MSG_MAX_PEOPLE};
+use sang_runtime::message::{Groups, People, PersonMsg, Stamped};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::ahc::{AhcConfig, AhcDetector, AhcError};
 use crate::growl::{Decoder, GrowlDetector, GrowlModel};
-use crate::scene::{Frame, Grouping, Person, MAX_PEOPLE};
-
-const _: () = assert!(MAX_PEOPLE == MSG_MAX_PEOPLE, "scene and message capacities must agree");
+use crate::scene::{Frame, Grouping, Person};
 
 /// Which detector the stage runs.
 #[derive(Debug)]

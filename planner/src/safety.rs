@@ -36,10 +36,8 @@
 //! line: nothing in the field is a free margin. The policy's clearance shield keeps the same
 //! 0.05 m, so a shielded policy and the governor agree on what is too close.
 
+use sang_runtime::message::MAX_BEAMS;
 use thiserror::Error;
-
-/// Most LiDAR beams a [`ScanInput`] holds (a 270° scanner at 0.25°).
-pub const MAX_BEAMS: usize = 1081;
 
 /// Output flag: the command was not finite and was replaced by zero.
 pub const FLAG_NON_FINITE: u32 = 1 << 0;

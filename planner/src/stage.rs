@@ -19,7 +19,7 @@
 //! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
 //! passes it in.
 
-use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand};
+use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
@@ -37,7 +37,7 @@ fn load_scan(dst: &mut ScanInput, s: &Stamped<LidarScan>, k: u64) -> bool {
     }
     let r = s.payload.ranges();
     // Both scan capacities are 1081 beams; `ranges()` never exceeds it.
-    let n = r.len().min(safety::MAX_BEAMS);
+    let n = r.len().min(MAX_BEAMS);
     dst.ranges[..n].copy_from_slice(&r[..n]);
     dst.ranges[n..].fill(f32::INFINITY);
     dst.len = n as u16;

@@ -1,6 +1,7 @@
 //! The safety governor allocates nothing per cycle.
 
-use sang_planner::safety::{SafetyConfig, SafetyGovernor, ScanInput, VelocityCommand, MAX_BEAMS};
+use sang_planner::safety::{SafetyConfig, SafetyGovernor, ScanInput, VelocityCommand};
+use sang_runtime::message::MAX_BEAMS;
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 
 #[global_allocator]

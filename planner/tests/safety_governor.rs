@@ -9,8 +9,9 @@ use proptest::prelude::*;
 use sang_planner::safety::{
     RobotSafetySpec, SafeCommand, SafetyConfig, SafetyConfigError, SafetyGovernor, ScanInput, ScanTooLong,
     VelocityCommand, FLAG_ACCEL_LIMITED, FLAG_CLAMPED, FLAG_NON_FINITE, FLAG_NO_COMMAND, FLAG_NO_SCAN,
-    FLAG_OBSTACLE, FLAG_SLOWED, MAX_BEAMS,
+    FLAG_OBSTACLE, FLAG_SLOWED,
 };
+use sang_runtime::message::MAX_BEAMS;
 
 const EPS: f32 = 1e-5;
 
