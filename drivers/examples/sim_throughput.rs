@@ -8,8 +8,9 @@
 
 use std::time::Instant;
 
-use sang_drivers::sim::{CrowdSource, EnvConfig, PolicyKind, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
+use sang_drivers::sim::{CrowdSource, EnvConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
 use sang_drivers::synthetic::CrowdConfig;
+use sang_planner::robot::PolicyKind;
 
 fn main() {
     let steps: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(400_000);

@@ -6,9 +6,9 @@
 //! route guidance on (`sim::route` replans every tenth step on its fixed grid).
 
 use sang_drivers::sim::{
-    CrowdSource, Env, EnvConfig, PolicyKind, RobotLimits, RouteConfig, StepOutcome, VecEnv, WorldConfig,
-    OBS_LEN,
+    CrowdSource, Env, EnvConfig, RouteConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
 };
+use sang_planner::robot::{PolicyKind, RobotLimits};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 
 #[global_allocator]

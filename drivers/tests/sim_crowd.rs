@@ -175,7 +175,8 @@ fn humans_far_from_the_robot_follow_their_tracks_exactly() {
 /// that had just passed them.)
 #[test]
 fn people_never_walk_into_the_robot_from_beside_or_behind() {
-    use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, WorldConfig, OBS_LEN};
+    use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, WorldConfig, OBS_LEN};
+    use sang_planner::robot::PolicyKind;
     let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
     let mut env = Env::new(cfg, CrowdSource::synthetic(3)).unwrap();
     let mut obs = vec![0.0f32; OBS_LEN];

@@ -1,11 +1,12 @@
 //! Episodes: determinism, termination reasons, reset placement, and VecEnv = N single Envs.
 
 use sang_drivers::sim::{
-    CrowdParams, CrowdRecording, CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RecordedFrame,
-    RobotState, SimError, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
+    CrowdParams, CrowdRecording, CrowdSource, DoneReason, Env, EnvConfig, RecordedFrame, SimError,
+    StepOutcome, VecEnv, WorldConfig, OBS_LEN,
 };
 use sang_drivers::synthetic::{CrowdConfig, CrowdGenerator};
 use sang_perception::{Frame, Grouping, Person};
+use sang_planner::robot::{PolicyKind, RobotState};
 
 /// Drives a fixed pseudo-random action sequence (a function of the step only).
 fn action(k: u32) -> usize {

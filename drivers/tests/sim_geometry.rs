@@ -5,12 +5,11 @@ use core::f32::consts::PI;
 use sang_drivers::sim::rays::{
     ray_angle, wall_distance, write_observation, GROUP_DISC_RADIUS_M, OBS_GOAL, OBS_GROUP_LABEL, OBS_ROBOT,
 };
-use sang_drivers::sim::robot::ROBOT_RADIUS_M;
-use sang_drivers::sim::{
-    action_table, PolicyKind, RayCaster, RayScan, RobotLimits, RobotState, Velocity, World, N_ACTIONS,
-    N_RAYS, OBS_LEN, RAY_RANGE_M,
-};
+use sang_drivers::sim::{RayCaster, RayScan, World, N_RAYS, OBS_LEN, RAY_RANGE_M};
 use sang_perception::{Frame, Grouping, Person};
+use sang_planner::robot::{
+    action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS, ROBOT_RADIUS_M,
+};
 
 fn hall() -> World {
     World::new(0.0, 0.0, 10.0, 6.0, [2.0, 1.0, 8.0, 5.0])

@@ -6,6 +6,7 @@
 
 pub mod policy;
 pub mod reward;
+pub mod robot;
 pub mod safety;
 pub mod shield;
 pub mod stage;

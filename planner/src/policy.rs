@@ -51,6 +51,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use safetensors::{Dtype, SafeTensors};
 
+use crate::robot::N_ACTIONS;
+
 /// Rays per channel.
 pub const N_RAYS: usize = 240;
 /// Field of view of the rays, radians (240 degrees; ray `i` points at `-120 + (i + 0.5)` degrees
@@ -71,8 +73,6 @@ pub const N_SCALARS: usize = 5;
 pub const OBS_SCALARS: usize = OBS_CHANNELS * N_RAYS;
 /// Floats in one observation (the simulator's `OBS_LEN`).
 pub const OBS_LEN: usize = OBS_SCALARS + N_SCALARS;
-/// Discrete actions (Table 6.1 `N_a`).
-pub const N_ACTIONS: usize = 14;
 /// LSTM hidden units (Fig. 6.4).
 pub const LSTM_HIDDEN: usize = 32;
 /// Metadata key of the gain on the five scalar inputs (see the module documentation); absent

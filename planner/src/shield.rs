@@ -33,7 +33,8 @@
 
 use std::collections::BTreeMap;
 
-use crate::policy::{ray_angle, N_ACTIONS, N_RAYS, RAY_RANGE_M};
+use crate::policy::{ray_angle, N_RAYS, RAY_RANGE_M};
+use crate::robot::N_ACTIONS;
 
 /// Offsets of the ray channels the shield reads: obstacles, people.
 const CHANNELS: [usize; 2] = [0, N_RAYS];

@@ -15,14 +15,14 @@
 //! names, else the default): the stage picks the most probable action that keeps the robot clear
 //! of what its observation's rays see, as in evaluation.
 //!
-//! The policy's 14 discrete actions are configuration: the table lives with the simulator's robot
-//! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
-//! passes it in.
+//! The policy's 14 discrete actions are configuration: the caller passes in the table of the robot
+//! the policy was trained for ([`crate::robot::action_table`]).
 
 use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
+use crate::policy::{LstmState, PolicyError, PolicyNet, OBS_LEN};
+use crate::robot::N_ACTIONS;
 use crate::safety::{self, ProtectiveField, SafetyConfig, SafetyGovernor, ScanInput};
 use crate::shield::ClearanceShield;
 

@@ -1,8 +1,8 @@
 //! The safety governor allocates nothing per cycle.
 
 use sang_planner::safety::{SafetyConfig, SafetyGovernor, ScanInput, VelocityCommand};
-use sang_runtime::message::MAX_BEAMS;
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
+use sang_runtime::message::MAX_BEAMS;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;

@@ -24,7 +24,7 @@ const CYCLES: u64 = 3_000;
 fn the_live_stack_allocates_nothing_per_cycle() {
     // The shipped policy, which drives into the crowd so that people avoid it (ORCA runs); the
     // untrained test fixture mostly turns on the spot far from everyone.
-    let shipped = sang_tools::eval::nav::shipped_policy(sang_drivers::sim::PolicyKind::Sang, true);
+    let shipped = sang_tools::eval::nav::shipped_policy(sang_planner::robot::PolicyKind::Sang, true);
     let policy = robot::load_policy(&shipped).unwrap();
     let scenario = robot::scenario("synthetic").unwrap();
     let specs = stage_specs("sim", PeopleSource::GroundTruth);

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use sang_drivers::can::{BaseConfig, CandumpWriter};
-use sang_drivers::sim::PolicyKind;
 use sang_drivers::stage::{BaseInput, CandumpSink, SimBase, SimBaseOutput};
+use sang_planner::robot::PolicyKind;
 use sang_planner::safety::{SafetyGovernor, ScanInput, VelocityCommand};
 use sang_runtime::message::{SafeCommand, Stamped};
 use sang_runtime::stage::{Cycle, Stage};

@@ -14,7 +14,8 @@
 
 use anyhow::Context;
 use sang_drivers::sim::rays::{ray_angle, RAY_STEP_RAD};
-use sang_drivers::sim::{Env, PolicyKind, Velocity, N_ACTIONS, N_RAYS, RAY_RANGE_M};
+use sang_drivers::sim::{Env, N_RAYS, RAY_RANGE_M};
+use sang_planner::robot::{PolicyKind, Velocity, N_ACTIONS};
 use sang_planner::safety::{ProtectiveField, SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;
 

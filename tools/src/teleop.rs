@@ -33,8 +33,9 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use sang_drivers::sim::{Env, RobotLimits, Velocity};
+use sang_drivers::sim::Env;
 use sang_perception::group_space::{for_each_group, in_ospace};
+use sang_planner::robot::{RobotLimits, Velocity};
 
 use crate::eval::episode_log::{EpisodeHeader, EpisodeLog};
 use crate::eval::nav::{drive_episode, Command, EpisodeRecord};

@@ -159,7 +159,7 @@ fn a_saved_evaluation_episode_scores_exactly_as_the_evaluation_did() {
     let opts = NavEvalOptions {
         episodes: 4,
         seed: 3,
-        ..NavEvalOptions::new(sang_drivers::sim::PolicyKind::Sang, Setting::Ps)
+        ..NavEvalOptions::new(sang_planner::robot::PolicyKind::Sang, Setting::Ps)
     };
     let live = run_episodes(&opts, &mut Driver::Random(11)).unwrap();
     let log = trace_episode(&opts, &mut Driver::Random(11), 3, "random").unwrap();

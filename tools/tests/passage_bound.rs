@@ -4,7 +4,7 @@
 //! distance stayed above that, nobody moved, and the robot's minimum cannot exceed the passage
 //! (beyond the grid's 0.018 m and the sampling of the robot's path at 10 Hz).
 
-use sang_drivers::sim::PolicyKind;
+use sang_planner::robot::PolicyKind;
 use sang_tools::eval::nav::{resolve_driver, run_episodes, NavEvalOptions};
 use sang_tools::train::policy::Setting;
 

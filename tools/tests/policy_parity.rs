@@ -7,7 +7,8 @@ use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_planner::policy::init_weights;
-use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, N_ACTIONS, OBS_LEN};
+use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, OBS_LEN};
+use sang_planner::robot::N_ACTIONS;
 use sang_tools::train::policy::forward_sequence;
 
 fn check(arch: PolicyArch, seed: u64) {
@@ -88,7 +89,6 @@ fn observation_layout_matches_the_simulator() {
         assert!((sang_planner::policy::ray_angle(i) - sang_drivers::sim::rays::ray_angle(i)).abs() < 1e-6);
     }
     assert_eq!(sang_planner::policy::N_RAYS, sang_drivers::sim::N_RAYS);
-    assert_eq!(N_ACTIONS, sang_drivers::sim::N_ACTIONS);
     assert_eq!(sang_planner::policy::OBS_SCALARS, sang_drivers::sim::rays::OBS_ROBOT);
 }
 

@@ -6,7 +6,7 @@
 //! 0.001); random actions 0.06. The file shipped before, trained without the governor, reached 0.92
 //! behind the clearance shield alone and 0.08-0.12 governed with the governor of that time.
 
-use sang_drivers::sim::PolicyKind;
+use sang_planner::robot::PolicyKind;
 use sang_tools::eval::nav::{
     resolve_driver, run_episodes, shipped_policy, summarise, Driver, NavEvalOptions,
 };

@@ -35,11 +35,11 @@ use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 
 use super::crowd::{Crowd, CrowdParams, CrowdRecording, CrowdTracks, RobotAgent};
 use super::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
-use super::robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
 use super::route::{Route, RouteConfig};
 use super::world::{World, WorldConfig};
 use super::{SimError, DT_S, HUMAN_RADIUS_M};
 use crate::synthetic::{CrowdConfig, CrowdGenerator};
+use sang_planner::robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
 
 /// Where an environment's humans come from.
 #[derive(Debug, Clone)]

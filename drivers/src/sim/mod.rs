@@ -10,17 +10,19 @@
 //! | [`world`] | the hall's walls, built around the crowd with a configurable navigation width |
 //! | [`crowd`] | recordings ([`CrowdRecording`]), their 10 Hz interpolation ([`CrowdTracks`]), ORCA humans ([`Crowd`]) |
 //! | [`orca`] | ORCA velocities without allocation (`dodgy_2d`'s, bit for bit) |
-//! | [`robot`] | unicycle kinematics, per-policy limits and the two 14-action tables |
 //! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
 //! | [`passage`] | the widest free passage a frozen crowd leaves between start and goal (evaluation) |
 //! | [`route`] | the shortest way to the goal the governed robot can drive, as a point to head for |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
 //! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
 //!
+//! The robot itself (unicycle kinematics, per-policy limits and the two 14-action tables) is the
+//! planner's model of the robot it drives: [`sang_planner::robot`].
+//!
 //! # Rewards live in the planner
 //!
-//! `sang-drivers` must not depend on `sang-planner` (both sit on runtime/perception), so the
-//! simulator computes no reward. After each step an [`Env`] exposes the raw geometry and events the
+//! The simulator computes no reward: it is the world, and what is rewarded is the learner's choice.
+//! After each step an [`Env`] exposes the raw geometry and events the
 //! reward needs ([`StepInfo`] plus [`Env::people`], [`Env::grouping`]); `sang_planner::reward`
 //! defines a `RewardInput` of exactly those fields and pure reward functions over it. The training
 //! and evaluation loops (in `sang-tools`) copy one into the other; the same functions therefore
@@ -48,7 +50,6 @@ pub mod episode;
 pub mod orca;
 pub mod passage;
 pub mod rays;
-pub mod robot;
 pub mod route;
 pub mod vec_env;
 pub mod world;
@@ -59,7 +60,6 @@ pub use crowd::{
 pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome};
 pub use passage::{passage_clearance, PASSAGE_CELL_M};
 pub use rays::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
-pub use robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
 pub use route::{Route, RouteConfig};
 pub use vec_env::VecEnv;
 pub use world::{World, WorldConfig};
@@ -89,7 +89,7 @@ pub enum SimError {
     TooManyTracks { capacity: usize },
     #[error("invalid simulator configuration: {0}")]
     Config(String),
-    #[error("action {action} is not in 0..{}", N_ACTIONS)]
+    #[error("action {action} is not in 0..{}", sang_planner::robot::N_ACTIONS)]
     InvalidAction { action: usize },
     #[error("observation buffer has {got} floats, expected {expected}")]
     ObservationLength { got: usize, expected: usize },

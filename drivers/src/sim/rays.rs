@@ -41,9 +41,9 @@ use core::f32::consts::PI;
 
 use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 
-use super::robot::RobotState;
 use super::world::World;
 use super::HUMAN_RADIUS_M;
+use sang_planner::robot::RobotState;
 
 pub const N_RAYS: usize = 240;
 /// Field of view, radians (240 degrees).

@@ -11,8 +11,8 @@
 
 use super::episode::{CrowdSource, Env, EnvConfig, StepOutcome};
 use super::rays::OBS_LEN;
-use super::robot::Velocity;
 use super::SimError;
+use sang_planner::robot::Velocity;
 
 /// `N` environments with deterministic per-episode seeds.
 #[derive(Debug, Clone)]

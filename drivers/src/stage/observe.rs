@@ -13,7 +13,8 @@ use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stam
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::sim::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
-use crate::sim::{RobotState, Route, RouteConfig, World};
+use crate::sim::{Route, RouteConfig, World};
+use sang_planner::robot::RobotState;
 
 const _: () = assert!(OBS_LEN <= MAX_OBSERVATION, "the observation must fit its message");
 
@@ -201,8 +202,9 @@ impl ObserveStage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{CrowdSource, Env, EnvConfig, PolicyKind, WorldConfig, OBS_LEN};
+    use crate::sim::{CrowdSource, Env, EnvConfig, WorldConfig, OBS_LEN};
     use crate::stage::{SimOutput, SimSource};
+    use sang_planner::robot::PolicyKind;
 
     /// With odometry equal to the truth (here: none yet, at the start pose) and the ground-truth
     /// grouping, the stage rebuilds the simulator's own observation bit for bit, with and without

@@ -17,9 +17,8 @@ use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::sensors::{DepthCamera, DepthCameraConfig, Pose2, SensorConfigError, SensorScene};
 use crate::sim::rays::{ray_angle, RAY_STEP_RAD};
-use crate::sim::{
-    CrowdSource, DoneReason, Env, EnvConfig, RobotState, SimError, Velocity, N_RAYS, OBS_LEN, RAY_RANGE_M,
-};
+use crate::sim::{CrowdSource, DoneReason, Env, EnvConfig, SimError, N_RAYS, OBS_LEN, RAY_RANGE_M};
+use sang_planner::robot::{RobotState, Velocity};
 
 /// What the simulator knows and a robot would not (for the run's summary and visualisation).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -239,7 +238,8 @@ impl Stage for SimSource {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{PolicyKind, WorldConfig};
+    use crate::sim::WorldConfig;
+    use sang_planner::robot::PolicyKind;
 
     #[test]
     fn people_are_published_in_the_robot_frame_as_ground_truth() {

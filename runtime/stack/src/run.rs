@@ -478,7 +478,7 @@ const HELD_SPEED_MPS: f32 = 0.05;
 fn start_of_ending(stack: &Stack) -> anyhow::Result<Ending> {
     let (passage, kind) = match stack.sim_env() {
         Some(env) => (env.passage_clearance().context("measuring the free passage")?, env.config().policy),
-        None => (f32::NAN, sang_drivers::sim::PolicyKind::Sang),
+        None => (f32::NAN, sang_planner::robot::PolicyKind::Sang),
     };
     let need = governed_passage_m(kind);
     Ok(Ending {

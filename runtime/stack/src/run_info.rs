@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use sang_drivers::sim::{RobotState, RouteConfig, World};
+use sang_drivers::sim::{RouteConfig, World};
 use sang_drivers::stage::ObserveConfig;
+use sang_planner::robot::RobotState;
 
 use crate::graph::PeopleSource;
 use crate::robot::{fnv1a, GroupsMethod};

@@ -15,11 +15,12 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind};
+use sang_drivers::sim::{CrowdSource, Env, EnvConfig};
 use sang_drivers::stage::{ObserveConfig, ObserveStage, SimBase, SimSource};
 use sang_perception::people::stage::PeopleStage;
 use sang_perception::stage::GroupsStage;
 use sang_planner::policy::PolicyNet;
+use sang_planner::robot::PolicyKind;
 use sang_planner::safety::SafetyGovernor;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};

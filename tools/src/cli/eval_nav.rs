@@ -15,7 +15,8 @@ use crate::eval::nav::{
 };
 use crate::eval::render;
 use crate::train::policy::Setting;
-use sang_drivers::sim::{CrowdRecording, PolicyKind};
+use sang_drivers::sim::CrowdRecording;
+use sang_planner::robot::PolicyKind;
 use sang_planner::shield::ClearanceShield;
 
 #[derive(Debug, Args)]

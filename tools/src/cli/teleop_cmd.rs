@@ -11,7 +11,7 @@ use crate::eval::episode_log::{self, EpisodeHeader};
 use crate::eval::nav::{eval_env, eval_episode_seed, summarise, NavEvalOptions};
 use crate::teleop::{self, KeySource, ScriptedKeys, TerminalKeys};
 use crate::train::policy::Setting;
-use sang_drivers::sim::{PolicyKind, RobotState};
+use sang_planner::robot::{PolicyKind, RobotState};
 
 #[derive(Debug, Args)]
 pub struct TeleopArgs {

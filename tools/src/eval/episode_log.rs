@@ -36,10 +36,9 @@ use std::io::{BufRead, Write};
 use std::path::Path;
 
 use anyhow::{bail, ensure, Context};
-use sang_drivers::sim::{
-    passage_clearance, DoneReason, Env, PolicyKind, RobotState, StepInfo, Velocity, World, PASSAGE_CELL_M,
-};
+use sang_drivers::sim::{passage_clearance, DoneReason, Env, StepInfo, World, PASSAGE_CELL_M};
 use sang_perception::{Grouping, Person, MAX_PEOPLE};
+use sang_planner::robot::{PolicyKind, RobotState, Velocity};
 use serde::{Deserialize, Serialize};
 
 use super::nav::{EpisodeRecord, EpisodeScorer};

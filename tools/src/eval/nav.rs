@@ -21,14 +21,12 @@ use crate::governed::Governed;
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sang_drivers::sim::{
-    CrowdSource, DoneReason, Env, EnvConfig, PolicyKind, RobotState, RouteConfig, StepInfo, VecEnv, Velocity,
-    N_ACTIONS, OBS_LEN,
-};
+use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, RouteConfig, StepInfo, VecEnv, OBS_LEN};
 use sang_drivers::synthetic::CrowdConfig;
 use sang_perception::group_space::{centroid, for_each_group, in_ospace};
 use sang_planner::policy::{LstmState, PolicyNet};
 use sang_planner::reward::{reward, RewardInput, RewardParams};
+use sang_planner::robot::{PolicyKind, RobotState, Velocity, N_ACTIONS};
 use sang_planner::shield::ClearanceShield;
 use sang_stack::robot::{actions_of, governed_route};
 pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};

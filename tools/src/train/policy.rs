@@ -70,14 +70,14 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sang_drivers::sim::{
-    CrowdRecording, CrowdSource, Env, EnvConfig, PolicyKind, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
+    CrowdRecording, CrowdSource, Env, EnvConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
 };
 use sang_drivers::synthetic::CrowdConfig;
 use sang_planner::policy::{
-    ConvSpec, LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, N_ACTIONS, N_RAYS, N_SCALARS, OBS_SCALARS,
-    SCALAR_GAIN_KEY,
+    ConvSpec, LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, N_RAYS, N_SCALARS, OBS_SCALARS, SCALAR_GAIN_KEY,
 };
 use sang_planner::reward::{reward, RewardInput, RewardParams};
+use sang_planner::robot::{PolicyKind, N_ACTIONS};
 
 use crate::governed::Governed;
 use sang_planner::policy::{init_weights, seed_mix as mix};

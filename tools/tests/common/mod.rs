@@ -2,9 +2,10 @@
 //! people stage's input taken from it.
 
 use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{CrowdSource, EnvConfig, PolicyKind, WorldConfig};
+use sang_drivers::sim::{CrowdSource, EnvConfig, WorldConfig};
 use sang_drivers::stage::{SimOutput, SimSource};
 use sang_perception::people::stage::PeopleInput;
+use sang_planner::robot::PolicyKind;
 
 /// A poster-session episode of synthetic crowds (generator seed 2023) with the default head camera.
 pub fn camera_sim(seed: u64) -> SimSource {
