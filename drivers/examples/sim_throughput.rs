@@ -8,8 +8,9 @@
 
 use std::time::Instant;
 
-use sang_drivers::sim::{CrowdSource, EnvConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN};
+use sang_drivers::sim::{CrowdSource, EnvConfig, StepOutcome, VecEnv, WorldConfig};
 use sang_drivers::synthetic::CrowdConfig;
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::PolicyKind;
 
 fn main() {

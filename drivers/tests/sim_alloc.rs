@@ -5,9 +5,8 @@
 //! every call). The test counts both kinds of steps and requires zero allocations in each, with
 //! route guidance on (`sim::route` replans every tenth step on its fixed grid).
 
-use sang_drivers::sim::{
-    CrowdSource, Env, EnvConfig, RouteConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
-};
+use sang_drivers::sim::{CrowdSource, Env, EnvConfig, RouteConfig, StepOutcome, VecEnv, WorldConfig};
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::{PolicyKind, RobotLimits};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 

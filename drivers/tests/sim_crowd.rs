@@ -6,9 +6,9 @@ use std::sync::Arc;
 use sang_drivers::sim::crowd::RobotAgent;
 use sang_drivers::sim::{
     Crowd, CrowdParams, CrowdRecording, CrowdTracks, HumanMode, RecordedFrame, SimError, TrackSample, World,
-    HUMAN_RADIUS_M,
 };
 use sang_perception::{Frame, Grouping, Person};
+use sang_planner::observation::HUMAN_RADIUS_M;
 
 fn frame(t: f64, people: &[Person], labels: &[usize]) -> RecordedFrame {
     RecordedFrame {
@@ -175,7 +175,8 @@ fn humans_far_from_the_robot_follow_their_tracks_exactly() {
 /// that had just passed them.)
 #[test]
 fn people_never_walk_into_the_robot_from_beside_or_behind() {
-    use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, WorldConfig, OBS_LEN};
+    use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, WorldConfig};
+    use sang_planner::observation::OBS_LEN;
     use sang_planner::robot::PolicyKind;
     let cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
     let mut env = Env::new(cfg, CrowdSource::synthetic(3)).unwrap();

@@ -2,10 +2,11 @@
 
 use sang_drivers::sim::{
     CrowdParams, CrowdRecording, CrowdSource, DoneReason, Env, EnvConfig, RecordedFrame, SimError,
-    StepOutcome, VecEnv, WorldConfig, OBS_LEN,
+    StepOutcome, VecEnv, WorldConfig,
 };
 use sang_drivers::synthetic::{CrowdConfig, CrowdGenerator};
 use sang_perception::{Frame, Grouping, Person};
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::{PolicyKind, RobotState};
 
 /// Drives a fixed pseudo-random action sequence (a function of the step only).

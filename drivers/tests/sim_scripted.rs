@@ -1,8 +1,9 @@
 //! A scripted go-to-goal controller must reach the goal: if it cannot, the simulator's start,
 //! goal, kinematics or termination are wrong and no learner can succeed either.
 
-use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, WorldConfig, OBS_LEN};
+use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, WorldConfig};
 use sang_drivers::synthetic::CrowdConfig;
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::{PolicyKind, Velocity};
 
 /// Proportional controller on the goal bearing read from the observation (robot frame).

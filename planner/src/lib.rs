@@ -4,6 +4,8 @@
 //! policy and the base.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
+pub mod map;
+pub mod observation;
 pub mod policy;
 pub mod reward;
 pub mod robot;

@@ -28,10 +28,10 @@
 //!
 //! # Observation
 //!
-//! The simulator's 965 floats (`sang_drivers::sim::rays`): four 240-ray channels (obstacles, people,
-//! group centres, group label), robot x and y, goal distance, cos and sin of its bearing. The network
-//! reads the first `C` channels and the five scalars. [`OBS_LEN`] here equals the simulator's
-//! (checked by a `sang-tools` test; the planner does not depend on the simulator).
+//! The 965 floats of [`crate::observation`], which the simulator and the onboard observation stage
+//! both build: four 240-ray channels (obstacles, people, group centres, group label), robot x and
+//! y, goal distance, cos and sin of its bearing. The network reads the first `C` channels and the
+//! five scalars.
 //!
 //! The five scalars are multiplied by the file's `scalar_gain` (metadata, default 1; the shipped
 //! policies use 10) before the first FC layer. They are 5 of that layer's ~470-1860 inputs and
@@ -51,28 +51,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use safetensors::{Dtype, SafeTensors};
 
+use crate::observation::{N_RAYS, N_SCALARS, OBS_LEN, OBS_SCALARS};
 use crate::robot::N_ACTIONS;
 
-/// Rays per channel.
-pub const N_RAYS: usize = 240;
-/// Field of view of the rays, radians (240 degrees; ray `i` points at `-120 + (i + 0.5)` degrees
-/// from the heading, counter-clockwise).
-pub const RAY_FOV_RAD: f32 = 240.0 * core::f32::consts::PI / 180.0;
-/// Ray distances are divided by this in the observation, metres (1 = nothing within range).
-pub const RAY_RANGE_M: f32 = 10.0;
-
-/// Angle of ray `i` from the heading, radians (the simulator's `rays::ray_angle`).
-pub fn ray_angle(i: usize) -> f32 {
-    -0.5 * RAY_FOV_RAD + (i as f32 + 0.5) * (RAY_FOV_RAD / N_RAYS as f32)
-}
-/// Ray channels in the observation (the network reads the first 3 or 4).
-pub const OBS_CHANNELS: usize = 4;
-/// Scalar features after the rays: robot x, y; goal distance, cos, sin.
-pub const N_SCALARS: usize = 5;
-/// Offset of the scalars in the observation.
-pub const OBS_SCALARS: usize = OBS_CHANNELS * N_RAYS;
-/// Floats in one observation (the simulator's `OBS_LEN`).
-pub const OBS_LEN: usize = OBS_SCALARS + N_SCALARS;
 /// LSTM hidden units (Fig. 6.4).
 pub const LSTM_HIDDEN: usize = 32;
 /// Metadata key of the gain on the five scalar inputs (see the module documentation); absent

@@ -33,7 +33,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::policy::{ray_angle, N_RAYS, RAY_RANGE_M};
+use crate::observation::{ray_angle, N_RAYS, RAY_RANGE_M};
 use crate::robot::N_ACTIONS;
 
 /// Offsets of the ray channels the shield reads: obstacles, people.
@@ -234,7 +234,7 @@ mod tests {
     /// An observation with nothing in range but a person's surface at `r` on the rays whose angle
     /// lies in `[lo, hi]` degrees.
     fn obs_with(r: f32, lo: f32, hi: f32) -> Vec<f32> {
-        let mut obs = vec![1.0f32; crate::policy::OBS_LEN];
+        let mut obs = vec![1.0f32; crate::observation::OBS_LEN];
         for i in 0..N_RAYS {
             let deg = -119.5 + i as f32;
             if (lo..=hi).contains(&deg) {

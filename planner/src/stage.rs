@@ -21,7 +21,8 @@
 use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use crate::policy::{LstmState, PolicyError, PolicyNet, OBS_LEN};
+use crate::observation::OBS_LEN;
+use crate::policy::{LstmState, PolicyError, PolicyNet};
 use crate::robot::N_ACTIONS;
 use crate::safety::{self, ProtectiveField, SafetyConfig, SafetyGovernor, ScanInput};
 use crate::shield::ClearanceShield;
@@ -343,7 +344,7 @@ mod tests {
         // Someone 0.25 m away on every ray, closer than the shield allows: only standing still
         // (action 0, v = 0) gets no closer.
         let mut input = PolicyInput { obs: observation(2), ..PolicyInput::default() };
-        input.obs.payload.values[crate::policy::N_RAYS..2 * crate::policy::N_RAYS].fill(0.025);
+        input.obs.payload.values[crate::observation::N_RAYS..2 * crate::observation::N_RAYS].fill(0.025);
         let mut out = Stamped::default();
         st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(st.last_action(), Some(0));

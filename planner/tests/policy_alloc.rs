@@ -2,7 +2,8 @@
 
 use std::collections::BTreeMap;
 
-use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, OBS_LEN};
+use sang_planner::observation::OBS_LEN;
+use sang_planner::policy::{LstmState, PolicyArch, PolicyNet};
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 
 #[global_allocator]

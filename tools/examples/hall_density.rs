@@ -6,8 +6,8 @@
 //! recorded crowd (`salsa-cpp`: its held-out second half; `salsa-ps`: all of it).
 
 use anyhow::Context;
-use sang_drivers::sim::OBS_LEN;
 use sang_drivers::synthetic::FruinLevel;
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::PolicyKind;
 use sang_tools::eval::nav::{eval_env, eval_episode_seed, load_crowd, CrowdPart, NavEvalOptions};
 use sang_tools::train::policy::Setting;

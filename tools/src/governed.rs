@@ -13,8 +13,9 @@
 //! front, one ray per degree; "nothing within range" is a no-return.
 
 use anyhow::Context;
-use sang_drivers::sim::rays::{ray_angle, RAY_STEP_RAD};
-use sang_drivers::sim::{Env, N_RAYS, RAY_RANGE_M};
+use sang_drivers::sim::Env;
+use sang_planner::observation::{ray_angle, RAY_STEP_RAD};
+use sang_planner::observation::{N_RAYS, RAY_RANGE_M};
 use sang_planner::robot::{PolicyKind, Velocity, N_ACTIONS};
 use sang_planner::safety::{ProtectiveField, SafetyGovernor, ScanInput, VelocityCommand};
 use sang_planner::stage::shielded_action;

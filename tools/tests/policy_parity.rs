@@ -6,8 +6,9 @@ use std::collections::BTreeMap;
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sang_planner::observation::OBS_LEN;
 use sang_planner::policy::init_weights;
-use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, OBS_LEN};
+use sang_planner::policy::{LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN};
 use sang_planner::robot::N_ACTIONS;
 use sang_tools::train::policy::forward_sequence;
 
@@ -78,18 +79,6 @@ fn onboard_equals_candle() {
     check(PolicyArch::tiny(4), 2);
     check(PolicyArch::small(4), 3);
     check(PolicyArch::thesis(4), 4);
-}
-
-#[test]
-fn observation_layout_matches_the_simulator() {
-    assert_eq!(OBS_LEN, sang_drivers::sim::OBS_LEN);
-    // The clearance shield reads the rays with the planner's copy of their geometry.
-    assert_eq!(sang_planner::policy::RAY_RANGE_M, sang_drivers::sim::RAY_RANGE_M);
-    for i in 0..sang_planner::policy::N_RAYS {
-        assert!((sang_planner::policy::ray_angle(i) - sang_drivers::sim::rays::ray_angle(i)).abs() < 1e-6);
-    }
-    assert_eq!(sang_planner::policy::N_RAYS, sang_drivers::sim::N_RAYS);
-    assert_eq!(sang_planner::policy::OBS_SCALARS, sang_drivers::sim::rays::OBS_ROBOT);
 }
 
 /// The A2C loss's sign and wiring: with returns 1 for action 3 and 0 otherwise, a few Adam steps

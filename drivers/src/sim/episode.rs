@@ -24,7 +24,7 @@
 //! collision (centre distance below robot radius + 0.25 m), a wall collision (robot disc touching a
 //! wall), the goal (centre within `goal_radius_m`), the time limit (`t_max_steps` = 500, Table
 //! 6.1). The first that holds ends the episode ([`DoneReason`]). The step returns the observation
-//! ([`super::rays`]) and a [`StepInfo`] with the geometry rewards need; people and groups are read
+//! ([`sang_planner::observation`]) and a [`StepInfo`] with the geometry rewards need; people and groups are read
 //! from [`Env::people`] / [`Env::grouping`] before the next reset.
 
 use std::sync::Arc;
@@ -34,11 +34,11 @@ use rand_chacha::ChaCha8Rng;
 use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 
 use super::crowd::{Crowd, CrowdParams, CrowdRecording, CrowdTracks, RobotAgent};
-use super::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
 use super::route::{Route, RouteConfig};
 use super::world::{World, WorldConfig};
 use super::{SimError, DT_S, HUMAN_RADIUS_M};
 use crate::synthetic::{CrowdConfig, CrowdGenerator};
+use sang_planner::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
 use sang_planner::robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
 
 /// Where an environment's humans come from.
@@ -462,16 +462,10 @@ impl Env {
     /// Writes the current observation.
     fn observe(&mut self, obs: &mut [f32]) {
         let labels = self.config.policy.sees_group_labels();
-        self.rays.scan(
-            &self.robot,
-            &self.world,
-            self.crowd.people(),
-            self.crowd.grouping(),
-            labels,
-            &mut self.scan,
-        );
+        let map = self.world.map();
+        self.rays.scan(&self.robot, &map, self.crowd.people(), self.crowd.grouping(), labels, &mut self.scan);
         let toward = self.heading_target();
-        write_observation(&self.scan, &self.robot, &self.world, self.goal, toward, obs);
+        write_observation(&self.scan, &self.robot, &map, self.goal, toward, obs);
     }
 
     /// Where the observation's goal bearing points: along the route when there is one.
@@ -479,7 +473,7 @@ impl Env {
         match self.route.as_mut() {
             Some(r) => r.steer(
                 self.info.step,
-                &self.world,
+                &self.world.map(),
                 self.crowd.people().people(),
                 self.crowd.grouping(),
                 [self.robot.x, self.robot.y],

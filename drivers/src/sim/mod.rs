@@ -10,14 +10,16 @@
 //! | [`world`] | the hall's walls, built around the crowd with a configurable navigation width |
 //! | [`crowd`] | recordings ([`CrowdRecording`]), their 10 Hz interpolation ([`CrowdTracks`]), ORCA humans ([`Crowd`]) |
 //! | [`orca`] | ORCA velocities without allocation (`dodgy_2d`'s, bit for bit) |
-//! | [`rays`] | ray casting and the observation layout ([`OBS_LEN`] floats) |
 //! | [`passage`] | the widest free passage a frozen crowd leaves between start and goal (evaluation) |
 //! | [`route`] | the shortest way to the goal the governed robot can drive, as a point to head for |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
 //! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
 //!
 //! The robot itself (unicycle kinematics, per-policy limits and the two 14-action tables) is the
-//! planner's model of the robot it drives: [`sang_planner::robot`].
+//! planner's model of the robot it drives ([`sang_planner::robot`]), and the observation (ray
+//! casting and its layout) is the planner's too ([`sang_planner::observation`]): the simulator
+//! builds the observation with the same code the onboard observation stage runs. The hall hands
+//! its walls to it as the robot's known map ([`World::map`]).
 //!
 //! # Rewards live in the planner
 //!
@@ -49,7 +51,6 @@ pub mod crowd;
 pub mod episode;
 pub mod orca;
 pub mod passage;
-pub mod rays;
 pub mod route;
 pub mod vec_env;
 pub mod world;
@@ -59,15 +60,14 @@ pub use crowd::{
 };
 pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome};
 pub use passage::{passage_clearance, PASSAGE_CELL_M};
-pub use rays::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
 pub use route::{Route, RouteConfig};
 pub use vec_env::VecEnv;
 pub use world::{World, WorldConfig};
 
 /// Control period: the loop's 10 Hz.
 pub const DT_S: f32 = 0.1;
-/// Radius of a simulated human's torso disc (the thesis measures distances from the torso).
-pub const HUMAN_RADIUS_M: f32 = 0.25;
+// The simulated humans' torso discs are the discs the observation draws people as.
+use sang_planner::observation::HUMAN_RADIUS_M;
 
 /// Bad input to the simulator: a recording it cannot replay, a configuration it cannot build, a
 /// call it cannot serve. Nothing in the simulator panics on input.

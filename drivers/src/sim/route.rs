@@ -41,7 +41,8 @@ use std::collections::BinaryHeap;
 use sang_perception::group_space::{for_each_group, in_ospace, ospace_bounds};
 use sang_perception::{Grouping, Person};
 
-use super::world::World;
+use sang_planner::map::KnownMap;
+
 use super::SimError;
 
 /// Capacity of the route grid, cells: a 12.8 x 12.8 m hall at 0.05 m.
@@ -242,14 +243,14 @@ impl Route {
     pub fn steer(
         &mut self,
         step: u32,
-        world: &World,
+        map: &KnownMap,
         people: &[Person],
         grouping: &Grouping,
         from: [f32; 2],
         goal: [f32; 2],
     ) -> [f32; 2] {
         if !self.planned || step.is_multiple_of(self.cfg.replan_steps) || goal != self.goal {
-            self.plan(world, people, grouping, from, goal);
+            self.plan(map, people, grouping, from, goal);
         }
         self.waypoint(from)
     }
@@ -277,7 +278,7 @@ impl Route {
     /// `grouping` (parallel to `people`) places the o-spaces the route avoids.
     pub fn plan(
         &mut self,
-        world: &World,
+        map: &KnownMap,
         people: &[Person],
         grouping: &Grouping,
         from: [f32; 2],
@@ -285,7 +286,7 @@ impl Route {
     ) {
         self.goal = goal;
         self.planned = true;
-        self.measure_room(world, people);
+        self.measure_room(map, people);
         self.mark_groups(people, grouping);
         self.search(self.cfg.clearance_m);
         let step = self.cfg.fallback_step_m;
@@ -343,9 +344,9 @@ impl Route {
             .fold(f32::NEG_INFINITY, f32::max)
     }
 
-    /// Lays the grid over `world` and fills [`Route::room`] from the walls and `people`.
-    fn measure_room(&mut self, world: &World, people: &[Person]) {
-        let (w, d) = (world.width(), world.depth());
+    /// Lays the grid over `map` and fills [`Route::room`] from the walls and `people`.
+    fn measure_room(&mut self, map: &KnownMap, people: &[Person]) {
+        let (w, d) = (map.width(), map.depth());
         let fits = |cell: f32| (w / cell).ceil() * (d / cell).ceil() <= ROUTE_CELLS as f32;
         let mut cell = self.cfg.cell_m;
         if !fits(cell) {
@@ -355,25 +356,24 @@ impl Route {
             }
         }
         self.cell = cell;
-        self.x0 = world.x_min;
-        self.y0 = world.y_min;
+        self.x0 = map.x_min;
+        self.y0 = map.y_min;
         let finite = w.is_finite() && d.is_finite() && w > 0.0 && d > 0.0 && cell.is_finite();
         (self.cols, self.rows) =
             if finite { ((w / cell).ceil() as usize, (d / cell).ceil() as usize) } else { (0, 0) };
         let n = self.cols * self.rows;
         for i in 0..n {
             let [x, y] = self.centre(i);
-            let wall_ok = world.wall_clearance(x, y) > self.cfg.robot_radius_m;
+            let wall_ok = map.wall_clearance(x, y) > self.cfg.robot_radius_m;
             self.room[i] = if wall_ok { f32::INFINITY } else { f32::NEG_INFINITY };
         }
         // Each person sets the room of the cells within the clearance and comfort margin of its
         // centre; no plan looks farther.
         let span = ((self.cfg.clearance_m + self.cfg.comfort_m) / cell).ceil() as isize + 1;
         for p in people.iter().filter(|p| p.x.is_finite() && p.y.is_finite()) {
-            let Some(pc) = self.index(
-                p.x.clamp(world.x_min, world.x_max - 1e-4),
-                p.y.clamp(world.y_min, world.y_max - 1e-4),
-            ) else {
+            let Some(pc) =
+                self.index(p.x.clamp(map.x_min, map.x_max - 1e-4), p.y.clamp(map.y_min, map.y_max - 1e-4))
+            else {
                 continue;
             };
             for (i, _, _) in around(self.cols, self.rows, pc, span) {
@@ -527,8 +527,8 @@ impl Route {
 mod tests {
     use super::*;
 
-    fn hall() -> World {
-        World::new(0.0, 0.0, 10.0, 4.0, [2.5, 0.5, 7.5, 3.5])
+    fn hall() -> KnownMap {
+        KnownMap::new(0.0, 0.0, 10.0, 4.0)
     }
 
     fn person(x: f32, y: f32) -> Person {
@@ -729,7 +729,7 @@ mod tests {
         let people = [person(f32::NAN, 1.0), person(1e30, -1e30)];
         r.plan(&hall(), &people, &Grouping::default(), [0.5, f32::NAN], [f32::NAN, 2.0]);
         assert_eq!(r.waypoint([f32::INFINITY, 0.0])[1], 2.0);
-        let huge = World::new(0.0, 0.0, 1000.0, 800.0, [0.0; 4]);
+        let huge = KnownMap::new(0.0, 0.0, 1000.0, 800.0);
         r.plan(&huge, &people, &Grouping::default(), [10.0, 10.0], [900.0, 400.0]);
         let p = r.waypoint([10.0, 10.0]);
         assert!(p[0].is_finite() && p[1].is_finite());

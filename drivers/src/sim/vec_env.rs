@@ -10,8 +10,8 @@
 //! which starts the next episode of every finished environment and overwrites its observation row.
 
 use super::episode::{CrowdSource, Env, EnvConfig, StepOutcome};
-use super::rays::OBS_LEN;
 use super::SimError;
+use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::Velocity;
 
 /// `N` environments with deterministic per-episode seeds.

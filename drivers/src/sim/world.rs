@@ -7,6 +7,8 @@
 //! ([`WorldConfig::cpp`], the thesis's narrower CPP setting) the walls hug the outermost people, so
 //! it has to pass between groups.
 
+use sang_planner::map::KnownMap;
+
 use super::SimError;
 
 /// How the hall is built around a crowd.
@@ -87,17 +89,22 @@ impl World {
         Self { x_min: x0 - config.approach_m, y_min, x_max: x1 + config.approach_m, y_max, crowd }
     }
 
+    /// The walls as the robot knows them: the map its observation and route read.
+    pub fn map(&self) -> KnownMap {
+        KnownMap::new(self.x_min, self.y_min, self.x_max, self.y_max)
+    }
+
     pub fn width(&self) -> f32 {
-        self.x_max - self.x_min
+        self.map().width()
     }
 
     pub fn depth(&self) -> f32 {
-        self.y_max - self.y_min
+        self.map().depth()
     }
 
     /// Distance from `(x, y)` to the nearest wall face; negative outside the hall.
     pub fn wall_clearance(&self, x: f32, y: f32) -> f32 {
-        (x - self.x_min).min(self.x_max - x).min(y - self.y_min).min(self.y_max - y)
+        self.map().wall_clearance(x, y)
     }
 
     /// A disc of radius `r` at `(x, y)` touches or crosses a wall.

@@ -10,8 +10,9 @@
 //! against two simulated CiA 402 drives on an in-memory bus, and the simulator moves the robot by the
 //! wheel travel those drives actually produced, not by the command.
 //!
-//! [`ObserveStage`] lives here, not in the planner, because it reuses the simulator's own ray caster
-//! and observation layout ([`crate::sim::rays`]) and the planner does not depend on the simulator.
+//! [`ObserveStage`] builds the observation with the planner's ray caster and layout
+//! ([`sang_planner::observation`]) over the robot's known map ([`sang_planner::map::KnownMap`]); it
+//! lives here because its route guidance is still the simulator's ([`crate::sim::route`]).
 //!
 //! [`LidarScan`]: sang_runtime::message::LidarScan
 //! [`People`]: sang_runtime::message::People

@@ -1,8 +1,9 @@
 //! The observation stage: people, groups and odometry of a cycle -> the policy's 965-float
-//! [`Observation`], built by the simulator's own ray caster and layout ([`crate::sim::rays`]) so the
-//! policy sees onboard exactly the features it was trained on.
+//! [`Observation`], built by the planner's ray caster and layout ([`sang_planner::observation`]), the
+//! code the simulator builds its observations with, so the policy sees onboard exactly the features
+//! it was trained on.
 //!
-//! Onboard the stage knows the hall as a map ([`World`]), the goal and the start pose (initial
+//! Onboard the stage knows the hall as a map ([`KnownMap`]), the goal and the start pose (initial
 //! localisation); the pose at cycle k is the start pose composed with the base's odometry of cycle
 //! k-1. People arrive in the robot's frame and are placed in the map with that same pose, so their
 //! position relative to the robot is exact while odometry drift only shifts walls and goal, as it
@@ -12,17 +13,19 @@ use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stamped, MAX_OBSERVATION};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use crate::sim::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
-use crate::sim::{Route, RouteConfig, World};
+use sang_planner::map::KnownMap;
+use sang_planner::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
 use sang_planner::robot::RobotState;
+
+use crate::sim::{Route, RouteConfig};
 
 const _: () = assert!(OBS_LEN <= MAX_OBSERVATION, "the observation must fit its message");
 
 /// What the observation stage knows before the run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObserveConfig {
-    /// The hall (map) the robot drives in.
-    pub world: World,
+    /// The map of the hall the robot drives in.
+    pub map: KnownMap,
     /// Goal in the map.
     pub goal: [f32; 2],
     /// Pose at the start, where odometry is zero.
@@ -169,12 +172,12 @@ impl ObserveStage {
         if self.grouping.set_from_labels(&self.labels[..n]).is_err() {
             return Err(StageError::BadInput("more labels than fit"));
         }
-        self.rays.scan(&pose, &self.cfg.world, &self.frame, &self.grouping, self.cfg.labels, &mut self.scan);
+        self.rays.scan(&pose, &self.cfg.map, &self.frame, &self.grouping, self.cfg.labels, &mut self.scan);
         let toward = match self.route.as_mut() {
             // Cycle k of a run is step k of its episode: the same replanning instants.
             Some(r) => r.steer(
                 u32::try_from(cycle.k).unwrap_or(u32::MAX),
-                &self.cfg.world,
+                &self.cfg.map,
                 self.frame.people(),
                 &self.grouping,
                 [pose.x, pose.y],
@@ -186,7 +189,7 @@ impl ObserveStage {
         write_observation(
             &self.scan,
             &pose,
-            &self.cfg.world,
+            &self.cfg.map,
             self.cfg.goal,
             toward,
             &mut out.payload.values[..OBS_LEN],
@@ -202,8 +205,9 @@ impl ObserveStage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::{CrowdSource, Env, EnvConfig, WorldConfig, OBS_LEN};
+    use crate::sim::{CrowdSource, Env, EnvConfig, WorldConfig};
     use crate::stage::{SimOutput, SimSource};
+    use sang_planner::observation::OBS_LEN;
     use sang_planner::robot::PolicyKind;
 
     /// With odometry equal to the truth (here: none yet, at the start pose) and the ground-truth
@@ -229,7 +233,7 @@ mod tests {
             input.groups.payload.count = gt.len() as u32;
             input.groups.payload.n_groups = env.grouping().group_count() as u32;
             let mut st = ObserveStage::new(ObserveConfig {
-                world: *env.world(),
+                map: env.world().map(),
                 goal: env.goal(),
                 start: sim.start(),
                 labels: true,

@@ -16,8 +16,9 @@ use sang_runtime::message::{
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
 use crate::sensors::{DepthCamera, DepthCameraConfig, Pose2, SensorConfigError, SensorScene};
-use crate::sim::rays::{ray_angle, RAY_STEP_RAD};
-use crate::sim::{CrowdSource, DoneReason, Env, EnvConfig, SimError, N_RAYS, OBS_LEN, RAY_RANGE_M};
+use crate::sim::{CrowdSource, DoneReason, Env, EnvConfig, SimError};
+use sang_planner::observation::{ray_angle, RAY_STEP_RAD};
+use sang_planner::observation::{N_RAYS, OBS_LEN, RAY_RANGE_M};
 use sang_planner::robot::{RobotState, Velocity};
 
 /// What the simulator knows and a robot would not (for the run's summary and visualisation).

@@ -174,7 +174,7 @@ impl RunRecorder {
             "translation": {"x": s.x, "y": s.y, "z": 0.0}, "rotation": yaw(s.theta)
         });
         self.write_json(self.ch.tf, 0, &tf)?;
-        let w = &o.world;
+        let w = &o.map;
         let mut hall = entity(0, "map", "hall");
         hall["lines"] = json!([line_loop(
             &[(w.x_min, w.y_min), (w.x_max, w.y_min), (w.x_max, w.y_max), (w.x_min, w.y_max)],

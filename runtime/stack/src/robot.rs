@@ -8,13 +8,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{RouteConfig, WorldConfig, HUMAN_RADIUS_M, PASSAGE_CELL_M};
+use sang_drivers::sim::{RouteConfig, WorldConfig, PASSAGE_CELL_M};
 use sang_perception::ahc::AhcConfig;
 use sang_perception::growl::GrowlModel;
 use sang_perception::people::geometric::LegDetectorConfig;
 use sang_perception::people::onnx::{OrientationEstimator, PersonDetector};
 use sang_perception::people::stage::PeopleStage;
 use sang_perception::stage::GroupDetector;
+use sang_planner::observation::HUMAN_RADIUS_M;
 use sang_planner::policy::PolicyNet;
 use sang_planner::robot::{action_table, PolicyKind, RobotLimits, N_ACTIONS};
 use sang_planner::safety::{RobotSafetySpec, SafetyConfig};

@@ -5,8 +5,9 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use sang_drivers::sim::{RouteConfig, World};
+use sang_drivers::sim::RouteConfig;
 use sang_drivers::stage::ObserveConfig;
+use sang_planner::map::KnownMap;
 use sang_planner::robot::RobotState;
 
 use crate::graph::PeopleSource;
@@ -29,6 +30,9 @@ pub struct RunInfo {
     pub policy_fnv: u64,
     /// The observation stage's map, goal and start pose.
     pub observe: ObserveConfig,
+    /// The simulated crowd's bounding box `(x_min, y_min, x_max, y_max)` the hall was built around:
+    /// simulator truth, kept in the recording's metadata; nothing onboard reads it.
+    pub crowd: [f32; 4],
     /// Boot cycles the base took before the mission's cycle 0 ([`crate::stack::booted_base`]; `None` in
     /// recordings made before the boot phase). A replay boots again and must take as many.
     pub base_boot_cycles: Option<u64>,
@@ -61,7 +65,7 @@ impl RunInfo {
     /// As metadata key-value pairs (floats as their exact bits, so replay rebuilds the same stage).
     pub fn to_metadata(&self) -> BTreeMap<String, String> {
         let o = &self.observe;
-        let w = &o.world;
+        let w = &o.map;
         let mut m = BTreeMap::new();
         let mut put = |k: &str, v: String| {
             m.insert(k.to_owned(), v);
@@ -94,10 +98,10 @@ impl RunInfo {
             ("world_y_min", w.y_min),
             ("world_x_max", w.x_max),
             ("world_y_max", w.y_max),
-            ("crowd_x_min", w.crowd[0]),
-            ("crowd_y_min", w.crowd[1]),
-            ("crowd_x_max", w.crowd[2]),
-            ("crowd_y_max", w.crowd[3]),
+            ("crowd_x_min", self.crowd[0]),
+            ("crowd_y_min", self.crowd[1]),
+            ("crowd_x_max", self.crowd[2]),
+            ("crowd_y_max", self.crowd[3]),
             ("goal_x", o.goal[0]),
             ("goal_y", o.goal[1]),
             ("start_x", o.start.x),
@@ -129,13 +133,8 @@ impl RunInfo {
         let f = |k: &str| unbits(m, k);
         // A key that older recordings lack: `absent` where they have none.
         let f_or = |k: &str, absent: f32| if m.contains_key(k) { f(k) } else { Ok(absent) };
-        let world = World::new(
-            f("world_x_min")?,
-            f("world_y_min")?,
-            f("world_x_max")?,
-            f("world_y_max")?,
-            [f("crowd_x_min")?, f("crowd_y_min")?, f("crowd_x_max")?, f("crowd_y_max")?],
-        );
+        let map = KnownMap::new(f("world_x_min")?, f("world_y_min")?, f("world_x_max")?, f("world_y_max")?);
+        let crowd = [f("crowd_x_min")?, f("crowd_y_min")?, f("crowd_x_max")?, f("crowd_y_max")?];
         let mut start = RobotState::new(f("start_x")?, f("start_y")?, 0.0);
         // Bit-exact: the recorded theta was already wrapped.
         start.theta = f("start_theta")?;
@@ -148,7 +147,7 @@ impl RunInfo {
             policy_path: PathBuf::from(get("policy_path")?),
             policy_fnv: u64::from_str_radix(get("policy_fnv")?, 16).context("metadata `policy_fnv`")?,
             observe: ObserveConfig {
-                world,
+                map,
                 goal: [f("goal_x")?, f("goal_y")?],
                 start,
                 labels: get("labels")? == "true",
@@ -174,6 +173,7 @@ impl RunInfo {
                     }),
                 },
             },
+            crowd,
             base_boot_cycles: match m.get("base_boot_cycles") {
                 None => None,
                 Some(s) => Some(s.parse().context("metadata `base_boot_cycles`")?),

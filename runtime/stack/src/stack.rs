@@ -93,7 +93,7 @@ pub fn simulated_source(
         sim = sim.with_depth_camera(DepthCameraConfig::default(), camera_seed(seed))?;
     }
     let observe = ObserveConfig {
-        world: *sim.env().world(),
+        map: sim.env().world().map(),
         goal: sim.env().goal(),
         start: sim.start(),
         labels: kind.sees_group_labels(),
@@ -123,6 +123,7 @@ pub fn simulated_run(
         policy_path: policy.path.clone(),
         policy_fnv: policy.fnv,
         observe,
+        crowd: sim.env().world().crowd,
         base_boot_cycles: None,
     };
     Ok((info, sim))

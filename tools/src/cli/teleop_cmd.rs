@@ -89,7 +89,7 @@ pub fn run(a: &TeleopArgs) -> anyhow::Result<()> {
     let crowd_name = crowd.as_ref().map_or("synthetic".to_string(), |c| c.name.clone());
     let opts = NavEvalOptions { crowd, seed: a.seed, ..NavEvalOptions::new(kind, a.setting) };
     let mut env = eval_env(&opts)?;
-    let mut obs = vec![0.0f32; sang_drivers::sim::OBS_LEN];
+    let mut obs = vec![0.0f32; sang_planner::observation::OBS_LEN];
     let (mut keys, driver): (Box<dyn KeySource>, String) = match &a.keys {
         Some(path) => (
             Box::new(ScriptedKeys::from_file(path, a.realtime)?),

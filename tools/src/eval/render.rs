@@ -124,7 +124,7 @@ fn draw_panel(
             PALETTE[usize::from(p.4) % PALETTE.len()]
         };
         let centre = to_px(p.1, p.2);
-        area.draw(&Circle::new(centre, m(f64::from(sang_drivers::sim::HUMAN_RADIUS_M)), c.filled()))
+        area.draw(&Circle::new(centre, m(f64::from(sang_planner::observation::HUMAN_RADIUS_M)), c.filled()))
             .map_err(err)?;
         let tip = to_px(p.1 + 0.4 * p.3.cos(), p.2 + 0.4 * p.3.sin());
         area.draw(&PathElement::new(vec![centre, tip], BLACK.stroke_width(2))).map_err(err)?;

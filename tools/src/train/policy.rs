@@ -69,13 +69,11 @@ use candle_core::{DType, Device, Tensor, Var, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sang_drivers::sim::{
-    CrowdRecording, CrowdSource, Env, EnvConfig, StepOutcome, VecEnv, WorldConfig, OBS_LEN,
-};
+use sang_drivers::sim::{CrowdRecording, CrowdSource, Env, EnvConfig, StepOutcome, VecEnv, WorldConfig};
 use sang_drivers::synthetic::CrowdConfig;
-use sang_planner::policy::{
-    ConvSpec, LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, N_RAYS, N_SCALARS, OBS_SCALARS, SCALAR_GAIN_KEY,
-};
+use sang_planner::observation::OBS_LEN;
+use sang_planner::observation::{N_RAYS, N_SCALARS, OBS_SCALARS};
+use sang_planner::policy::{ConvSpec, LstmState, PolicyArch, PolicyNet, LSTM_HIDDEN, SCALAR_GAIN_KEY};
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 use sang_planner::robot::{PolicyKind, N_ACTIONS};
 
@@ -83,8 +81,6 @@ use crate::governed::Governed;
 use sang_planner::policy::{init_weights, seed_mix as mix};
 use sang_planner::shield::ClearanceShield;
 use sang_stack::robot::actions_of;
-
-const _: () = assert!(OBS_LEN == sang_planner::policy::OBS_LEN);
 
 /// Which reward (and so which robot) is trained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]

@@ -2,17 +2,18 @@
 
 use core::f32::consts::PI;
 
-use sang_drivers::sim::rays::{
+use sang_perception::{Frame, Grouping, Person};
+use sang_planner::map::KnownMap;
+use sang_planner::observation::{
     ray_angle, wall_distance, write_observation, GROUP_DISC_RADIUS_M, OBS_GOAL, OBS_GROUP_LABEL, OBS_ROBOT,
 };
-use sang_drivers::sim::{RayCaster, RayScan, World, N_RAYS, OBS_LEN, RAY_RANGE_M};
-use sang_perception::{Frame, Grouping, Person};
+use sang_planner::observation::{RayCaster, RayScan, N_RAYS, OBS_LEN, RAY_RANGE_M};
 use sang_planner::robot::{
     action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS, ROBOT_RADIUS_M,
 };
 
-fn hall() -> World {
-    World::new(0.0, 0.0, 10.0, 6.0, [2.0, 1.0, 8.0, 5.0])
+fn hall() -> KnownMap {
+    KnownMap::new(0.0, 0.0, 10.0, 6.0)
 }
 
 #[test]
@@ -110,7 +111,7 @@ fn walls_are_hit_at_exact_distances() {
 
 #[test]
 fn people_and_group_centres_are_hit_at_exact_distances() {
-    let w = World::new(-20.0, -20.0, 20.0, 20.0, [0.0; 4]);
+    let w = KnownMap::new(-20.0, -20.0, 20.0, 20.0);
     // Robot at the origin facing +y (rays then measured from +y).
     let robot = RobotState::new(0.0, 0.0, PI / 2.0);
     // A pair 3 m ahead, 1 m apart: (-0.5, 3) and (0.5, 3); their centroid (0, 3). One person alone
@@ -185,7 +186,7 @@ fn people_and_group_centres_are_hit_at_exact_distances() {
 
 #[test]
 fn a_disc_around_the_robot_reads_zero_and_a_disc_behind_wraps_correctly() {
-    let w = World::new(-20.0, -20.0, 20.0, 20.0, [0.0; 4]);
+    let w = KnownMap::new(-20.0, -20.0, 20.0, 20.0);
     let caster = RayCaster::new();
     let mut scan = RayScan::default();
     // Facing -x (theta = pi): a person at (-2, 0) is dead ahead although atan2 gives pi.

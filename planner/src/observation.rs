@@ -1,4 +1,7 @@
-//! Ray casting and the observation vector.
+//! The policy's observation: ray casting over the known map and the people, and the layout of the
+//! observation vector. The simulator builds its observations with this module and the onboard
+//! observation stage builds them with it too, so the policy sees onboard exactly the features it was
+//! trained on.
 //!
 //! # Rays
 //!
@@ -10,7 +13,7 @@
 //!
 //! | channel | what a ray hits |
 //! | --- | --- |
-//! | obstacles | the hall's walls |
+//! | obstacles | the hall's walls (the [`KnownMap`]) |
 //! | people | discs of radius [`HUMAN_RADIUS_M`] (0.25 m) around every person |
 //! | group centres | a disc of radius [`GROUP_DISC_RADIUS_M`] (0.3 m) at the centroid of every group of two or more |
 //! | group label | the group of the person hit in the people channel (SANG only, see below) |
@@ -29,7 +32,7 @@
 //! | [`OBS_GROUP_CENTRE`] = 480 | 240 | group-centre distance / 10 m, in [0, 1] |
 //! | [`OBS_GROUP_LABEL`] = 720 | 240 | SANG: `(label + 1) / 64` of the person hit when that person is in a group of two or more, else 0; Do et al.: all 0 |
 //! | [`OBS_ROBOT`] = 960 | 2 | robot position in the hall, `(x - x_min) / width`, `(y - y_min) / depth`, in [0, 1] |
-//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading (with route guidance, of the point ahead on the route, [`super::route`]) |
+//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading (with route guidance, of the point ahead on the route, `sang_drivers::sim::route`) |
 //!
 //! This is the thesis's 4x240 + 2 plus the goal, which the thesis does not spell out (its Unity
 //! rays tagged the goal as a ray target; here it is given directly so it is visible from anywhere).
@@ -41,10 +44,10 @@ use core::f32::consts::PI;
 
 use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 
-use super::world::World;
-use super::HUMAN_RADIUS_M;
-use sang_planner::robot::RobotState;
+use crate::map::KnownMap;
+use crate::robot::RobotState;
 
+/// Rays per channel.
 pub const N_RAYS: usize = 240;
 /// Field of view, radians (240 degrees).
 pub const FOV_RAD: f32 = 240.0 * PI / 180.0;
@@ -54,15 +57,25 @@ pub const RAY_STEP_RAD: f32 = FOV_RAD / N_RAYS as f32;
 pub const RAY_RANGE_M: f32 = 10.0;
 /// Radius of the disc standing for a group's centre, metres.
 pub const GROUP_DISC_RADIUS_M: f32 = 0.3;
+/// Radius of the disc standing for a person in the people channel, metres: a human's torso (the
+/// thesis measures distances from the torso), the simulated humans' body.
+pub const HUMAN_RADIUS_M: f32 = 0.25;
 
+/// Ray channels in the observation (a network reads the first 3 or 4).
+pub const OBS_CHANNELS: usize = 4;
+/// Scalar features after the rays: robot x, y; goal distance, cos, sin.
+pub const N_SCALARS: usize = 5;
 pub const OBS_OBSTACLE: usize = 0;
 pub const OBS_PEOPLE: usize = N_RAYS;
 pub const OBS_GROUP_CENTRE: usize = 2 * N_RAYS;
 pub const OBS_GROUP_LABEL: usize = 3 * N_RAYS;
-pub const OBS_ROBOT: usize = 4 * N_RAYS;
-pub const OBS_GOAL: usize = 4 * N_RAYS + 2;
+/// Offset of the scalars, after the [`OBS_CHANNELS`] ray channels.
+pub const OBS_SCALARS: usize = OBS_CHANNELS * N_RAYS;
+pub const OBS_ROBOT: usize = OBS_SCALARS;
+pub const OBS_GOAL: usize = OBS_ROBOT + 2;
 /// Floats in one observation.
-pub const OBS_LEN: usize = 4 * N_RAYS + 2 + 3;
+pub const OBS_LEN: usize = OBS_SCALARS + N_SCALARS;
+const _: () = assert!(OBS_GOAL + 3 == OBS_LEN, "the goal's three floats end the observation");
 /// Divisor of the group-label encoding.
 pub const LABEL_SCALE: f32 = MAX_PEOPLE as f32;
 
@@ -122,11 +135,11 @@ impl RayCaster {
         }
     }
 
-    /// Casts every channel from `robot`'s pose. `labels` fills the label channel (SANG).
+    /// Casts every channel from `robot`'s pose in `map`. `labels` fills the label channel (SANG).
     pub fn scan(
         &self,
         robot: &RobotState,
-        world: &World,
+        map: &KnownMap,
         people: &Frame,
         grouping: &Grouping,
         labels: bool,
@@ -136,7 +149,7 @@ impl RayCaster {
         self.world_dirs(robot.theta, &mut dirs);
         let (x, y) = (robot.x, robot.y);
         for (o, d) in out.obstacle.iter_mut().zip(dirs.iter()) {
-            *o = wall_distance(world, x, y, *d).min(RAY_RANGE_M);
+            *o = wall_distance(map, x, y, *d).min(RAY_RANGE_M);
         }
         out.people = [RAY_RANGE_M; N_RAYS];
         out.group_centre = [RAY_RANGE_M; N_RAYS];
@@ -248,21 +261,21 @@ impl RayCaster {
 }
 
 /// Distance along unit direction `d` from `(x, y)` to the hall's walls (0 from outside the hall).
-pub fn wall_distance(world: &World, x: f32, y: f32, d: [f32; 2]) -> f32 {
-    if world.wall_clearance(x, y) <= 0.0 {
+pub fn wall_distance(map: &KnownMap, x: f32, y: f32, d: [f32; 2]) -> f32 {
+    if map.wall_clearance(x, y) <= 0.0 {
         return 0.0;
     }
     let tx = if d[0] > 0.0 {
-        (world.x_max - x) / d[0]
+        (map.x_max - x) / d[0]
     } else if d[0] < 0.0 {
-        (world.x_min - x) / d[0]
+        (map.x_min - x) / d[0]
     } else {
         f32::INFINITY
     };
     let ty = if d[1] > 0.0 {
-        (world.y_max - y) / d[1]
+        (map.y_max - y) / d[1]
     } else if d[1] < 0.0 {
-        (world.y_min - y) / d[1]
+        (map.y_min - y) / d[1]
     } else {
         f32::INFINITY
     };
@@ -274,7 +287,7 @@ pub fn wall_distance(world: &World, x: f32, y: f32, d: [f32; 2]) -> f32 {
 pub fn write_observation(
     scan: &RayScan,
     robot: &RobotState,
-    world: &World,
+    map: &KnownMap,
     goal: [f32; 2],
     toward: [f32; 2],
     out: &mut [f32],
@@ -287,10 +300,10 @@ pub fn write_observation(
         out[OBS_GROUP_CENTRE + i] = scan.group_centre[i] * inv;
         out[OBS_GROUP_LABEL + i] = scan.group_label[i];
     }
-    let w = world.width().max(1e-6);
-    let dpt = world.depth().max(1e-6);
-    out[OBS_ROBOT] = ((robot.x - world.x_min) / w).clamp(0.0, 1.0);
-    out[OBS_ROBOT + 1] = ((robot.y - world.y_min) / dpt).clamp(0.0, 1.0);
+    let w = map.width().max(1e-6);
+    let dpt = map.depth().max(1e-6);
+    out[OBS_ROBOT] = ((robot.x - map.x_min) / w).clamp(0.0, 1.0);
+    out[OBS_ROBOT + 1] = ((robot.y - map.y_min) / dpt).clamp(0.0, 1.0);
     let (gx, gy) = (goal[0] - robot.x, goal[1] - robot.y);
     let gd = (gx * gx + gy * gy).sqrt();
     let bearing = (toward[1] - robot.y).atan2(toward[0] - robot.x) - robot.theta;
