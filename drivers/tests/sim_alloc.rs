@@ -3,11 +3,12 @@
 //! `Env::step` allocates nothing, also in steps where humans avoid the robot with ORCA (the
 //! simulator's own fixed-capacity port, `sim::orca`; `dodgy_2d` allocated its constraint list on
 //! every call). The test counts both kinds of steps and requires zero allocations in each, with
-//! route guidance on (`sim::route` replans every tenth step on its fixed grid).
+//! route guidance on (`sang_planner::route` replans every tenth step on its fixed grid).
 
-use sang_drivers::sim::{CrowdSource, Env, EnvConfig, RouteConfig, StepOutcome, VecEnv, WorldConfig};
+use sang_drivers::sim::{CrowdSource, Env, EnvConfig, StepOutcome, VecEnv, WorldConfig};
 use sang_planner::observation::OBS_LEN;
 use sang_planner::robot::{PolicyKind, RobotLimits};
+use sang_planner::route::RouteConfig;
 use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 
 #[global_allocator]

@@ -32,7 +32,7 @@
 //! | [`OBS_GROUP_CENTRE`] = 480 | 240 | group-centre distance / 10 m, in [0, 1] |
 //! | [`OBS_GROUP_LABEL`] = 720 | 240 | SANG: `(label + 1) / 64` of the person hit when that person is in a group of two or more, else 0; Do et al.: all 0 |
 //! | [`OBS_ROBOT`] = 960 | 2 | robot position in the hall, `(x - x_min) / width`, `(y - y_min) / depth`, in [0, 1] |
-//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading (with route guidance, of the point ahead on the route, `sang_drivers::sim::route`) |
+//! | [`OBS_GOAL`] = 962 | 3 | goal in the robot's frame: distance / 10 m (not capped), cos and sin of its bearing from the heading (with route guidance, of the point ahead on the route, [`crate::route`]) |
 //!
 //! This is the thesis's 4x240 + 2 plus the goal, which the thesis does not spell out (its Unity
 //! rays tagged the goal as a ray target; here it is given directly so it is visible from anywhere).

@@ -34,12 +34,12 @@ use rand_chacha::ChaCha8Rng;
 use sang_perception::{Frame, Grouping, MAX_PEOPLE};
 
 use super::crowd::{Crowd, CrowdParams, CrowdRecording, CrowdTracks, RobotAgent};
-use super::route::{Route, RouteConfig};
 use super::world::{World, WorldConfig};
 use super::{SimError, DT_S, HUMAN_RADIUS_M};
 use crate::synthetic::{CrowdConfig, CrowdGenerator};
 use sang_planner::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
 use sang_planner::robot::{action_table, PolicyKind, RobotLimits, RobotState, Velocity, N_ACTIONS};
+use sang_planner::route::{Route, RouteConfig};
 
 /// Where an environment's humans come from.
 #[derive(Debug, Clone)]

@@ -11,15 +11,15 @@
 //! | [`crowd`] | recordings ([`CrowdRecording`]), their 10 Hz interpolation ([`CrowdTracks`]), ORCA humans ([`Crowd`]) |
 //! | [`orca`] | ORCA velocities without allocation (`dodgy_2d`'s, bit for bit) |
 //! | [`passage`] | the widest free passage a frozen crowd leaves between start and goal (evaluation) |
-//! | [`route`] | the shortest way to the goal the governed robot can drive, as a point to head for |
 //! | [`episode`] | one environment ([`Env`]): `reset(seed)`, `step(action)` |
 //! | [`vec_env`] | a fixed number of environments stepped together ([`VecEnv`]) |
 //!
 //! The robot itself (unicycle kinematics, per-policy limits and the two 14-action tables) is the
 //! planner's model of the robot it drives ([`sang_planner::robot`]), and the observation (ray
 //! casting and its layout) is the planner's too ([`sang_planner::observation`]): the simulator
-//! builds the observation with the same code the onboard observation stage runs. The hall hands
-//! its walls to it as the robot's known map ([`World::map`]).
+//! builds the observation with the same code the onboard observation stage runs, and steers its goal
+//! bearing with the same route guidance ([`sang_planner::route`]). The hall hands its walls to both
+//! as the robot's known map ([`World::map`]).
 //!
 //! # Rewards live in the planner
 //!
@@ -51,7 +51,6 @@ pub mod crowd;
 pub mod episode;
 pub mod orca;
 pub mod passage;
-pub mod route;
 pub mod vec_env;
 pub mod world;
 
@@ -60,7 +59,6 @@ pub use crowd::{
 };
 pub use episode::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, StepOutcome};
 pub use passage::{passage_clearance, PASSAGE_CELL_M};
-pub use route::{Route, RouteConfig};
 pub use vec_env::VecEnv;
 pub use world::{World, WorldConfig};
 
@@ -89,6 +87,8 @@ pub enum SimError {
     TooManyTracks { capacity: usize },
     #[error("invalid simulator configuration: {0}")]
     Config(String),
+    #[error("invalid simulator configuration: {0}")]
+    Route(#[from] sang_planner::route::RouteError),
     #[error("action {action} is not in 0..{}", sang_planner::robot::N_ACTIONS)]
     InvalidAction { action: usize },
     #[error("observation buffer has {got} floats, expected {expected}")]

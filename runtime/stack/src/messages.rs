@@ -8,9 +8,10 @@
 //! both.
 
 use sang_drivers::can::master::{STOP_BUS_OFF, STOP_DRIVE_FAULT, STOP_HEARTBEAT_LOST};
-use sang_drivers::stage::{BaseInput, ObserveInput, ObserveStage, SimBaseOutput, SimOutput};
+use sang_drivers::stage::{BaseInput, SimBaseOutput, SimOutput};
 use sang_perception::people::stage::{PeopleInput, PeopleStage};
 use sang_perception::stage::GroupsStage;
+use sang_planner::observe::{ObserveInput, ObserveStage};
 use sang_planner::stage::{PolicyInput, PolicyStage, SafetyInput, SafetyStage};
 use sang_runtime::executor::CycleCtx;
 use sang_runtime::message::{

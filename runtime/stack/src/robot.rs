@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{RouteConfig, WorldConfig, PASSAGE_CELL_M};
+use sang_drivers::sim::{WorldConfig, PASSAGE_CELL_M};
 use sang_perception::ahc::AhcConfig;
 use sang_perception::growl::GrowlModel;
 use sang_perception::people::geometric::LegDetectorConfig;
@@ -18,6 +18,7 @@ use sang_perception::stage::GroupDetector;
 use sang_planner::observation::HUMAN_RADIUS_M;
 use sang_planner::policy::PolicyNet;
 use sang_planner::robot::{action_table, PolicyKind, RobotLimits, N_ACTIONS};
+use sang_planner::route::RouteConfig;
 use sang_planner::safety::{RobotSafetySpec, SafetyConfig};
 
 use crate::config::Models;

@@ -5,10 +5,10 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use sang_drivers::sim::RouteConfig;
-use sang_drivers::stage::ObserveConfig;
 use sang_planner::map::KnownMap;
+use sang_planner::observe::ObserveConfig;
 use sang_planner::robot::RobotState;
+use sang_planner::route::RouteConfig;
 
 use crate::graph::PeopleSource;
 use crate::robot::{fnv1a, GroupsMethod};

@@ -21,13 +21,14 @@ use crate::governed::Governed;
 use crate::train::policy::Setting;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, RouteConfig, StepInfo, VecEnv};
+use sang_drivers::sim::{CrowdSource, DoneReason, Env, EnvConfig, StepInfo, VecEnv};
 use sang_drivers::synthetic::CrowdConfig;
 use sang_perception::group_space::{centroid, for_each_group, in_ospace};
 use sang_planner::observation::OBS_LEN;
 use sang_planner::policy::{LstmState, PolicyNet};
 use sang_planner::reward::{reward, RewardInput, RewardParams};
 use sang_planner::robot::{PolicyKind, RobotState, Velocity, N_ACTIONS};
+use sang_planner::route::RouteConfig;
 use sang_planner::shield::ClearanceShield;
 use sang_stack::robot::{actions_of, governed_route};
 pub use sang_stack::robot::{governed_passage_m, PASSAGE_TOLERANCE_M};
@@ -190,7 +191,7 @@ pub struct NavEvalOptions {
     /// ([`governed_route`]), as in `sang run`; off, it points at the goal.
     pub route: bool,
     /// For a policy that sees groups (SANG), the route's extra cost of a cell inside a group's
-    /// o-space, in straight cell steps ([`sang_drivers::sim::RouteConfig::ospace_steps`]) instead
+    /// o-space, in straight cell steps ([`sang_planner::route::RouteConfig::ospace_steps`]) instead
     /// of the stack's ([`governed_route`]; `None`: as in `sang run`).
     pub route_ospace_steps: Option<f32>,
 }

@@ -41,9 +41,7 @@ use std::collections::BinaryHeap;
 use sang_perception::group_space::{for_each_group, in_ospace, ospace_bounds};
 use sang_perception::{Grouping, Person};
 
-use sang_planner::map::KnownMap;
-
-use super::SimError;
+use crate::map::KnownMap;
 
 /// Capacity of the route grid, cells: a 12.8 x 12.8 m hall at 0.05 m.
 pub const ROUTE_CELLS: usize = 1 << 16;
@@ -150,7 +148,7 @@ impl RouteConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), SimError> {
+    pub fn validate(&self) -> Result<(), RouteError> {
         let pos = |v: f32| v.is_finite() && v > 0.0;
         let radius_ok = self.robot_radius_m.is_finite() && self.robot_radius_m >= 0.0;
         let sizes_ok = pos(self.clearance_m) && pos(self.lookahead_m) && pos(self.cell_m);
@@ -166,11 +164,16 @@ impl RouteConfig {
             && self.fallback_min_m >= 0.0
             && (self.fallback_step_m == 0.0 || self.fallback_min_m <= self.clearance_m);
         if !(sizes_ok && radius_ok && comfort_ok && fallback_ok && self.replan_steps > 0) {
-            return Err(SimError::Config(format!("route parameters out of range: {self:?}")));
+            return Err(RouteError(*self));
         }
         Ok(())
     }
 }
+
+/// Route parameters out of range (see [`RouteConfig::validate`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("route parameters out of range: {0:?}")]
+pub struct RouteError(pub RouteConfig);
 
 /// A route planner with its grid (see the module documentation).
 #[derive(Debug, Clone)]
@@ -200,7 +203,7 @@ pub struct Route {
 
 impl Route {
     /// A planner; its buffers are allocated here, once.
-    pub fn new(cfg: RouteConfig) -> Result<Self, SimError> {
+    pub fn new(cfg: RouteConfig) -> Result<Self, RouteError> {
         cfg.validate()?;
         Ok(Self {
             cfg,
