@@ -15,14 +15,15 @@
 //! names, else the default): the stage picks the most probable action that keeps the robot clear
 //! of what its observation's rays see, as in evaluation.
 //!
-//! The policy's 14 discrete actions are configuration: the table lives with the simulator's robot
-//! model (`sang_drivers::sim::action_table`), which the planner does not depend on, so the caller
-//! passes it in.
+//! The policy's 14 discrete actions are configuration: the caller passes in the table of the robot
+//! the policy was trained for ([`crate::robot::action_table`]).
 
-use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand};
+use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use crate::policy::{LstmState, PolicyError, PolicyNet, N_ACTIONS, OBS_LEN};
+use crate::observation::OBS_LEN;
+use crate::policy::{LstmState, PolicyError, PolicyNet};
+use crate::robot::N_ACTIONS;
 use crate::safety::{self, ProtectiveField, SafetyConfig, SafetyGovernor, ScanInput};
 use crate::shield::ClearanceShield;
 
@@ -37,7 +38,7 @@ fn load_scan(dst: &mut ScanInput, s: &Stamped<LidarScan>, k: u64) -> bool {
     }
     let r = s.payload.ranges();
     // Both scan capacities are 1081 beams; `ranges()` never exceeds it.
-    let n = r.len().min(safety::MAX_BEAMS);
+    let n = r.len().min(MAX_BEAMS);
     dst.ranges[..n].copy_from_slice(&r[..n]);
     dst.ranges[n..].fill(f32::INFINITY);
     dst.len = n as u16;
@@ -343,7 +344,7 @@ mod tests {
         // Someone 0.25 m away on every ray, closer than the shield allows: only standing still
         // (action 0, v = 0) gets no closer.
         let mut input = PolicyInput { obs: observation(2), ..PolicyInput::default() };
-        input.obs.payload.values[crate::policy::N_RAYS..2 * crate::policy::N_RAYS].fill(0.025);
+        input.obs.payload.values[crate::observation::N_RAYS..2 * crate::observation::N_RAYS].fill(0.025);
         let mut out = Stamped::default();
         st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         assert_eq!(st.last_action(), Some(0));

@@ -10,9 +10,9 @@
 //! which starts the next episode of every finished environment and overwrites its observation row.
 
 use super::episode::{CrowdSource, Env, EnvConfig, StepOutcome};
-use super::rays::OBS_LEN;
-use super::robot::Velocity;
 use super::SimError;
+use sang_planner::observation::OBS_LEN;
+use sang_planner::robot::Velocity;
 
 /// `N` environments with deterministic per-episode seeds.
 #[derive(Debug, Clone)]

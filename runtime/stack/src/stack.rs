@@ -15,11 +15,13 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use sang_drivers::sensors::DepthCameraConfig;
-use sang_drivers::sim::{CrowdSource, Env, EnvConfig, PolicyKind};
-use sang_drivers::stage::{ObserveConfig, ObserveStage, SimBase, SimSource};
+use sang_drivers::sim::{CrowdSource, Env, EnvConfig};
+use sang_drivers::stage::{SimBase, SimSource};
 use sang_perception::people::stage::PeopleStage;
 use sang_perception::stage::GroupsStage;
+use sang_planner::observe::{ObserveConfig, ObserveStage};
 use sang_planner::policy::PolicyNet;
+use sang_planner::robot::PolicyKind;
 use sang_planner::safety::SafetyGovernor;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};
@@ -92,7 +94,7 @@ pub fn simulated_source(
         sim = sim.with_depth_camera(DepthCameraConfig::default(), camera_seed(seed))?;
     }
     let observe = ObserveConfig {
-        world: *sim.env().world(),
+        map: sim.env().world().map(),
         goal: sim.env().goal(),
         start: sim.start(),
         labels: kind.sees_group_labels(),
@@ -122,6 +124,7 @@ pub fn simulated_run(
         policy_path: policy.path.clone(),
         policy_fnv: policy.fnv,
         observe,
+        crowd: sim.env().world().crowd,
         base_boot_cycles: None,
     };
     Ok((info, sim))

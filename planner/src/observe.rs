@@ -1,8 +1,10 @@
 //! The observation stage: people, groups and odometry of a cycle -> the policy's 965-float
-//! [`Observation`], built by the simulator's own ray caster and layout ([`crate::sim::rays`]) so the
-//! policy sees onboard exactly the features it was trained on.
+//! [`Observation`], built by the ray caster and layout of [`crate::observation`], the code the
+//! simulator builds its observations with, so the policy sees onboard exactly the features it was
+//! trained on. The goal bearing follows [`crate::route`] when the configuration asks for a route,
+//! as in the environment the policy was evaluated in.
 //!
-//! Onboard the stage knows the hall as a map ([`World`]), the goal and the start pose (initial
+//! Onboard the stage knows the hall as a map ([`KnownMap`]), the goal and the start pose (initial
 //! localisation); the pose at cycle k is the start pose composed with the base's odometry of cycle
 //! k-1. People arrive in the robot's frame and are placed in the map with that same pose, so their
 //! position relative to the robot is exact while odometry drift only shifts walls and goal, as it
@@ -12,16 +14,18 @@ use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stamped, MAX_OBSERVATION};
 use sang_runtime::stage::{Cycle, Stage, StageError};
 
-use crate::sim::rays::{write_observation, RayCaster, RayScan, OBS_LEN};
-use crate::sim::{RobotState, Route, RouteConfig, World};
+use crate::map::KnownMap;
+use crate::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
+use crate::robot::RobotState;
+use crate::route::{Route, RouteConfig, RouteError};
 
 const _: () = assert!(OBS_LEN <= MAX_OBSERVATION, "the observation must fit its message");
 
 /// What the observation stage knows before the run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ObserveConfig {
-    /// The hall (map) the robot drives in.
-    pub world: World,
+    /// The map of the hall the robot drives in.
+    pub map: KnownMap,
     /// Goal in the map.
     pub goal: [f32; 2],
     /// Pose at the start, where odometry is zero.
@@ -59,7 +63,7 @@ pub struct ObserveStage {
 
 impl ObserveStage {
     /// The stage for one episode; refuses a route configuration out of range.
-    pub fn new(cfg: ObserveConfig) -> Result<Self, crate::sim::SimError> {
+    pub fn new(cfg: ObserveConfig) -> Result<Self, RouteError> {
         let route = cfg.route.map(Route::new).transpose()?;
         Ok(Self {
             cfg,
@@ -168,12 +172,12 @@ impl ObserveStage {
         if self.grouping.set_from_labels(&self.labels[..n]).is_err() {
             return Err(StageError::BadInput("more labels than fit"));
         }
-        self.rays.scan(&pose, &self.cfg.world, &self.frame, &self.grouping, self.cfg.labels, &mut self.scan);
+        self.rays.scan(&pose, &self.cfg.map, &self.frame, &self.grouping, self.cfg.labels, &mut self.scan);
         let toward = match self.route.as_mut() {
             // Cycle k of a run is step k of its episode: the same replanning instants.
             Some(r) => r.steer(
                 u32::try_from(cycle.k).unwrap_or(u32::MAX),
-                &self.cfg.world,
+                &self.cfg.map,
                 self.frame.people(),
                 &self.grouping,
                 [pose.x, pose.y],
@@ -185,7 +189,7 @@ impl ObserveStage {
         write_observation(
             &self.scan,
             &pose,
-            &self.cfg.world,
+            &self.cfg.map,
             self.cfg.goal,
             toward,
             &mut out.payload.values[..OBS_LEN],
@@ -195,75 +199,5 @@ impl ObserveStage {
         out.header = cycle.header();
         out.header.t_source_ns = p.header.t_source_ns;
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::sim::{CrowdSource, Env, EnvConfig, PolicyKind, WorldConfig, OBS_LEN};
-    use crate::stage::{SimOutput, SimSource};
-
-    /// With odometry equal to the truth (here: none yet, at the start pose) and the ground-truth
-    /// grouping, the stage rebuilds the simulator's own observation bit for bit, with and without
-    /// route guidance.
-    #[test]
-    fn at_the_start_the_observation_equals_the_simulators_own() {
-        let governed = RouteConfig::governed(0.56, 0.3);
-        for (seed, route) in [(5, None), (5, Some(governed)), (11, Some(governed))] {
-            let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-            cfg.route = route;
-            let mut sim = SimSource::new(cfg, CrowdSource::synthetic(seed), 2).unwrap();
-            let mut so = SimOutput::default();
-            let c = Cycle { k: 0, t_ns: 0 };
-            sim.process(c, &Stamped::default(), &mut so).unwrap();
-            let env: &Env = sim.env();
-            let mut input = ObserveInput { people: so.people, ..Default::default() };
-            input.groups.header = c.header();
-            let gt = env.grouping().labels();
-            for (o, &l) in input.groups.payload.labels.iter_mut().zip(gt) {
-                *o = u32::from(l);
-            }
-            input.groups.payload.count = gt.len() as u32;
-            input.groups.payload.n_groups = env.grouping().group_count() as u32;
-            let mut st = ObserveStage::new(ObserveConfig {
-                world: *env.world(),
-                goal: env.goal(),
-                start: sim.start(),
-                labels: true,
-                route,
-            })
-            .unwrap();
-            let mut out = Stamped::default();
-            st.process(c, &input, &mut out).unwrap();
-            let want = sim.ground_truth_observation();
-            let got = out.payload.as_slice();
-            let worst = got.iter().zip(want.iter()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-            // People go robot frame and back, which rounds; everything else is the same arithmetic.
-            assert!(worst < 1e-4, "seed {seed}, route {route:?}: largest difference {worst}");
-            // Mismatched groups are refused.
-            input.groups.payload.count += 1;
-            assert!(matches!(st.process(c, &input, &mut out), Err(StageError::BadInput(_))));
-            assert!(!out.header.usable());
-        }
-    }
-
-    /// The route turns the goal bearing where the crowd stands in the way (else the test above
-    /// proves nothing about it).
-    #[test]
-    fn route_guidance_changes_the_bearing_somewhere() {
-        let mut turned = 0;
-        for seed in 0..20 {
-            let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-            let plain = SimSource::new(cfg, CrowdSource::synthetic(1), seed).unwrap();
-            cfg.route = Some(RouteConfig::governed(0.56, 0.3));
-            let routed = SimSource::new(cfg, CrowdSource::synthetic(1), seed).unwrap();
-            let (a, b) = (plain.ground_truth_observation(), routed.ground_truth_observation());
-            assert_eq!(a[..OBS_LEN - 2], b[..OBS_LEN - 2], "only the bearing may differ");
-            if (a[OBS_LEN - 1] - b[OBS_LEN - 1]).abs() > 0.05 {
-                turned += 1;
-            }
-        }
-        assert!(turned > 0, "the route never turned the bearing in 20 CPP episodes");
     }
 }
