@@ -276,7 +276,7 @@ pub fn governed_passage_m(kind: PolicyKind) -> f64 {
     f64::from(governed_clearance_m(kind))
 }
 
-/// The route the governed stack heads along ([`sang_drivers::sim::route`]): the shortest way to
+/// The route the governed stack heads along ([`sang_planner::route`]): the shortest way to
 /// the goal that keeps [`governed_clearance_m`] from everyone, so that what the policy is steered
 /// through is what the governor lets it pass.
 ///

@@ -55,7 +55,7 @@ pub struct EvalNavArgs {
     #[arg(long)]
     pub ungoverned: bool,
     /// Governed, point the observation's goal bearing at the goal instead of along the route the
-    /// governor lets the robot drive (`sang_drivers::sim::route`; what `sang run` does).
+    /// governor lets the robot drive (`sang_planner::route`; what `sang run` does).
     #[arg(long)]
     pub no_route: bool,
     /// Governed, how much the route of a policy that sees groups (SANG) avoids conversations: a

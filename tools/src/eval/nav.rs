@@ -811,7 +811,7 @@ pub fn report_markdown(episodes: usize, seed: u64, command: &str) -> anyhow::Res
          the onboard safety governor (`sang_planner::safety`: at most 1 m/s, no reverse, the \
          acceleration bound, slowing and stopping for what its protective field along the commanded \
          arc holds), its goal bearing pointed 1 m along the shortest way that keeps the governed \
-         clearance from everyone (`sang_drivers::sim::route`). *Passable*: the scene's free passage admits the governed robot (at least the \
+         clearance from everyone (`sang_planner::route`). *Passable*: the scene's free passage admits the governed robot (at least the \
          governor's field radius plus a body, 0.54 m, less the grid's 0.018 m), the bound that does \
          not depend on the policy; elsewhere only people stepping aside let a robot through. \
          *Ungoverned*: the same file behind its clearance shield only, heading for the goal \

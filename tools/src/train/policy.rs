@@ -793,7 +793,7 @@ fn metadata(
     put(
         "feature_scaling",
         format!(
-            "as the simulator writes it (sang_drivers::sim::rays), the five scalars then multiplied by {} \
+            "as the observation builder writes it (sang_planner::observation), the five scalars then multiplied by {} \
              (scalar_gain)",
             o.scalar_gain
         ),
