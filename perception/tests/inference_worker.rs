@@ -67,23 +67,43 @@ fn worker_output_is_bit_identical_to_an_in_thread_run() {
     }
 }
 
-/// The orientation estimator's plan: one crop at a time over the batch, the same bits as the plan of
-/// the whole batch.
+/// The orientation estimator's plan: one crop at a time over the batch. Each crop's outputs are its
+/// own (the same bits whatever the other slots hold, and run after run), and they agree with the
+/// plan of the whole batch to float rounding. Not to the bit on every CPU: tract picks its matrix
+/// kernels by CPU and shape, and with AVX-512 the batch plan sums in another order (1-7 ulps on an
+/// AMD EPYC development VM, where they were equal bits on the machine before). The per-image plan
+/// is the onboard one, so onboard results do not depend on how many people are in view.
 #[test]
-fn per_image_runs_give_the_bits_of_one_batch_run() {
+fn per_image_runs_are_each_crops_own_and_agree_with_one_batch_run() {
+    const CROP: usize = ORIENT_W * ORIENT_H;
     let mut per_image =
         OnnxNet::per_image(ORIENTATION, ORIENTATION_FORMAT, [1, 1, ORIENT_H, ORIENT_W], 2, ORIENT_BATCH)
             .unwrap();
     let (mut batch, _) =
         InThreadNet::from_bytes(ORIENTATION, ORIENTATION_FORMAT, ORIENT_SHAPE, ORIENT_OUT).unwrap();
-    let (mut a, mut b) = (vec![0.0; ORIENT_OUT], vec![f32::NAN; ORIENT_OUT]);
+    let (mut a, mut b, mut c) =
+        (vec![0.0; ORIENT_OUT], vec![f32::NAN; ORIENT_OUT], vec![f32::NAN; ORIENT_OUT]);
     for k in 0..20 {
         let mut x = input(batch.input_len(), ORIENT_W, k);
         // Unused slots are zero, as the estimator leaves them.
-        x[(k % ORIENT_BATCH) * ORIENT_W * ORIENT_H..].fill(0.0);
+        let used = k % ORIENT_BATCH;
+        x[used * CROP..].fill(0.0);
         per_image.run(&x, &mut a).unwrap();
         batch.run(&x, &mut b).unwrap();
-        assert!(same_bits(&a, &b), "run {k}: per-image runs differ from the batch run");
+        for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+            assert!((p - q).abs() <= 1e-5 * q.abs().max(1.0), "run {k} output {i}: per image {p}, batch {q}");
+        }
+        per_image.run(&x, &mut c).unwrap();
+        assert!(same_bits(&a, &c), "run {k}: a second per-image run gave other bits");
+        for j in 0..used {
+            let mut alone = vec![0.0; x.len()];
+            alone[j * CROP..(j + 1) * CROP].copy_from_slice(&x[j * CROP..(j + 1) * CROP]);
+            per_image.run(&alone, &mut c).unwrap();
+            assert!(
+                same_bits(&a[2 * j..2 * j + 2], &c[2 * j..2 * j + 2]),
+                "run {k}: crop {j} alone gave other bits"
+            );
+        }
     }
     assert_eq!(
         OnnxNet::per_image(ORIENTATION, ORIENTATION_FORMAT, [2, 1, ORIENT_H, ORIENT_W], 2, 10)

@@ -30,7 +30,9 @@
 //! `perception/tests/inference_worker.rs` and `tools/tests/people_alloc.rs`), all of fixed sizes,
 //! so they do not make the latency depend on the scene. Its output is bit-identical to an in-thread
 //! run of the same plan. The orientation network runs its batch one crop at a time ([`PerImage`]):
-//! the same bits as the batch plan, in less time (tract plans a lazy im2col for one image).
+//! each crop's outputs its own, equal to the batch plan's to float rounding (to the bit where tract
+//! picks the same kernels for both; not with AVX-512), in less time (tract plans a lazy im2col for
+//! one image).
 //!
 //! Fixed latency: the detector runs once per image at a fixed size; the orientation network runs
 //! once per image on a fixed batch of [`ORIENT_BATCH`] crops (unused slots zero). People beyond the
@@ -260,9 +262,10 @@ impl OnnxNet {
     }
 }
 
-/// A network planned for one image, run over a batch one image at a time: the same bits as one run
-/// on the whole batch (tract computes each image of a batch apart; tested against the batch plan),
-/// in less time. Measured on the orientation network's 20 crops (release build, CPU time): p50
+/// A network planned for one image, run over a batch one image at a time: each image's outputs
+/// depend on that image alone, and equal one run on the whole batch to float rounding (tested
+/// against the batch plan; bit for bit only where tract picks the same matrix kernels for both
+/// shapes, which it does not with AVX-512), in less time. Measured on the orientation network's 20 crops (release build, CPU time): p50
 /// 7.0 ms against 8.2-8.5 ms for the batch of 20 (and 7.9 ms for 4 runs of 5), with a tighter p99,
 /// since one image's activations stay in the core's cache; it allocates more per call (see the
 /// module note).
