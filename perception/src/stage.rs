@@ -102,7 +102,7 @@ impl Stage for GroupsStage {
     ) -> Result<(), StageError> {
         self.counters.cycles += 1;
         out.payload = Groups::default();
-        if !people.header.usable() || people.header.cycle != cycle.k {
+        if !people.header.current(cycle.k) {
             self.counters.unavailable += 1;
             out.header = cycle.fault_header();
             return Err(StageError::Unavailable("people"));

@@ -136,10 +136,10 @@ impl ObserveStage {
         out: &mut Stamped<Observation>,
     ) -> Result<(), StageError> {
         let (p, g) = (&input.people, &input.groups);
-        if !p.header.usable() || p.header.cycle != cycle.k {
+        if !p.header.current(cycle.k) {
             return Err(StageError::Unavailable("people"));
         }
-        if !g.header.usable() || g.header.cycle != cycle.k {
+        if !g.header.current(cycle.k) {
             return Err(StageError::Unavailable("groups"));
         }
         if g.payload.count != p.payload.count || g.payload.n_groups > g.payload.count {

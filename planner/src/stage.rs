@@ -33,7 +33,7 @@ pub const CMD_FLAG_SHIELDED: u32 = 1 << 8;
 
 /// Copies this cycle's scan into `dst`; false when it is missing, stale or flagged unusable.
 fn load_scan(dst: &mut ScanInput, s: &Stamped<LidarScan>, k: u64) -> bool {
-    if !(s.header.usable() && s.header.cycle == k) {
+    if !s.header.current(k) {
         return false;
     }
     let r = s.payload.ranges();
@@ -143,7 +143,7 @@ impl Stage for PolicyStage {
     ) -> Result<(), StageError> {
         let obs = &input.obs;
         out.payload = VelocityCommand::default();
-        if !obs.header.usable() || obs.header.cycle != cycle.k {
+        if !obs.header.current(cycle.k) {
             self.errors += 1;
             out.header = cycle.fault_header();
             return Err(StageError::Unavailable("observation"));
@@ -265,8 +265,8 @@ impl Stage for SafetyStage {
         out: &mut Self::Output,
     ) -> Result<(), StageError> {
         let c = &input.cmd;
-        let cmd = (c.header.usable() && c.header.cycle == cycle.k)
-            .then_some(safety::VelocityCommand { v: c.payload.v, w: c.payload.w });
+        let cmd =
+            c.header.current(cycle.k).then_some(safety::VelocityCommand { v: c.payload.v, w: c.payload.w });
         let scan = load_scan(&mut self.scan, &input.scan, cycle.k).then_some(&*self.scan);
         let o = self.gov.process(cmd, scan);
         out.header = cycle.header();

@@ -81,6 +81,11 @@ impl Header {
     pub const fn usable(&self) -> bool {
         self.has(status::VALID) && self.flags & (status::FAULT | status::STALE) == 0
     }
+    /// Usable and produced in cycle `k`: what a stage may act on this cycle (an older message
+    /// is a lapse, whatever it holds).
+    pub const fn current(&self, k: u64) -> bool {
+        self.usable() && self.cycle == k
+    }
     /// Records `n` more items dropped for capacity and sets [`status::OVERFLOW`].
     pub fn add_dropped(&mut self, n: u32) {
         if n > 0 {
@@ -565,5 +570,16 @@ mod tests {
         let mut h = Header::valid(1, 2);
         h.flags |= status::STALE;
         assert!(!h.usable());
+    }
+
+    #[test]
+    fn a_header_is_current_only_when_usable_and_of_this_cycle() {
+        let h = Header::valid(7, 700);
+        assert!(h.current(7));
+        assert!(!h.current(8) && !h.current(6), "another cycle's message is a lapse");
+        for flag in [status::FAULT, status::STALE] {
+            assert!(!Header { flags: h.flags | flag, ..h }.current(7), "{flag:#x}");
+        }
+        assert!(!Header { flags: 0, ..h }.current(7), "not valid");
     }
 }

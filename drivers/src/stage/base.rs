@@ -297,8 +297,8 @@ impl SimBase {
 fn take_command(cycle: Cycle, input: &BaseInput) -> (Option<BaseCommand>, bool, bool) {
     let safe = &input.safe;
     let wd = &input.watchdog;
-    let wd_fresh = wd.header.usable() && wd.header.cycle == cycle.k;
-    let fresh = safe.header.usable() && safe.header.cycle == cycle.k && wd_fresh;
+    let wd_fresh = wd.header.current(cycle.k);
+    let fresh = safe.header.current(cycle.k) && wd_fresh;
     if wd_fresh && wd.payload.tripped != 0 {
         (Some(BaseCommand { v: 0.0, w: 0.0 }), fresh, true)
     } else {

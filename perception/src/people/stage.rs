@@ -223,7 +223,7 @@ impl PeopleStage {
             && img.fy == self.camera.fy
             && img.cx == self.camera.cx
             && img.cy == self.camera.cy;
-        depth.header.usable() && depth.header.cycle == k && matches
+        depth.header.current(k) && matches
     }
 }
 
@@ -243,7 +243,7 @@ impl Stage for PeopleStage {
     ) -> Result<(), StageError> {
         self.counters.cycles += 1;
         out.payload.clear();
-        let scan_ok = input.scan.header.usable() && input.scan.header.cycle == cycle.k;
+        let scan_ok = input.scan.header.current(cycle.k);
         let depth_ok = self.depth_usable(&input.depth, cycle.k);
         if !scan_ok && !depth_ok {
             out.header = cycle.fault_header();

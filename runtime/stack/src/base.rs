@@ -256,7 +256,7 @@ mod tests {
             base.process(c, &input, &mut out).unwrap();
             rig.process(c, &(), &mut motion).unwrap();
             let h = out.motion.header;
-            assert!(h.usable() && h.cycle == k && !h.has(status::GROUND_TRUTH), "{h:?}");
+            assert!(h.current(k) && !h.has(status::GROUND_TRUTH), "{h:?}");
             assert_eq!(
                 (out.motion.payload.v, out.motion.payload.w),
                 (out.state.payload.v, out.state.payload.w)
