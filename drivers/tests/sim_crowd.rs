@@ -216,12 +216,14 @@ fn people_never_walk_into_the_robot_from_beside_or_behind() {
 /// Nobody walks into a robot standing still, even pressed between it and a wall (ORCA does not see
 /// walls; the hall clamps its step) or squeezed by people who stand still (ORCA's fallback relaxes
 /// the robot's constraint too). Each case: a robot at rest, one person within its avoidance radius
-/// whose track runs straight through the robot, people standing close behind that person, and in
-/// half the cases the hall's wall touching the person.
+/// whose track runs straight through the robot, people standing close behind that person, and
+/// (in half the cases where the person is on the robot's lower side) the hall's wall touching it.
 #[test]
 fn people_squeezed_against_a_standing_robot_do_not_step_into_it() {
     use proptest::prelude::*;
     use proptest::test_runner::{Config, TestRunner};
+    // The walker and at most five standing people.
+    const MAX_SLOTS: usize = 6;
     let robot = RobotAgent { x: 0.0, y: 0.0, vx: 0.0, vy: 0.0, radius: 0.25 };
     let keep = robot.radius + CrowdParams::default().orca_margin_m + HUMAN_RADIUS_M;
     let ring = prop::collection::vec((-1.2f32..1.2, 0.5f32..0.62), 0..6);
@@ -276,5 +278,3 @@ fn people_squeezed_against_a_standing_robot_do_not_step_into_it() {
         })
         .unwrap();
 }
-
-const MAX_SLOTS: usize = 8;
