@@ -265,21 +265,17 @@ pub fn wall_distance(map: &KnownMap, x: f32, y: f32, d: [f32; 2]) -> f32 {
     if map.wall_clearance(x, y) <= 0.0 {
         return 0.0;
     }
-    let tx = if d[0] > 0.0 {
-        (map.x_max - x) / d[0]
-    } else if d[0] < 0.0 {
-        (map.x_min - x) / d[0]
-    } else {
-        f32::INFINITY
+    // Along one axis: to the face ahead, never for a direction along the faces.
+    let to_face = |p: f32, d: f32, lo: f32, hi: f32| {
+        if d > 0.0 {
+            (hi - p) / d
+        } else if d < 0.0 {
+            (lo - p) / d
+        } else {
+            f32::INFINITY
+        }
     };
-    let ty = if d[1] > 0.0 {
-        (map.y_max - y) / d[1]
-    } else if d[1] < 0.0 {
-        (map.y_min - y) / d[1]
-    } else {
-        f32::INFINITY
-    };
-    tx.min(ty)
+    to_face(x, d[0], map.x_min, map.x_max).min(to_face(y, d[1], map.y_min, map.y_max))
 }
 
 /// Writes the observation of `scan` (see the module table) into `out[..OBS_LEN]`: the goal's

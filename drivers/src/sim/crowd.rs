@@ -425,6 +425,13 @@ pub struct RobotAgent {
     pub radius: f32,
 }
 
+impl RobotAgent {
+    /// The robot's radius as ORCA is given it: grown by `orca_margin_m` so bodies do not graze.
+    fn orca_radius(&self, p: &CrowdParams) -> f32 {
+        self.radius + p.orca_margin_m
+    }
+}
+
 /// The simulated humans of one environment.
 #[derive(Debug, Clone)]
 pub struct Crowd {
@@ -510,6 +517,8 @@ impl Crowd {
         let was_active = self.active;
         self.active = self.target.present;
         let p = self.params;
+        // The centre distance ORCA keeps from the robot, which no step may end inside.
+        let keep = robot.orca_radius(&p) + HUMAN_RADIUS_M;
         for s in 0..self.tracks.track_count() {
             let bit = 1u64 << s;
             if self.active & bit == 0 {
@@ -535,7 +544,6 @@ impl Crowd {
             if avoiding {
                 let (vx, vy) = self.avoid(s, &h, &snapshot, robot, (tx, ty), d_robot);
                 let to = world.clamp_inside(h.x + vx * DT_S, h.y + vy * DT_S, HUMAN_RADIUS_M);
-                let keep = robot.radius + p.orca_margin_m + HUMAN_RADIUS_M;
                 let (nx, ny) = keep_off_robot((h.x, h.y), to, robot, keep, world);
                 h.vx = (nx - h.x) / DT_S;
                 h.vy = (ny - h.y) / DT_S;
@@ -600,7 +608,7 @@ impl Crowd {
                 self.neighbours[n] = OrcaAgent {
                     position: Vec2::new(robot.x, robot.y),
                     velocity,
-                    radius: robot.radius + p.orca_margin_m,
+                    radius: robot.orca_radius(&p),
                     avoidance_responsibility: 0.0,
                 };
                 n += 1;

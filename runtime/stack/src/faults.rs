@@ -82,11 +82,6 @@ impl FaultKind {
         Self::SilentDrive,
     ];
 
-    /// The fault named `name` (as [`Self::name`]).
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|f| f.name() == name)
-    }
-
     /// The stage the fault is injected into (by [`stage`]): the drives' faults into the base,
     /// whose drives they are; the executor's overrun into the policy, the stage that computes most.
     pub fn stage(self) -> usize {
@@ -414,11 +409,6 @@ impl DriveBootFault {
             Self::WrongDeviceType => "wrong-device-type",
             Self::NoBootUp => "no-boot-up",
         }
-    }
-
-    /// The fault named `name`, if any.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|f| f.name() == name)
     }
 
     /// Makes drive `d` play the fault from now on.

@@ -244,16 +244,23 @@ usage: sang-node <STAGE> --prefix P --policy F [options]
 }
 
 fn parse_fault(name: &str) -> Result<FaultKind, String> {
-    FaultKind::from_name(name).ok_or_else(|| {
-        let names: Vec<&str> = FaultKind::ALL.iter().map(|f| f.name()).collect();
-        format!("unknown fault {name:?}; one of {}", names.join(", "))
-    })
+    parse_named(name, &FaultKind::ALL, FaultKind::name, "fault")
 }
 
 fn parse_boot_fault(name: &str) -> Result<DriveBootFault, String> {
-    DriveBootFault::from_name(name).ok_or_else(|| {
-        let names: Vec<&str> = DriveBootFault::ALL.iter().map(|f| f.name()).collect();
-        format!("unknown drive boot fault {name:?}; one of {}", names.join(", "))
+    parse_named(name, &DriveBootFault::ALL, DriveBootFault::name, "drive boot fault")
+}
+
+/// The one of `all` called `name`, else an error listing their names.
+fn parse_named<T: Copy>(
+    name: &str,
+    all: &[T],
+    name_of: fn(T) -> &'static str,
+    what: &str,
+) -> Result<T, String> {
+    all.iter().copied().find(|&t| name_of(t) == name).ok_or_else(|| {
+        let names: Vec<&str> = all.iter().map(|&t| name_of(t)).collect();
+        format!("unknown {what} {name:?}; one of {}", names.join(", "))
     })
 }
 

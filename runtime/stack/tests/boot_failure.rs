@@ -92,15 +92,14 @@ fn a_drive_that_aborts_an_sdo_of_its_dcf_stops_the_boot_naming_node_object_and_a
          ObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=0\nParameterValue=5\nPDOMapping=0\n"
     );
     let b = boot_split("abort", &dcf, &[]);
-    let err = String::from_utf8_lossy(&b.master.stderr);
-    assert_eq!(b.master.status.code(), Some(1), "{err}");
-    for part in [
-        "the base did not boot",
-        "node 1: SDO write of 0x2001:00 aborted by the drive: 0x06020000",
-        "no wheel was commanded",
-    ] {
-        assert!(err.contains(part), "{part:?} not in:\n{err}");
-    }
+    assert_master_failed(
+        &b,
+        &[
+            "the base did not boot",
+            "node 1: SDO write of 0x2001:00 aborted by the drive: 0x06020000",
+            "no wheel was commanded",
+        ],
+    );
     assert_wheels_never_commanded(&b);
 }
 
@@ -109,23 +108,31 @@ fn a_drive_that_is_not_the_one_its_dcf_describes_is_never_configured_nor_command
     let dcf = BASE_DRIVE_DCF.replace("ProductNumber=0x00000402", "ProductNumber=0x00000403");
     assert_ne!(dcf, BASE_DRIVE_DCF);
     let b = boot_split("identity", &dcf, &[]);
-    let err = String::from_utf8_lossy(&b.master.stderr);
-    assert_eq!(b.master.status.code(), Some(1), "{err}");
-    assert!(err.contains("node 1: identity 0x1018 reports vendor"), "{err}");
-    assert!(err.contains("the description is for vendor 0x00534e47 product 0x00000403"), "{err}");
+    assert_master_failed(
+        &b,
+        &[
+            "node 1: identity 0x1018 reports vendor",
+            "the description is for vendor 0x00534e47 product 0x00000403",
+        ],
+    );
     // Identity is read before anything is written: the left drive got no SDO write at all.
     assert!(b.drives.contains("node 1: 0 SDO writes"), "{}", b.drives);
     assert_no_motion(&b);
 }
 
+/// The master's node ended with exit code 1 and an error holding every one of `parts`.
+fn assert_master_failed(b: &Boot, parts: &[&str]) {
+    let err = String::from_utf8_lossy(&b.master.stderr);
+    assert_eq!(b.master.status.code(), Some(1), "{err}");
+    for part in parts {
+        assert!(err.contains(part), "{part:?} not in:\n{err}");
+    }
+}
+
 /// The master's node failed the boot with an error holding every one of `parts`, the left drive
 /// got no SDO write, and no wheel moved.
 fn assert_refused(b: &Boot, parts: &[&str]) {
-    let err = String::from_utf8_lossy(&b.master.stderr);
-    assert_eq!(b.master.status.code(), Some(1), "{err}");
-    for part in [&["the base did not boot"][..], parts, &["no wheel was commanded"]].concat() {
-        assert!(err.contains(part), "{part:?} not in:\n{err}");
-    }
+    assert_master_failed(b, &[&["the base did not boot"][..], parts, &["no wheel was commanded"]].concat());
     assert!(b.drives.contains("node 1: 0 SDO writes"), "{}", b.drives);
     assert_no_motion(b);
 }
