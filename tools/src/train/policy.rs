@@ -891,7 +891,15 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
     let mut roll_rew = vec![0.0f32; t_len * n];
     let mut roll_mask = vec![0.0f32; t_len * n];
     let mut roll_val = vec![0.0f32; t_len * n];
-    let masked = opts.shield.is_some() || opts.governed;
+    // Governed, the shield keeps no more than the governor's field, as the stack runs it
+    // (`PolicyStage::with_shield`, `sang eval nav`): a wider one masks forward actions where the
+    // governor would let the robot drive, so the policy would learn a robot that is not the one
+    // it drives.
+    let shield = match governors.first() {
+        Some(g) => opts.shield.map(|s| s.within_field(g.field_radius())),
+        None => opts.shield,
+    };
+    let masked = shield.is_some() || opts.governed;
     let mut roll_bias = vec![0.0f32; if masked { t_len * n * N_ACTIONS } else { 0 }];
     let action_table = actions_of(config.policy);
     let mut probs = [0.0f32; N_ACTIONS];
@@ -916,7 +924,7 @@ pub fn train_policy(opts: &PolicyTrainOptions, progress: bool) -> anyhow::Result
                 let out = net.act(&obs[e * OBS_LEN..(e + 1) * OBS_LEN], state)?;
                 roll_val[t * n + e] = out.value;
                 let obs_e = &obs[e * OBS_LEN..(e + 1) * OBS_LEN];
-                let mut allowed = match opts.shield {
+                let mut allowed = match shield {
                     Some(sh) => sh.allowed(obs_e, &action_table),
                     None => [true; N_ACTIONS],
                 };
