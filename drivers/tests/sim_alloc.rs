@@ -17,9 +17,10 @@ static ALLOC: CountingAllocator = CountingAllocator;
 #[test]
 fn steps_allocate_nothing_with_or_without_orca() {
     let mut cfg = EnvConfig::new(PolicyKind::Sang, WorldConfig::cpp());
-    // The group-aware route (o-space cost on) does the most work per replan.
+    // The group-aware route (o-space cost on, leading out of o-spaces it lingers in) does the most
+    // work per replan.
     let governed = RouteConfig::governed(0.56, RobotLimits::of(PolicyKind::Sang).radius);
-    cfg.route = Some(RouteConfig { ospace_steps: 4.0, ..governed });
+    cfg.route = Some(RouteConfig { ospace_steps: 4.0, linger_steps: 30, ..governed });
     let mut env = Env::new(cfg, CrowdSource::synthetic(5)).unwrap();
     let mut obs = vec![0.0f32; OBS_LEN];
     let (mut plain_steps, mut orca_steps, mut orca_calls) = (0u64, 0u64, 0u64);

@@ -122,11 +122,22 @@ pub struct RouteConfig {
     pub fallback_step_m: f32,
     /// The lowest clearance the fallback tries, metres.
     pub fallback_min_m: f32,
+    /// Where no way keeps `clearance_m` (the fallback's plan), a robot that has stood or turned
+    /// inside a group's o-space for this many steps without coming [`LINGER_PROGRESS_M`] closer
+    /// to the goal heads out of it, for the nearest place outside every o-space, and plans
+    /// afresh from there; 0: it stays on the fallback's way.
+    pub linger_steps: u32,
 }
+
+/// How much closer to the goal a robot inside an o-space must come to count as passing through
+/// it rather than lingering there ([`RouteConfig::linger_steps`]), metres.
+pub const LINGER_PROGRESS_M: f32 = 0.1;
 
 impl RouteConfig {
     /// The route a governed robot of `robot_radius_m` can drive: the shortest way keeping
-    /// `clearance_m` from everyone, heading 1 m ahead, replanned every second on 5 cm cells.
+    /// `clearance_m` from everyone, with a light comfort margin (up to half a cell's step more
+    /// for a cell at the clearance, none 0.3 m beyond), heading 1 m ahead, replanned every second
+    /// on 5 cm cells.
     pub fn governed(clearance_m: f32, robot_radius_m: f32) -> Self {
         Self {
             clearance_m,
@@ -134,17 +145,21 @@ impl RouteConfig {
             lookahead_m: 1.0,
             replan_steps: 10,
             cell_m: 0.05,
-            // The shortest way. Measured with the shipped policies (issue 19): 0.30 m at 2 steps
-            // kept the closest approach where the passage allows 0.01 m farther on synthetic CPP
-            // (seeds 0-2) and PS o-space breaches at 0.3 instead of 0.9 steps, success within
-            // noise, but on the thesis protocol (SALSA-CPP's held-out half, seeds 0-4, 200
-            // each) it touched people twice in 1000 episodes where the shortest way never did;
-            // 5 steps or 0.5 m cost synthetic CPP success.
-            comfort_m: 0.0,
-            comfort_steps: 0.0,
+            // Measured with the shipped policies (issue 19, docs/navigation.md): with the
+            // shortest way (0, 0) the robot passed people at 0.599 m on average where the
+            // passage had room for 0.6 (synthetic CPP, seed 2). 0.3 m at 0.5 steps keeps
+            // 0.60-0.61 m there on seeds 0-2 with success within noise (synthetic CPP seed 0,
+            // 1000 episodes: 92.5 against 92.3 %); 1 or 2 steps kept as much room but breached
+            // more o-spaces (the margin makes a group's empty middle cheap), and 2 steps cost
+            // success (90.9 %). Its touches on the thesis protocol (2 in 1000 episodes at 0.3 m
+            // and 2 steps) went with the people who stepped into a standing robot (0f61352):
+            // none in 1200 episodes now.
+            comfort_m: 0.3,
+            comfort_steps: 0.5,
             ospace_steps: 0.0,
             fallback_step_m: 0.04,
             fallback_min_m: 0.30,
+            linger_steps: 0,
         }
     }
 
@@ -199,6 +214,14 @@ pub struct Route {
     /// The clearance the current plan keeps (lower than configured after a fallback).
     clearance: f32,
     planned: bool,
+    /// Steps the robot has been inside an o-space without coming closer to the goal, and its
+    /// distance to the goal when it last did ([`RouteConfig::linger_steps`]).
+    lingered: u32,
+    best_goal_m: f32,
+    /// The robot is heading out of an o-space; `cost` then holds the way out
+    /// ([`Route::search_exit`]) until the next plan.
+    leaving: bool,
+    exit_field: bool,
 }
 
 impl Route {
@@ -222,6 +245,10 @@ impl Route {
             goal: [0.0; 2],
             clearance: cfg.clearance_m,
             planned: false,
+            lingered: 0,
+            best_goal_m: f32::INFINITY,
+            leaving: false,
+            exit_field: false,
         })
     }
 
@@ -235,9 +262,17 @@ impl Route {
         self.clearance
     }
 
-    /// Forgets the plan: the next [`Route::steer`] replans.
+    /// Forgets the plan (and any lingering): the next [`Route::steer`] replans.
     pub fn reset(&mut self) {
         self.planned = false;
+        self.lingered = 0;
+        self.best_goal_m = f32::INFINITY;
+        self.leaving = false;
+    }
+
+    /// The robot is heading out of an o-space it lingered in ([`RouteConfig::linger_steps`]).
+    pub fn leaving(&self) -> bool {
+        self.leaving
     }
 
     /// The point to head for at step `step` of an episode: replans from `from` on step multiples
@@ -255,7 +290,40 @@ impl Route {
         if !self.planned || step.is_multiple_of(self.cfg.replan_steps) || goal != self.goal {
             self.plan(map, people, grouping, from, goal);
         }
+        if self.cfg.linger_steps > 0 && self.watch_linger(from) {
+            self.plan(map, people, grouping, from, goal);
+        }
         self.waypoint(from)
+    }
+
+    /// Counts the steps the robot lingers in an o-space, and switches the field to the way out
+    /// of it as [`RouteConfig::linger_steps`] says; true when the robot is out and the way to the
+    /// goal must be planned again.
+    fn watch_linger(&mut self, from: [f32; 2]) -> bool {
+        let inside = self.index(from[0], from[1]).is_some_and(|i| self.in_group[i]);
+        let to_goal = (from[0] - self.goal[0]).hypot(from[1] - self.goal[1]);
+        // A way that keeps the full clearance has opened (the last plan found one): go.
+        let open = !self.exit_field && self.clearance >= self.cfg.clearance_m;
+        if !inside || open {
+            self.lingered = 0;
+            self.best_goal_m = to_goal;
+            self.leaving = false;
+            // Out (or free to pass): the field is the way out, plan the way on from here.
+            return self.exit_field;
+        }
+        if to_goal < self.best_goal_m - LINGER_PROGRESS_M {
+            self.best_goal_m = to_goal;
+            self.lingered = 0;
+        } else {
+            self.lingered = self.lingered.saturating_add(1);
+        }
+        if self.lingered >= self.cfg.linger_steps {
+            self.leaving = true;
+        }
+        if self.leaving && !self.exit_field {
+            self.search_exit();
+        }
+        false
     }
 
     fn index(&self, x: f32, y: f32) -> Option<usize> {
@@ -391,7 +459,8 @@ impl Route {
     fn mark_groups(&mut self, people: &[Person], grouping: &Grouping) {
         let n = self.cols * self.rows;
         self.in_group[..n].fill(false);
-        if self.cfg.ospace_steps == 0.0 || n == 0 {
+        let uses_groups = self.cfg.ospace_steps > 0.0 || self.cfg.linger_steps > 0;
+        if !uses_groups || n == 0 {
             return;
         }
         let (x0, y0, cell, cols, rows) = (self.x0, self.y0, self.cell, self.cols, self.rows);
@@ -443,6 +512,7 @@ impl Route {
     /// The cost-to-goal field for routes keeping `clearance` from everyone.
     fn search(&mut self, clearance: f32) {
         self.clearance = clearance;
+        self.exit_field = false;
         let n = self.cols * self.rows;
         self.cost[..n].fill(UNREACHED);
         // The goal's cell seeds the search even when someone stands near it: the route leads
@@ -451,6 +521,12 @@ impl Route {
         self.heap.clear();
         self.cost[g] = 0;
         self.heap.push(Reverse((0, g as u32)));
+        self.relax(clearance);
+    }
+
+    /// Dijkstra's algorithm from the cells on the heap (their costs set), over steps that keep
+    /// `clearance`.
+    fn relax(&mut self, clearance: f32) {
         while let Some(Reverse((c, i))) = self.heap.pop() {
             let i = i as usize;
             if c > self.cost[i] {
@@ -466,6 +542,22 @@ impl Route {
                 }
             }
         }
+    }
+
+    /// The field of the ways out of every o-space at the current clearance: every cell outside all
+    /// o-spaces with that room is a goal (cost 0); the walk then leads to the nearest.
+    fn search_exit(&mut self) {
+        self.exit_field = true;
+        let n = self.cols * self.rows;
+        self.cost[..n].fill(UNREACHED);
+        self.heap.clear();
+        for i in 0..n {
+            if !self.in_group[i] && self.room[i] >= self.clearance && self.heap.len() < self.heap.capacity() {
+                self.cost[i] = 0;
+                self.heap.push(Reverse((0, i as u32)));
+            }
+        }
+        self.relax(self.clearance);
     }
 
     /// How far around the robot's cell [`Route::entry`] looks for the route, cells.
@@ -508,7 +600,8 @@ impl Route {
         let cells = (self.cfg.lookahead_m / self.cell).ceil() as usize;
         for _ in 0..cells {
             if self.cost[i] == 0 {
-                return self.goal;
+                // The way out ends at the nearest cell outside every o-space.
+                return if self.exit_field { self.centre(i) } else { self.goal };
             }
             // The neighbour the field came from: its cost plus the step and its comfort cost (the
             // search charges a cell's when it leaves it) equals ours. Among several, the first in
@@ -679,6 +772,52 @@ mod tests {
         let plain = walk_at(0.0);
         assert!(plain.iter().any(|p| in_ospace(*p, &tight_members)), "the widest gap is the pair's");
         assert_eq!(walk_at(4.0), plain);
+    }
+
+    #[test]
+    fn a_robot_lingering_in_a_conversation_where_no_way_keeps_the_clearance_heads_out_of_it() {
+        // A pair 1.0 m apart talks across the straight way at x = 5, strangers close the hall on
+        // both sides of them: the only way runs between them, below the clearance (the
+        // fallback's plan), and the robot stands in their o-space, held there.
+        let mut people = vec![person(5.0, 1.5), person(5.0, 2.5)];
+        people.extend((0..5).map(|k| person(5.0, 0.3 * k as f32 - 0.1)));
+        people.extend((0..5).map(|k| person(5.0, 2.9 + 0.3 * k as f32)));
+        let labels: Vec<usize> = [0, 0].into_iter().chain(1..11).collect();
+        let grouping = Grouping::from_labels(&labels).unwrap();
+        let members = [[5.0, 1.5], [5.0, 2.5]];
+        let (from, goal) = ([4.6, 2.0], [9.0, 2.0]);
+        assert!(in_ospace(from, &members));
+        let cfg = RouteConfig { ospace_steps: 4.0, linger_steps: 30, ..RouteConfig::governed(0.56, 0.3) };
+        let mut r = Route::new(cfg).unwrap();
+        let mut stayer = Route::new(RouteConfig { linger_steps: 0, ..cfg }).unwrap();
+        for step in 0..30 {
+            let p = r.steer(step, &hall(), &people, &grouping, from, goal);
+            assert!(r.clearance() < cfg.clearance_m, "the fallback plans");
+            assert!(!r.leaving(), "step {step}: not yet lingering");
+            assert_eq!(p, stayer.steer(step, &hall(), &people, &grouping, from, goal), "step {step}");
+        }
+        // The 30th step without coming closer to the goal: the route leads out of the o-space,
+        // to the nearest place outside it, while the robot that stays heads on through it.
+        let out = r.steer(30, &hall(), &people, &grouping, from, goal);
+        assert!(r.leaving());
+        assert!(!in_ospace(out, &members), "{out:?}");
+        assert!(out[0] < 5.0, "back the way it came: {out:?}");
+        assert!(stayer.steer(30, &hall(), &people, &grouping, from, goal)[0] > 5.0, "through the pair");
+        // Still leaving after a replan, while it is inside.
+        assert!(!in_ospace(r.steer(40, &hall(), &people, &grouping, from, goal), &members));
+        // Out, it plans the way on again (the fallback's, through the pair).
+        let p = r.steer(41, &hall(), &people, &grouping, out, goal);
+        assert!(!r.leaving());
+        let mut fresh = Route::new(RouteConfig { linger_steps: 0, ..cfg }).unwrap();
+        assert_eq!(p, fresh.steer(0, &hall(), &people, &grouping, out, goal));
+        assert!(p[0] > 5.0, "{p:?}");
+        // Coming closer to the goal inside the o-space is passing through it, not lingering.
+        let mut passer = Route::new(cfg).unwrap();
+        for step in 0..60 {
+            let x = 4.6 + 0.01 * step as f32;
+            passer.steer(step, &hall(), &people, &grouping, [x, 2.0], goal);
+            assert!(!passer.leaving(), "step {step}");
+        }
     }
 
     #[test]

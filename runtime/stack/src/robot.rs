@@ -282,20 +282,29 @@ pub fn governed_passage_m(kind: PolicyKind) -> f64 {
 ///
 /// For a policy that sees groups (SANG) the route is group-aware: a cell inside a group's o-space
 /// costs [`ROUTE_OSPACE_STEPS`] cells more while a way keeps the full clearance
-/// ([`RouteConfig::ospace_steps`]), so the robot is steered round conversations where it can be.
+/// ([`RouteConfig::ospace_steps`]), so the robot is steered round conversations where it can be,
+/// and where no way keeps the clearance it does not wait inside one: after
+/// [`ROUTE_LINGER_STEPS`] without progress there it is led out ([`RouteConfig::linger_steps`]).
 /// Do et al. sees no groups and keeps the plain route.
 pub fn governed_route(kind: PolicyKind) -> RouteConfig {
-    let ospace_steps = if kind.sees_group_labels() { ROUTE_OSPACE_STEPS } else { 0.0 };
-    RouteConfig {
-        ospace_steps,
-        ..RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius)
+    let plain = RouteConfig::governed(governed_clearance_m(kind), RobotLimits::of(kind).radius);
+    if !kind.sees_group_labels() {
+        return plain;
     }
+    RouteConfig { ospace_steps: ROUTE_OSPACE_STEPS, linger_steps: ROUTE_LINGER_STEPS, ..plain }
 }
 
 /// The group-aware route's extra cost of an o-space cell, in straight cell steps. Chosen on
 /// evaluation seed 7 (300 CPP episodes: breaches 7.76 with the plain route, 6.61 / 6.14 / 6.38 /
 /// 6.52 at 2 / 4 / 8 / 16) and measured on seeds 0-2 (docs/navigation.md, "A group-aware route").
 pub const ROUTE_OSPACE_STEPS: f32 = 4.0;
+
+/// Steps (3 s) a robot may stand or circle inside an o-space without coming closer to the goal,
+/// where no way keeps the governor's clearance, before the route leads it out
+/// ([`RouteConfig::linger_steps`]). Chosen beforehand as three replanning periods, long enough to
+/// cross a pair's o-space at the governed crawl; 20 gave the same on synthetic CPP seed 1
+/// (docs/navigation.md, "Leaving a conversation it lingers in").
+pub const ROUTE_LINGER_STEPS: u32 = 30;
 
 /// Seed of the simulated camera's noise in an episode seeded `seed`.
 pub fn camera_seed(seed: u64) -> u64 {

@@ -92,6 +92,7 @@ impl RunInfo {
             put("route_ospace_steps", bits(r.ospace_steps));
             put("route_fallback_step_m", bits(r.fallback_step_m));
             put("route_fallback_min_m", bits(r.fallback_min_m));
+            put("route_linger_steps", r.linger_steps.to_string());
         }
         for (k, v) in [
             ("world_x_min", w.x_min),
@@ -170,6 +171,11 @@ impl RunInfo {
                         // kept the clearance.
                         fallback_step_m: f_or("route_fallback_step_m", 0.0)?,
                         fallback_min_m: f_or("route_fallback_min_m", 0.0)?,
+                        // Recordings made before the route led out of o-spaces the robot lingered in.
+                        linger_steps: match m.get("route_linger_steps") {
+                            Some(v) => v.parse().context("metadata `route_linger_steps`")?,
+                            None => 0,
+                        },
                     }),
                 },
             },

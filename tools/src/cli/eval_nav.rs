@@ -63,6 +63,19 @@ pub struct EvalNavArgs {
     /// `sang run`; 0 for the plain route). Do et al. sees no groups and keeps the plain route.
     #[arg(long)]
     pub route_ospace_steps: Option<f32>,
+    /// Governed, the route's comfort margin: beyond the governor's clearance, up to this much
+    /// farther from a person, a cell costs extra, so the route takes the roomier of two ways
+    /// unless the other is much shorter, metres (default: the stack's; 0 for the shortest way).
+    #[arg(long)]
+    pub route_comfort_m: Option<f32>,
+    /// Governed, the comfort margin's most extra cost of a cell, in straight cell steps.
+    #[arg(long)]
+    pub route_comfort_steps: Option<f32>,
+    /// Governed, where no way keeps the governor's clearance, a robot that lingers this many
+    /// steps inside an o-space without coming closer to the goal heads out of it (default: the
+    /// stack's; 0: it stays). Only for a policy that sees groups.
+    #[arg(long)]
+    pub route_linger_steps: Option<u32>,
     /// Mask every action that would bring the robot's centre closer than this to what the scan
     /// sees, metres (`sang_planner::shield`), instead of the policy's own (its file's, else the
     /// default 0.3 m).
@@ -199,6 +212,9 @@ pub fn run(a: &EvalNavArgs) -> anyhow::Result<()> {
             governed: !a.ungoverned,
             route: !a.no_route,
             route_ospace_steps: a.route_ospace_steps,
+            route_comfort_m: a.route_comfort_m,
+            route_comfort_steps: a.route_comfort_steps,
+            route_linger_steps: a.route_linger_steps,
             shield,
             ..NavEvalOptions::new(kind, a.setting)
         };

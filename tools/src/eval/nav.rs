@@ -194,6 +194,13 @@ pub struct NavEvalOptions {
     /// o-space, in straight cell steps ([`sang_planner::route::RouteConfig::ospace_steps`]) instead
     /// of the stack's ([`governed_route`]; `None`: as in `sang run`).
     pub route_ospace_steps: Option<f32>,
+    /// The route's comfort margin, metres, and its most extra cost, straight cell steps
+    /// ([`sang_planner::route::RouteConfig::comfort_m`]; `None`: the stack's), for every policy.
+    pub route_comfort_m: Option<f32>,
+    pub route_comfort_steps: Option<f32>,
+    /// For a policy that sees groups, [`sang_planner::route::RouteConfig::linger_steps`] instead of
+    /// the stack's.
+    pub route_linger_steps: Option<u32>,
 }
 
 impl NavEvalOptions {
@@ -211,6 +218,9 @@ impl NavEvalOptions {
             crowd_params: CrowdParams::default(),
             route: true,
             route_ospace_steps: None,
+            route_comfort_m: None,
+            route_comfort_steps: None,
+            route_linger_steps: None,
         }
     }
 }
@@ -398,10 +408,19 @@ pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     config.t_max_steps = opts.t_max_steps;
     config.crowd = opts.crowd_params;
     config.route = (opts.governed && opts.route).then(|| {
-        let stack = governed_route(opts.policy);
-        match opts.route_ospace_steps {
-            Some(ospace_steps) if opts.policy.sees_group_labels() => RouteConfig { ospace_steps, ..stack },
-            _ => stack,
+        let base = governed_route(opts.policy);
+        let stack = RouteConfig {
+            comfort_m: opts.route_comfort_m.unwrap_or(base.comfort_m),
+            comfort_steps: opts.route_comfort_steps.unwrap_or(base.comfort_steps),
+            ..base
+        };
+        if !opts.policy.sees_group_labels() {
+            return stack;
+        }
+        RouteConfig {
+            ospace_steps: opts.route_ospace_steps.unwrap_or(stack.ospace_steps),
+            linger_steps: opts.route_linger_steps.unwrap_or(stack.linger_steps),
+            ..stack
         }
     });
     let (gen_seed, _) = eval_seeds(opts.seed);
