@@ -50,8 +50,9 @@ fn at_the_start_the_observation_equals_the_simulators_own() {
         assert!(worst < 1e-4, "seed {seed}, route {route:?}: largest difference {worst}");
         // Mismatched groups are refused.
         input.groups.payload.count += 1;
-        assert!(matches!(st.process(c, &input, &mut out), Err(StageError::BadInput(_))));
-        assert!(!out.header.usable());
+        let r = sang_runtime::stage::run(&mut st, c, &input, &mut out);
+        assert!(matches!(r, Err(StageError::BadInput(_))));
+        assert!(!out.header.usable(), "a refused observation goes out FAULT");
     }
 }
 

@@ -104,7 +104,6 @@ impl Stage for GroupsStage {
         out.payload = Groups::default();
         if !people.header.current(cycle.k) {
             self.counters.unavailable += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::Unavailable("people"));
         }
         out.header = cycle.header();
@@ -130,7 +129,6 @@ impl Stage for GroupsStage {
         };
         if let Err(why) = r {
             self.counters.detector_errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::BadInput(why));
         }
         let labels = self.grouping.labels();
@@ -167,10 +165,10 @@ mod tests {
         assert_eq!(out.payload.labels(), &[0, 0, 1, 1]);
         // Stale people (last cycle's) are refused, not reused.
         assert_eq!(
-            st.process(Cycle { k: 4, t_ns: 0 }, &inp, &mut out),
+            sang_runtime::stage::run(&mut st, Cycle { k: 4, t_ns: 0 }, &inp, &mut out),
             Err(StageError::Unavailable("people"))
         );
-        assert!(!out.header.usable());
+        assert!(!out.header.usable(), "refused people give FAULT groups");
         let nan = people(5, &[(f32::NAN, 0.0, 0.0), (1.0, 0.0, 0.0)]);
         assert!(matches!(st.process(Cycle { k: 5, t_ns: 0 }, &nan, &mut out), Err(StageError::BadInput(_))));
         assert_eq!(st.counters().detector_errors, 1);

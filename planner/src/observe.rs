@@ -121,7 +121,6 @@ impl Stage for ObserveStage {
         let r = self.build(cycle, input, out);
         self.first = false;
         if r.is_err() {
-            out.header = cycle.fault_header();
             out.payload = Observation::default();
         }
         r

@@ -145,12 +145,10 @@ impl Stage for PolicyStage {
         out.payload = VelocityCommand::default();
         if !obs.header.current(cycle.k) {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::Unavailable("observation"));
         }
         if obs.payload.count as usize != OBS_LEN {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::BadInput("observation length"));
         }
         let r = self.net.act(obs.payload.as_slice(), &mut self.state);
@@ -158,7 +156,6 @@ impl Stage for PolicyStage {
             Ok(o) => o,
             Err(e) => {
                 self.errors += 1;
-                out.header = cycle.fault_header();
                 return Err(match e {
                     PolicyError::NonFiniteObservation { .. } => {
                         StageError::BadInput("non-finite observation")
@@ -188,7 +185,6 @@ impl Stage for PolicyStage {
         }
         let Some(&(v, w)) = self.actions.get(act) else {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::Fault("action index outside the table"));
         };
         self.last_action = Some(act);
@@ -326,8 +322,8 @@ mod tests {
         st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         let a = st.last_action().unwrap();
         assert_eq!((out.payload.v, out.payload.w, out.payload.flags), (table[a].0, table[a].1, a as u32));
-        assert!(st.process(Cycle { k: 3, t_ns: 6 }, &input, &mut out).is_err());
-        assert!(!out.header.usable());
+        assert!(sang_runtime::stage::run(&mut st, Cycle { k: 3, t_ns: 6 }, &input, &mut out).is_err());
+        assert!(!out.header.usable(), "a refused command goes out FAULT");
         input.obs.header.cycle = 4;
         input.obs.payload.values[7] = f32::NAN;
         assert_eq!(

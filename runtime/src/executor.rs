@@ -219,7 +219,7 @@ impl CycleCtx<'_> {
     ) -> Result<(), StageError> {
         let a0 = allocations();
         let t0 = self.timer.now_ns();
-        let r = stage.process(self.cycle, input, output);
+        let r = crate::stage::run(stage, self.cycle, input, output);
         let dt = self.timer.now_ns().saturating_sub(t0);
         let allocs = allocations() - a0;
         let Some(st) = self.stats.get_mut(id) else {

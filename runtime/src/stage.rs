@@ -1,8 +1,9 @@
 //! The stage model (after copper-rs): a stage is built once with its configuration and every buffer,
 //! then called with [`Stage::process`] each cycle. No I/O, no clock reads, no allocation inside
-//! `process`; the time it may use is the [`Cycle`] it is given.
+//! `process`; the time it may use is the [`Cycle`] it is given. A stage that fails says why and
+//! nothing else: whoever runs it ([`run`]) marks its output FAULT, so consumers refuse it.
 
-use crate::message::{status, Header};
+use crate::message::{status, Header, Payload, Stamped};
 
 /// The cycle being executed: its number and its (executor-owned) time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -48,21 +49,89 @@ pub enum StageError {
     Fault(&'static str),
 }
 
+/// What a stage writes each cycle: one message, or several (a source's scan, people and episode),
+/// each with its own header.
+pub trait StageOutput {
+    /// Marks every message in the output as a failed producer's in `cycle` ([`Cycle::fault_header`]),
+    /// leaving the payloads as the stage left them.
+    fn mark_fault(&mut self, cycle: Cycle);
+}
+
+impl<T: Payload> StageOutput for Stamped<T> {
+    fn mark_fault(&mut self, cycle: Cycle) {
+        self.header = cycle.fault_header();
+    }
+}
+
 /// A deterministic step of the pipeline.
 pub trait Stage {
     /// What the stage reads each cycle (a message or a struct of references to messages).
     type Input: ?Sized;
     /// What the stage writes each cycle; overwritten in place, never reallocated.
-    type Output: ?Sized;
+    type Output: StageOutput + ?Sized;
 
     /// Stage name, for reports and the watchdog.
     fn name(&self) -> &'static str;
 
-    /// Computes `output` for `cycle` from `input` and the stage's own state.
+    /// Computes `output` for `cycle` from `input` and the stage's own state. On an error the
+    /// stage need not touch the headers: [`run`] marks the output FAULT.
     fn process(
         &mut self,
         cycle: Cycle,
         input: &Self::Input,
         output: &mut Self::Output,
     ) -> Result<(), StageError>;
+}
+
+/// Runs `stage` for `cycle`, the one way every executor calls [`Stage::process`]: a stage that
+/// fails leaves its output marked FAULT ([`StageOutput::mark_fault`]), whatever it had written.
+pub fn run<S: Stage + ?Sized>(
+    stage: &mut S,
+    cycle: Cycle,
+    input: &S::Input,
+    output: &mut S::Output,
+) -> Result<(), StageError> {
+    let r = stage.process(cycle, input, output);
+    if r.is_err() {
+        output.mark_fault(cycle);
+    }
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::VelocityCommand;
+
+    /// Writes a valid command, then fails on odd cycles, as a stage that gave up halfway would.
+    struct HalfwayFailing;
+
+    impl Stage for HalfwayFailing {
+        type Input = ();
+        type Output = Stamped<VelocityCommand>;
+        fn name(&self) -> &'static str {
+            "halfway"
+        }
+        fn process(&mut self, cycle: Cycle, _: &(), out: &mut Self::Output) -> Result<(), StageError> {
+            out.header = cycle.header();
+            out.payload.v = 0.5;
+            if cycle.k % 2 == 1 {
+                return Err(StageError::Fault("odd cycle"));
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn the_runner_marks_a_failing_stages_output_fault_and_leaves_a_good_one_valid() {
+        let mut out = Stamped::<VelocityCommand>::default();
+        let ok = Cycle { k: 2, t_ns: 200 };
+        assert_eq!(run(&mut HalfwayFailing, ok, &(), &mut out), Ok(()));
+        assert_eq!(out.header, ok.header());
+        let failed = Cycle { k: 3, t_ns: 300 };
+        assert_eq!(run(&mut HalfwayFailing, failed, &(), &mut out), Err(StageError::Fault("odd cycle")));
+        assert_eq!(out.header, failed.fault_header(), "whatever the stage wrote in the header");
+        assert!(!out.header.current(3));
+        assert_eq!(out.payload.v, 0.5, "the payload is the stage's");
+    }
 }

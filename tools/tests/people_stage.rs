@@ -59,7 +59,7 @@ fn without_depth_the_lidar_serves_and_without_both_the_stage_fails() {
     assert!(people.payload.as_slice().iter().all(|p| p.flags & PersonMsg::ORIENTATION_GUESSED != 0));
     assert_eq!(stage.counters().depth_unavailable, 1);
     // Last cycle's inputs are stale in cycle 1.
-    let r = stage.process(Cycle { k: 1, t_ns: 100_000_000 }, &input, &mut people);
+    let r = sang_runtime::stage::run(&mut stage, Cycle { k: 1, t_ns: 100_000_000 }, &input, &mut people);
     assert_eq!(r, Err(StageError::Unavailable("depth image and scan")));
     assert!(people.header.has(status::FAULT));
     assert_eq!(people.payload.count, 0);

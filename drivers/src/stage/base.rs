@@ -27,7 +27,7 @@ use std::io::Write;
 use std::time::Duration;
 
 use sang_runtime::message::{status, BaseState, PlantMotion, SafeCommand, Stamped, WatchdogStatus};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Stage, StageError, StageOutput};
 
 use crate::can::master::ConfigError;
 use crate::can::{
@@ -77,6 +77,13 @@ pub struct SimBaseOutput {
     /// The body velocity the drives produced over the coming period, from their encoders' true
     /// travel (the simulated hardware's truth for the simulator; not the master's odometry).
     pub motion: Stamped<PlantMotion>,
+}
+
+impl StageOutput for SimBaseOutput {
+    fn mark_fault(&mut self, cycle: Cycle) {
+        self.state.mark_fault(cycle);
+        self.motion.mark_fault(cycle);
+    }
 }
 
 /// The simulated base: master + bus + two drives.

@@ -13,7 +13,7 @@ use sang_runtime::message::{
     status, DepthImage, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped, DEPTH_HEIGHT,
     DEPTH_WIDTH,
 };
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Stage, StageError, StageOutput};
 
 use crate::sensors::{DepthCamera, DepthCameraConfig, Pose2, SensorConfigError, SensorScene};
 use crate::sim::{CrowdSource, DoneReason, Env, EnvConfig, SimError};
@@ -49,6 +49,15 @@ pub struct SimOutput {
     pub episode: Stamped<EpisodeStatus>,
     /// The simulator's truth.
     pub truth: SimTruth,
+}
+
+impl StageOutput for SimOutput {
+    /// Every message; the truth is no message and stays as it was.
+    fn mark_fault(&mut self, cycle: Cycle) {
+        self.scan.mark_fault(cycle);
+        self.people.mark_fault(cycle);
+        self.episode.mark_fault(cycle);
+    }
 }
 
 /// The simulated head camera: the camera, the scene it renders and the message it fills.
@@ -118,13 +127,11 @@ impl SimSource {
         &self.obs
     }
 
-    /// Every output of `cycle` marked FAULT.
-    fn fault(&mut self, cycle: Cycle, out: &mut SimOutput) {
-        out.scan.header = cycle.fault_header();
-        out.people.header = cycle.fault_header();
-        out.episode.header = cycle.fault_header();
+    /// The depth image marked FAULT for `cycle`: the image lives in the stage, not in the output
+    /// that the runner marks when the stage fails.
+    fn camera_fault(&mut self, cycle: Cycle) {
         if let Some(cam) = &mut self.camera {
-            cam.msg.header = cycle.fault_header();
+            cam.msg.mark_fault(cycle);
         }
     }
 
@@ -218,12 +225,12 @@ impl Stage for SimSource {
     ) -> Result<(), StageError> {
         if self.started {
             if !motion.header.usable() || motion.header.cycle.saturating_add(1) != cycle.k {
-                self.fault(cycle, out);
+                self.camera_fault(cycle);
                 return Err(StageError::Stale("plant motion"));
             }
             let cmd = Velocity { v: motion.payload.v, w: motion.payload.w };
             if let Err(e) = self.env.step_velocity(cmd, &mut self.obs[..]) {
-                self.fault(cycle, out);
+                self.camera_fault(cycle);
                 return Err(match e {
                     SimError::EpisodeOver => StageError::Fault("the episode is over"),
                     _ => StageError::Fault("simulator step failed"),

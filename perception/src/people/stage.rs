@@ -246,7 +246,6 @@ impl Stage for PeopleStage {
         let scan_ok = input.scan.header.current(cycle.k);
         let depth_ok = self.depth_usable(&input.depth, cycle.k);
         if !scan_ok && !depth_ok {
-            out.header = cycle.fault_header();
             return Err(StageError::Unavailable("depth image and scan"));
         }
         out.header = cycle.header();

@@ -88,7 +88,7 @@ impl Runner for Alone {
         input: &S::Input,
         output: &mut S::Output,
     ) -> Result<(), StageError> {
-        stage.process(self.0, input, output)
+        sang_runtime::stage::run(stage, self.0, input, output)
     }
     fn health(&self, _: usize) -> Option<StageHealth> {
         None

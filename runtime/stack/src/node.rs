@@ -51,7 +51,7 @@ use sang_planner::observe::ObserveStage;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::ipc::{IpcNode, IpcWake, Woken};
 use sang_runtime::message::{ClockTick, Header, Stamped, CYCLE_NS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, StageError};
 use sang_runtime::topics::{self, idx};
 use sang_runtime::watchdog::Watchdog;
 
@@ -406,9 +406,9 @@ impl NodeStage {
         match self {
             Self::Master(m) => {
                 let input = msgs.base_input();
-                m.process(cycle, &input, &mut msgs.base_out.state)
+                sang_runtime::stage::run(&mut **m, cycle, &input, &mut msgs.base_out.state)
             }
-            Self::Drives(d) => d.process(cycle, &(), &mut msgs.base_out.motion),
+            Self::Drives(d) => sang_runtime::stage::run(&mut **d, cycle, &(), &mut msgs.base_out.motion),
             other => match other.stage() {
                 Some(s) => msgs.run(s, &mut Alone(cycle), faults, false),
                 None => Err(StageError::Unavailable("no stage")),

@@ -173,8 +173,6 @@ impl Stage for ReplaySource {
 
     fn process(&mut self, cycle: Cycle, _: &(), out: &mut SimOutput) -> Result<(), StageError> {
         let Some((scan, people, episode)) = self.inputs.get(self.next) else {
-            out.scan.header = cycle.fault_header();
-            out.people.header = cycle.fault_header();
             return Err(StageError::Unavailable("end of the recording"));
         };
         self.next += 1;
@@ -183,8 +181,6 @@ impl Stage for ReplaySource {
             None => people.header.cycle == cycle.k,
         };
         if scan.header.cycle != cycle.k || !people_ok {
-            out.scan.header = cycle.fault_header();
-            out.people.header = cycle.fault_header();
             return Err(StageError::BadInput("recording out of step with the executor"));
         }
         out.scan = *scan;

@@ -229,26 +229,20 @@ impl ToyPipeline {
 
 impl Pipeline for ToyPipeline {
     fn run_cycle(&mut self, ctx: &mut CycleCtx<'_>) {
-        let c = ctx.cycle();
         match self.feed.take() {
             Some(scan) => {
                 // Keep the stage statistics aligned: the source still "runs", on the fed data.
                 self.scan = scan;
             }
             None => {
-                if ctx.stage(0, &mut self.source, &(), &mut self.scan).is_err() {
-                    self.scan.header = c.fault_header();
-                }
+                // A failure shows as the scan's FAULT header, which the executor writes.
+                let _ = ctx.stage(0, &mut self.source, &(), &mut self.scan);
             }
         }
         ctx.publish(idx::SCAN, &self.scan);
-        if ctx.stage(1, &mut self.people_stage, &self.scan, &mut self.people).is_err() {
-            self.people.header = c.fault_header();
-        }
+        let _ = ctx.stage(1, &mut self.people_stage, &self.scan, &mut self.people);
         ctx.publish(idx::PEOPLE, &self.people);
-        if ctx.stage(2, &mut self.groups_stage, &self.people, &mut self.groups).is_err() {
-            self.groups.header = c.fault_header();
-        }
+        let _ = ctx.stage(2, &mut self.groups_stage, &self.people, &mut self.groups);
         ctx.publish(idx::GROUPS, &self.groups);
         let _ = ctx.stage(3, &mut self.policy, &self.groups, &mut self.cmd);
         ctx.publish(idx::CMD_VEL, &self.cmd);
