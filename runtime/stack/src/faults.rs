@@ -7,6 +7,10 @@
 //! read back from that log: from the fault to the first cycle whose RPDO1 frames command target
 //! velocity 0 to both drives and after which no non-zero target is ever sent. The same log is checked
 //! for targets above the wheel limits, and every governor output for non-finite values.
+//!
+//! The faults of the stack's own stages are played from outside its cycle: [`Faulted`] runs the
+//! stack's stages as [`Stack`]'s own cycle does, except the dead ones, and corrupts what the others
+//! wrote before it goes out ([`Faults::corrupt`]); a node does the same around its one stage.
 
 use std::cell::Cell;
 use std::io::Write;
@@ -21,15 +25,80 @@ use sang_drivers::can::canopen::{decode_rpdo1, COB_RPDO1};
 use sang_drivers::can::{CandumpWriter, SimDrive};
 use sang_drivers::stage::CandumpSink;
 use sang_runtime::clock::TimeSource;
-use sang_runtime::executor::{LockstepExecutor, MessageSink};
-use sang_runtime::message::CYCLE_NS;
+use sang_runtime::executor::{CycleCtx, LockstepExecutor, MessageSink, Pipeline};
+use sang_runtime::message::{status, Header, CYCLE_NS};
 use sang_runtime::watchdog::TripCause;
 
 use crate::foxglove::RunRecorder;
-use crate::graph::{stage, PeopleSource};
-use crate::messages::Faults;
+use crate::graph::{stage, PeopleSource, N_STAGES};
+use crate::messages::Messages;
 use crate::robot::{GroupsMethod, LoadedPolicy};
 use crate::stack::{executor_config, Stack};
+
+/// Faults injected into the stages (the fault-injection suite, `sang bench faults` and a node's
+/// `--on-sigusr1`): every field applies from the cycle it is set on, until it is cleared.
+/// Deterministic and allocation-free.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Faults {
+    /// Stages that no longer run (by [`stage`] index): a dead or hung stage; its last output stays.
+    pub skip: [bool; N_STAGES],
+    /// The sensors deliver nothing: scan, depth image and people go out marked NO_DATA.
+    pub sensor_dropout: bool,
+    /// The policy's command is replaced by this `(v, w)` (NaN, infinite, out of range).
+    pub command: Option<(f32, f32)>,
+}
+
+impl Faults {
+    /// Corrupts what stage `id` just wrote into `msgs`, before it goes out: the source's sensor
+    /// messages (and the people copied from them, with ground-truth people) marked NO_DATA, the
+    /// policy's command replaced.
+    pub fn corrupt(&self, id: usize, msgs: &mut Messages) {
+        match id {
+            stage::SOURCE if self.sensor_dropout => {
+                no_data(&mut msgs.sim.scan.header);
+                no_data(&mut msgs.sim.people.header);
+                match msgs.people_source() {
+                    PeopleSource::Camera => no_data(&mut msgs.depth_mut().header),
+                    PeopleSource::GroundTruth => no_data(&mut msgs.people.header),
+                }
+            }
+            stage::POLICY => {
+                if let Some((v, w)) = self.command {
+                    msgs.cmd.payload.v = v;
+                    msgs.cmd.payload.w = w;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+fn no_data(h: &mut Header) {
+    h.flags = (h.flags & !status::VALID) | status::NO_DATA;
+}
+
+/// The stack with `faults` played on it: its cycle with the dead stages left out and the others'
+/// outputs corrupted before they go out.
+#[derive(Debug)]
+pub struct Faulted<'a> {
+    /// The stack, which knows nothing of the faults.
+    pub stack: &'a mut Stack,
+    /// The faults.
+    pub faults: &'a Faults,
+}
+
+impl Pipeline for Faulted<'_> {
+    fn run_cycle(&mut self, ctx: &mut CycleCtx<'_>) {
+        for id in 0..N_STAGES {
+            // A dead stage publishes nothing; its consumers keep its last message, now stale.
+            if self.faults.skip[id] || !self.stack.run_stage(id, ctx) {
+                continue;
+            }
+            self.faults.corrupt(id, &mut self.stack.msgs);
+            self.stack.publish_outputs(id, ctx);
+        }
+    }
+}
 
 /// The faults the suite injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -259,6 +328,7 @@ pub fn run_fault(
     let mut rng = seed ^ (fault as u64).wrapping_mul(0xA076_1D64_78BD_642F);
     let earliest = 10 + mix(&mut rng) % 20;
     let side = (mix(&mut rng) % 2) as usize;
+    let mut faults = Faults::default();
     let mut violations = Vec::new();
     let mut fault_cycle = None;
     let mut moving_before = false;
@@ -269,7 +339,7 @@ pub fn run_fault(
             moving_before = s.drives.iter().all(|d| d.target_velocity != 0);
             // Wait (up to 100 cycles) for the wheels to be moving, so the stop is the fault's doing.
             if moving_before || k >= earliest + 100 || stack.msgs.sim.truth.done.is_some() {
-                inject(&mut stack, &clock, fault, side);
+                inject(&mut stack, &mut faults, &clock, fault, side);
                 fault_cycle = Some(k);
             }
         }
@@ -277,7 +347,7 @@ pub fn run_fault(
             break;
         }
         let sink = recorder.as_mut().map(|r| r as &mut dyn MessageSink);
-        exec.step(&mut *stack, sink);
+        exec.step(&mut Faulted { stack: &mut stack, faults: &faults }, sink);
         let s = stack.msgs.safe.payload;
         if !(s.v.is_finite() && s.w.is_finite()) {
             violations.push(format!("cycle {k}: governor output not finite: {s:?}"));
@@ -333,17 +403,18 @@ pub fn run_fault(
     })
 }
 
-fn inject(stack: &mut Stack, clock: &FakeClock, fault: FaultKind, side: usize) {
-    if !inject_into(stack, fault, side) {
+fn inject(stack: &mut Stack, faults: &mut Faults, clock: &FakeClock, fault: FaultKind, side: usize) {
+    if !inject_into(stack, faults, fault, side) {
         clock.set_slow(OVERRUN.as_nanos() as u64);
     }
 }
 
-/// Injects `fault` into the stack: into its stages (see [`inject_into_faults`]) or, for a CAN fault,
-/// into drive `side` of its base. False for the executor's overrun, which is the executor's to play.
-pub fn inject_into(stack: &mut Stack, fault: FaultKind, side: usize) -> bool {
+/// Injects `fault` into the stack: into the faults played on its stages (see [`inject_into_faults`])
+/// or, for a CAN fault, into drive `side` of its base. False for the executor's overrun, which is
+/// the executor's to play.
+pub fn inject_into(stack: &mut Stack, faults: &mut Faults, fault: FaultKind, side: usize) -> bool {
     stack.base_mut().sim_mut().is_some_and(|b| inject_into_drive(&mut b.drives_mut()[side], fault))
-        || inject_into_faults(&mut stack.faults, fault)
+        || inject_into_faults(faults, fault)
 }
 
 /// How much longer than usual an overrunning stage takes: longer than every stage's deadline and,

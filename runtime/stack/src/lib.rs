@@ -23,8 +23,8 @@ pub mod run_info;
 pub mod stack;
 mod transport;
 
+pub use faults::Faults;
 pub use graph::{stage, PeopleSource, PUBLISH_ORDER};
-pub use messages::Faults;
 pub use replay::ReplaySource;
 pub use robot::{GroupsMethod, LoadedPolicy, DEFAULT_POLICY};
 pub use run_info::{RunInfo, RUN_METADATA};

@@ -22,21 +22,8 @@ use sang_runtime::stage::{Cycle, Stage, StageError};
 use sang_runtime::topics::idx;
 use sang_runtime::watchdog::{StageHealth, Watchdog, WatchdogInput};
 
-use crate::graph::{stage, PeopleSource, CYCLE, N_STAGES, N_WATCHED, WATCHED};
+use crate::graph::{stage, PeopleSource, CYCLE, N_WATCHED, WATCHED};
 use crate::stack::Source;
-
-/// Faults injected into the stages (the fault-injection suite, `sang bench faults` and a node's
-/// `--on-sigusr1`): every field applies from the cycle it is set on, until it is cleared.
-/// Deterministic and allocation-free.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Faults {
-    /// Stages that no longer run (by [`stage`] index): a dead or hung stage; its last output stays.
-    pub skip: [bool; N_STAGES],
-    /// The sensors deliver nothing: scan, depth image and people go out marked NO_DATA.
-    pub sensor_dropout: bool,
-    /// The policy's command is replaced by this `(v, w)` (NaN, infinite, out of range).
-    pub command: Option<(f32, f32)>,
-}
 
 /// What runs a stage: the executor (timed, with every stage's health) or nothing (a node, which
 /// has its stage alone).
@@ -263,7 +250,12 @@ impl Messages {
         self.people_source
     }
 
-    /// Runs `stage` on these messages for `r`'s cycle, with `faults` applied. `watch_overruns`:
+    /// The depth image the people stage reads (the source's of this cycle, with camera people).
+    pub fn depth_mut(&mut self) -> &mut Stamped<DepthImage> {
+        &mut self.people_in.depth
+    }
+
+    /// Runs `stage` on these messages for `r`'s cycle. `watch_overruns`:
     /// the watchdog takes the executor's deadline overruns as faults (see
     /// [`crate::Stack::watch_overruns`]). Errors show as FAULT headers in the outputs, which the
     /// next stage refuses; the caller counts them (the executor does).
@@ -271,7 +263,6 @@ impl Messages {
         &mut self,
         stage: StageMut<'_>,
         r: &mut impl Runner,
-        faults: &Faults,
         watch_overruns: bool,
     ) -> Result<(), StageError> {
         match stage {
@@ -281,19 +272,11 @@ impl Messages {
                     Source::Sim(s) => r.run(stage::SOURCE, &mut **s, &motion, &mut self.sim),
                     Source::Replay(s) => r.run(stage::SOURCE, s, &(), &mut self.sim),
                 };
-                if faults.sensor_dropout {
-                    for h in [&mut self.sim.scan.header, &mut self.sim.people.header] {
-                        no_data(h);
-                    }
-                }
                 match self.people_source {
                     PeopleSource::Camera => {
                         if let Some(d) = source.depth() {
                             self.people_in.depth.header = d.header;
                             self.people_in.depth.payload = d.payload;
-                        }
-                        if faults.sensor_dropout {
-                            no_data(&mut self.people_in.depth.header);
                         }
                     }
                     PeopleSource::GroundTruth => self.people = self.sim.people,
@@ -314,12 +297,7 @@ impl Messages {
             StageMut::Policy(p) => {
                 self.policy_in.obs = self.obs;
                 self.policy_in.scan = self.sim.scan;
-                let result = r.run(stage::POLICY, p, &*self.policy_in, &mut self.cmd);
-                if let Some((v, w)) = faults.command {
-                    self.cmd.payload.v = v;
-                    self.cmd.payload.w = w;
-                }
-                result
+                r.run(stage::POLICY, p, &*self.policy_in, &mut self.cmd)
             }
             StageMut::Safety(s) => {
                 self.safety_in.cmd = self.cmd;
@@ -388,10 +366,6 @@ impl Messages {
             errored: h.has(status::FAULT) && h.cycle + 1 >= k,
         }
     }
-}
-
-fn no_data(h: &mut Header) {
-    h.flags = (h.flags & !status::VALID) | status::NO_DATA;
 }
 
 #[cfg(test)]

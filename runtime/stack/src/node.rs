@@ -58,9 +58,9 @@ use sang_runtime::watchdog::Watchdog;
 use crate::args::{ArgList, Usage};
 use crate::base::{RobotBase, RobotBus};
 use crate::config::RobotConfig;
-use crate::faults::{inject_into_drive, inject_into_faults, DriveBootFault, FaultKind, OVERRUN};
+use crate::faults::{inject_into_drive, inject_into_faults, DriveBootFault, FaultKind, Faults, OVERRUN};
 use crate::graph::{self, stage, Lag, PeopleSource, NODE_STAGES};
-use crate::messages::{Alone, Faults, Messages, StageMut};
+use crate::messages::{Alone, Messages, StageMut};
 use crate::replay::{self, ReplaySource};
 use crate::robot::{load_policy, people_stage_with, policy_kind, scenario, GroupsMethod};
 use crate::stack::{
@@ -402,7 +402,7 @@ impl NodeStage {
 
     /// Runs the node's stage on `msgs` for `cycle`. Errors show as FAULT headers in the outputs,
     /// exactly as in-process.
-    fn run(&mut self, msgs: &mut Messages, cycle: Cycle, faults: &Faults) -> Result<(), StageError> {
+    fn run(&mut self, msgs: &mut Messages, cycle: Cycle) -> Result<(), StageError> {
         match self {
             Self::Master(m) => {
                 let input = msgs.base_input();
@@ -410,7 +410,7 @@ impl NodeStage {
             }
             Self::Drives(d) => sang_runtime::stage::run(&mut **d, cycle, &(), &mut msgs.base_out.motion),
             other => match other.stage() {
-                Some(s) => msgs.run(s, &mut Alone(cycle), faults, false),
+                Some(s) => msgs.run(s, &mut Alone(cycle), false),
                 None => Err(StageError::Unavailable("no stage")),
             },
         }
@@ -746,8 +746,10 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             // sets the scheduled time on the base's power-on clock, to which this epoch is added).
             log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
         }
-        // Errors show as FAULT headers in the outputs, exactly as in-process.
-        let _ = runner.run(&mut msgs, cycle, &faults);
+        // Errors show as FAULT headers in the outputs, exactly as in-process; an injected fault
+        // corrupts them before they go out, as in-process (see `crate::faults::Faulted`).
+        let _ = runner.run(&mut msgs, cycle);
+        faults.corrupt(id, &mut msgs);
         if injected && a.on_sigusr1 == Some(FaultKind::ExecutorOverrun) {
             std::thread::sleep(OVERRUN);
         }

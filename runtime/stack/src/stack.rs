@@ -32,7 +32,7 @@ use sang_runtime::watchdog::{Watchdog, WatchdogConfig};
 use crate::base::{RobotBase, RobotBus};
 use crate::config::{BaseBus, RobotConfig};
 use crate::graph::{self, stage, stage_specs, PeopleSource, CYCLE_BUDGET_NS, N_STAGES, SOURCE_BUDGET_NS};
-use crate::messages::{Faults, Messages, StageMut};
+use crate::messages::{Messages, StageMut};
 use crate::replay::ReplaySource;
 use crate::robot::{
     actions_of, camera_seed, governed_route, people_stage_with, policy_kind, safety_config, LoadedPolicy,
@@ -228,8 +228,6 @@ pub struct Stack {
     stages: Stages,
     /// The messages of the last cycle.
     pub msgs: Messages,
-    /// Faults being injected (none unless a fault test sets them).
-    pub faults: Faults,
     /// Feed the executor's deadline overruns to the watchdog. Off for lockstep runs on the wall
     /// clock: there simulated time does not pass while a stage computes, so a slow stage is not a
     /// missed deadline, and wall-clock timing would make the recorded watchdog status (and the
@@ -297,12 +295,7 @@ impl Stack {
             watchdog: watchdog_stage(),
             base: booted_robot_base(robot)?,
         };
-        Ok(Box::new(Self {
-            stages,
-            msgs: Messages::new(info.people),
-            faults: Faults::default(),
-            watch_overruns: false,
-        }))
+        Ok(Box::new(Self { stages, msgs: Messages::new(info.people), watch_overruns: false }))
     }
 
     /// Where scan and people come from.
@@ -361,23 +354,29 @@ impl Stack {
     pub fn people_source(&self) -> PeopleSource {
         self.msgs.people_source()
     }
+    /// Runs stage `id` of the cycle on [`Stack::msgs`]; false if the stack has no such stage (the
+    /// people stage with ground-truth people).
+    pub fn run_stage(&mut self, id: usize, ctx: &mut CycleCtx<'_>) -> bool {
+        let Some(s) = self.stages.get(id) else { return false };
+        // Errors are counted by the executor and show as FAULT headers, which the next stage
+        // refuses; the safety stage then stops, the watchdog latches a stop, and the base's own
+        // timeout is the last line.
+        let _ = self.msgs.run(s, ctx, self.watch_overruns);
+        true
+    }
+    /// Publishes what stage `id` wrote this cycle ([`graph::outputs`]).
+    pub fn publish_outputs(&self, id: usize, ctx: &mut CycleCtx<'_>) {
+        for t in graph::outputs(id, self.people_source()) {
+            self.msgs.publish(t, ctx);
+        }
+    }
 }
 
 impl Pipeline for Stack {
     fn run_cycle(&mut self, ctx: &mut CycleCtx<'_>) {
-        let people = self.msgs.people_source();
         for id in 0..N_STAGES {
-            // A dead stage publishes nothing; its consumers keep its last message, now stale.
-            if self.faults.skip[id] {
-                continue;
-            }
-            let Some(s) = self.stages.get(id) else { continue };
-            // Errors are counted by the executor and show as FAULT headers, which the next stage
-            // refuses; the safety stage then stops, the watchdog latches a stop, and the base's own
-            // timeout is the last line.
-            let _ = self.msgs.run(s, ctx, &self.faults, self.watch_overruns);
-            for t in graph::outputs(id, people) {
-                self.msgs.publish(t, ctx);
+            if self.run_stage(id, ctx) {
+                self.publish_outputs(id, ctx);
             }
         }
     }
