@@ -3,7 +3,7 @@
 //! allocation-free per cycle like the detectors it wraps.
 
 use sang_runtime::message::{Groups, People, PersonMsg, Stamped};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::ahc::{AhcConfig, AhcDetector, AhcError};
 use crate::growl::{Decoder, GrowlDetector, GrowlModel};
@@ -84,6 +84,11 @@ impl GroupsStage {
     pub fn counters(&self) -> GroupsCounters {
         self.counters
     }
+}
+
+impl Lifecycle for GroupsStage {
+    /// Nothing: each cycle's groups come from that cycle's people alone.
+    fn reset(&mut self) {}
 }
 
 impl Stage for GroupsStage {

@@ -12,7 +12,7 @@
 
 use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stamped, MAX_OBSERVATION};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::map::KnownMap;
 use crate::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
@@ -101,6 +101,16 @@ impl ObserveStage {
         let s = self.cfg.start;
         let (sn, cs) = s.theta.sin_cos();
         Ok(RobotState::new(s.x + cs * o.x - sn * o.y, s.y + sn * o.x + cs * o.y, s.theta + o.heading))
+    }
+}
+
+impl Lifecycle for ObserveStage {
+    /// Forgets the route's plan ([`Route::reset`]): the next cycle plans from where the robot is.
+    /// The pose is not history (it comes from the base's odometry each cycle) and stays.
+    fn reset(&mut self) {
+        if let Some(r) = &mut self.route {
+            r.reset();
+        }
     }
 }
 

@@ -19,7 +19,7 @@
 //! the policy was trained for ([`crate::robot::action_table`]).
 
 use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::observation::OBS_LEN;
 use crate::policy::{LstmState, PolicyError, PolicyNet};
@@ -105,11 +105,6 @@ impl PolicyStage {
     pub fn shielded(&self) -> u64 {
         self.shielded
     }
-    /// Back to the start of an episode.
-    pub fn reset(&mut self) {
-        self.state.reset();
-        self.last_action = None;
-    }
     /// The action chosen last cycle.
     pub fn last_action(&self) -> Option<usize> {
         self.last_action
@@ -121,6 +116,14 @@ impl PolicyStage {
     /// The network.
     pub fn net(&self) -> &PolicyNet {
         &self.net
+    }
+}
+
+impl Lifecycle for PolicyStage {
+    /// Back to the start of an episode: the LSTM state zeroed, no action taken yet.
+    fn reset(&mut self) {
+        self.state.reset();
+        self.last_action = None;
     }
 }
 
@@ -241,6 +244,14 @@ impl SafetyStage {
     /// The governor (counters, configuration).
     pub fn governor(&self) -> &SafetyGovernor {
         &self.gov
+    }
+}
+
+impl Lifecycle for SafetyStage {
+    /// The governor back at rest ([`SafetyGovernor::reset`]): its rate limits start from zero, not
+    /// from the command before the stop.
+    fn reset(&mut self) {
+        self.gov.reset();
     }
 }
 

@@ -1,7 +1,10 @@
 //! The stage model (after copper-rs): a stage is built once with its configuration and every buffer,
 //! then called with [`Stage::process`] each cycle. No I/O, no clock reads, no allocation inside
-//! `process`; the time it may use is the [`Cycle`] it is given. A stage that fails says why and
+//! `process`; the time it may use is the [`Cycle`] it is given. Between cycles an executor may call
+//! its [`Lifecycle`] hooks: an operator's reset, and what a stage does on time alone. A stage that fails says why and
 //! nothing else: whoever runs it ([`run`]) marks its output FAULT, so consumers refuse it.
+
+use core::time::Duration;
 
 use crate::message::{status, Header, Payload, Stamped};
 
@@ -63,8 +66,35 @@ impl<T: Payload> StageOutput for Stamped<T> {
     }
 }
 
-/// A deterministic step of the pipeline.
-pub trait Stage {
+/// What happens to a stage between its cycles, apart from its message types (so an executor can
+/// reach every stage it runs alike, as `&mut dyn Lifecycle`). Every [`Stage`] has one.
+pub trait Lifecycle {
+    /// An operator's reset, between cycles, e.g. once the cause of a latched stop is gone: the stage
+    /// lets go of what it latched or carried over from the cycles before (a latched stop, a
+    /// recurrent state, a plan), so the next cycle judges afresh. Configuration, buffers and
+    /// counters stay; a cause that still holds latches again in the next cycle. No default: each
+    /// stage says what it carries over, and one that carries nothing says so with an empty body.
+    fn reset(&mut self);
+
+    /// When the stage next has something to do on time alone, before a cycle gives it input
+    /// ([`Lifecycle::between_cycles`]), in stage time (since the run started, as [`Cycle::t_ns`]);
+    /// `None`: nothing.
+    fn due_between_cycles(&self) -> Option<Duration> {
+        None
+    }
+
+    /// Between two cycles at stage time `now`, at or after [`Lifecycle::due_between_cycles`]: what
+    /// the stage does with no new input (the base stops drives whose command has lapsed); true if
+    /// it did anything (sent something). Called by executors in which time passes between cycles
+    /// (the multi-process nodes in real time); in lockstep none does. Nothing by default.
+    fn between_cycles(&mut self, now: Duration) -> bool {
+        let _ = now;
+        false
+    }
+}
+
+/// A deterministic step of the pipeline; its [`Lifecycle`] says what happens between its cycles.
+pub trait Stage: Lifecycle {
     /// What the stage reads each cycle (a message or a struct of references to messages).
     type Input: ?Sized;
     /// What the stage writes each cycle; overwritten in place, never reallocated.
@@ -105,6 +135,10 @@ mod tests {
 
     /// Writes a valid command, then fails on odd cycles, as a stage that gave up halfway would.
     struct HalfwayFailing;
+
+    impl Lifecycle for HalfwayFailing {
+        fn reset(&mut self) {}
+    }
 
     impl Stage for HalfwayFailing {
         type Input = ();

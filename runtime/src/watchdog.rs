@@ -15,7 +15,7 @@
 //! path that stops the wheels when the watchdog itself dies.
 
 use crate::message::{status, Header, Stamped, WatchdogStatus, MAX_STAGES};
-use crate::stage::{Cycle, Stage, StageError};
+use crate::stage::{Cycle, Lifecycle, Stage, StageError};
 
 /// Why the watchdog stopped the robot (the code in [`WatchdogStatus::cause`]).
 #[repr(u32)]
@@ -275,6 +275,13 @@ impl Watchdog {
             p.errors[i] = if i < n { self.errors[i] } else { 0 };
         }
         out.header = cycle.header();
+    }
+}
+
+impl Lifecycle for Watchdog {
+    /// [`Watchdog::request_reset`]: the latched stop clears in the next cycle that shows no cause.
+    fn reset(&mut self) {
+        self.request_reset();
     }
 }
 

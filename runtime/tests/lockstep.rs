@@ -7,7 +7,7 @@ use sang_runtime::alloc_counter::{count_allocations, CountingAllocator};
 use sang_runtime::clock::{FakeClock, FakeClockHandle, MonotonicClock};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, LockstepExecutor, Pipeline, StageSpec};
 use sang_runtime::message::{SafeCommand, Stamped, CYCLE_NS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::{self, idx};
 
 #[global_allocator]
@@ -65,6 +65,10 @@ struct Sleeper {
     name: &'static str,
     clock: FakeClockHandle,
     script_ns: [u64; 4],
+}
+
+impl Lifecycle for Sleeper {
+    fn reset(&mut self) {}
 }
 
 impl Stage for Sleeper {

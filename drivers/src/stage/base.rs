@@ -27,7 +27,7 @@ use std::io::Write;
 use std::time::Duration;
 
 use sang_runtime::message::{status, BaseState, PlantMotion, SafeCommand, Stamped, WatchdogStatus};
-use sang_runtime::stage::{Cycle, Stage, StageError, StageOutput};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError, StageOutput};
 
 use crate::can::master::ConfigError;
 use crate::can::{
@@ -424,6 +424,30 @@ fn run_drives(
     };
 }
 
+/// The master's lifecycle, the same whether its drives are beside it ([`SimBase`]) or elsewhere
+/// ([`MasterBase`]).
+macro_rules! master_lifecycle {
+    ($ty:ty $(, $g:ident: $bound:path)?) => {
+        impl$(<$g: $bound>)? Lifecycle for $ty {
+            /// [`BaseDriver::request_reset`]: the latched stops clear and drives in Fault get a
+            /// fault reset.
+            fn reset(&mut self) {
+                self.master.request_reset();
+            }
+            /// When the command lapses (`command_lapses_at`).
+            fn due_between_cycles(&self) -> Option<Duration> {
+                self.command_lapses_at()
+            }
+            /// The command-timeout stop (`stop_if_command_lapsed`).
+            fn between_cycles(&mut self, now: Duration) -> bool {
+                self.stop_if_command_lapsed(now)
+            }
+        }
+    };
+}
+
+master_lifecycle!(SimBase);
+
 impl Stage for SimBase {
     type Input = BaseInput;
     type Output = SimBaseOutput;
@@ -540,6 +564,8 @@ impl<B: CanBus> MasterBase<B> {
     }
 }
 
+master_lifecycle!(MasterBase<B>, B: CanBus);
+
 impl<B: CanBus + core::fmt::Debug> Stage for MasterBase<B> {
     type Input = BaseInput;
     type Output = Stamped<BaseState>;
@@ -616,6 +642,11 @@ impl<B: CanBus> DriveRig<B> {
     pub fn drives_mut(&mut self) -> &mut [SimDrive; 2] {
         &mut self.drives
     }
+}
+
+impl<B: CanBus> Lifecycle for DriveRig<B> {
+    /// Nothing: the drives are the plant, and the master's reset clears their faults over the bus.
+    fn reset(&mut self) {}
 }
 
 impl<B: CanBus + core::fmt::Debug> Stage for DriveRig<B> {

@@ -13,7 +13,7 @@ use sang_runtime::message::{
     status, DepthImage, EpisodeStatus, LidarScan, People, PersonMsg, PlantMotion, Stamped, DEPTH_HEIGHT,
     DEPTH_WIDTH,
 };
-use sang_runtime::stage::{Cycle, Stage, StageError, StageOutput};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError, StageOutput};
 
 use crate::sensors::{DepthCamera, DepthCameraConfig, Pose2, SensorConfigError, SensorScene};
 use crate::sim::{CrowdSource, DoneReason, Env, EnvConfig, SimError};
@@ -204,6 +204,11 @@ impl SimSource {
             goal_distance: info.goal_distance,
         };
     }
+}
+
+impl Lifecycle for SimSource {
+    /// Nothing: the world goes on; an operator's reset does not move the crowd or the robot.
+    fn reset(&mut self) {}
 }
 
 impl Stage for SimSource {

@@ -19,7 +19,7 @@
 
 use glam::Vec2;
 use sang_runtime::message::{DepthImage, LidarScan, People, PersonMsg, Stamped};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use super::geometric::{people_from_scan, LegDetectorConfig};
 use super::onnx::{OnnxError, OrientationEstimate, OrientationEstimator, PersonDetector};
@@ -225,6 +225,11 @@ impl PeopleStage {
             && img.cy == self.camera.cy;
         depth.header.current(k) && matches
     }
+}
+
+impl Lifecycle for PeopleStage {
+    /// Nothing: each cycle's people come from that cycle's image and scan alone.
+    fn reset(&mut self) {}
 }
 
 impl Stage for PeopleStage {

@@ -15,7 +15,7 @@ use sang_drivers::can::{BaseDriver, BusError, CanBus, CanFrame, CandumpWriter, I
 use sang_drivers::stage::base::{BaseBootError, BootProgress, MAX_BOOT_CYCLES};
 use sang_drivers::stage::{BaseInput, CandumpSink, MasterBase, SimBase, SimBaseOutput};
 use sang_runtime::message::{status, PlantMotion, CYCLE_NS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::config::BaseBus;
 
@@ -101,13 +101,6 @@ impl RobotBase {
             Self::Master(m) => m.driver(),
         }
     }
-    /// The CANopen master, e.g. to request a reset after a latched stop.
-    pub fn driver_mut(&mut self) -> &mut BaseDriver {
-        match self {
-            Self::Sim(b) => b.driver_mut(),
-            Self::Master(m) => m.driver_mut(),
-        }
-    }
     /// The mission's time zero on the base's power-on clock.
     pub fn mission_start(&self) -> Duration {
         match self {
@@ -123,20 +116,6 @@ impl RobotBase {
             Self::Master(m) => (m.mission_start().as_nanos() / period.as_nanos()) as u64,
         }
     }
-    /// When the command lapses, in mission time.
-    pub fn command_lapses_at(&self) -> Option<Duration> {
-        match self {
-            Self::Sim(b) => b.command_lapses_at(),
-            Self::Master(m) => m.command_lapses_at(),
-        }
-    }
-    /// The command-timeout stop between cycles (see [`SimBase::stop_if_command_lapsed`]).
-    pub fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
-        match self {
-            Self::Sim(b) => b.stop_if_command_lapsed(now),
-            Self::Master(m) => m.stop_if_command_lapsed(now),
-        }
-    }
     /// Logs every frame the master sends and reads in candump format.
     pub fn set_candump(&mut self, log: Option<CandumpWriter<CandumpSink>>) {
         match self {
@@ -149,6 +128,28 @@ impl RobotBase {
         match self {
             Self::Sim(b) => b.candump_mut(),
             Self::Master(m) => m.candump_mut(),
+        }
+    }
+}
+
+/// The simulated base's or the master's, whichever it is.
+impl Lifecycle for RobotBase {
+    fn reset(&mut self) {
+        match self {
+            Self::Sim(b) => b.reset(),
+            Self::Master(m) => m.reset(),
+        }
+    }
+    fn due_between_cycles(&self) -> Option<Duration> {
+        match self {
+            Self::Sim(b) => b.due_between_cycles(),
+            Self::Master(m) => m.due_between_cycles(),
+        }
+    }
+    fn between_cycles(&mut self, now: Duration) -> bool {
+        match self {
+            Self::Sim(b) => b.between_cycles(now),
+            Self::Master(m) => m.between_cycles(now),
         }
     }
 }

@@ -554,3 +554,40 @@ pub fn summarise(fault: FaultKind, runs: &[FaultRun]) -> FaultSummary {
         not_moving: runs.iter().filter(|r| !r.moving_before).count(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs `n` cycles of `stack` with `faults` played on it.
+    fn cycles(exec: &mut LockstepExecutor<FakeClock>, stack: &mut Stack, faults: &Faults, n: u64) {
+        for _ in 0..n {
+            exec.step(&mut Faulted { stack, faults }, None);
+        }
+    }
+
+    #[test]
+    fn a_dead_planners_stop_stays_latched_until_the_operators_reset_reaches_the_watchdog() {
+        let scenario = crate::robot::scenario("synthetic").unwrap();
+        let policy = cruise_policy().unwrap();
+        let (mut stack, _) =
+            Stack::simulated(&scenario, 3, &policy, GroupsMethod::Ahc, PeopleSource::GroundTruth).unwrap();
+        let specs = stack.stage_specs();
+        let mut exec = LockstepExecutor::new(executor_config(&specs), FakeClock::default()).unwrap();
+        let mut faults = Faults::default();
+        cycles(&mut exec, &mut stack, &faults, 5);
+        assert_eq!(stack.watchdog().tripped(), None);
+        faults.skip[stage::POLICY] = true;
+        cycles(&mut exec, &mut stack, &faults, 10);
+        let (cause, _, _) = stack.watchdog().tripped().expect("a silent policy trips the watchdog");
+        assert_eq!(cause, TripCause::StageSilent);
+        // The planner is back, but the stop is latched until an operator resets it.
+        cycles(&mut exec, &mut stack, &Faults::default(), 3);
+        assert!(stack.watchdog().tripped().is_some());
+        stack.request_reset();
+        assert_eq!(stack.policy().last_action(), None, "the policy starts afresh too");
+        cycles(&mut exec, &mut stack, &Faults::default(), 1);
+        assert_eq!(stack.watchdog().tripped(), None);
+        assert!(stack.policy().last_action().is_some());
+    }
+}

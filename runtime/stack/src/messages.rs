@@ -18,7 +18,7 @@ use sang_runtime::message::{
     status, BaseState, DepthImage, EpisodeStatus, Groups, Header, LidarScan, Observation, Payload, People,
     PlantMotion, SafeCommand, SizeMismatch, Stamped, VelocityCommand, WatchdogStatus,
 };
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::idx;
 use sang_runtime::watchdog::{StageHealth, Watchdog, WatchdogInput};
 
@@ -103,7 +103,20 @@ pub enum StageMut<'a> {
     Base(&'a mut crate::base::RobotBase),
 }
 
-impl StageMut<'_> {
+impl<'a> StageMut<'a> {
+    /// What happens to the stage between cycles.
+    pub fn lifecycle(self) -> &'a mut dyn Lifecycle {
+        match self {
+            Self::Source(s) => s.lifecycle(),
+            Self::People(s) => s,
+            Self::Groups(s) => s,
+            Self::Observe(s) => s,
+            Self::Policy(s) => s,
+            Self::Safety(s) => s,
+            Self::Watchdog(s) => s,
+            Self::Base(s) => s,
+        }
+    }
     /// The stage's index in [`CYCLE`].
     pub fn id(&self) -> usize {
         match self {

@@ -51,7 +51,7 @@ use sang_planner::observe::ObserveStage;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::ipc::{IpcNode, IpcWake, Woken};
 use sang_runtime::message::{ClockTick, Header, Stamped, CYCLE_NS};
-use sang_runtime::stage::{Cycle, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, StageError};
 use sang_runtime::topics::{self, idx};
 use sang_runtime::watchdog::Watchdog;
 
@@ -416,12 +416,12 @@ impl NodeStage {
         }
     }
 
-    /// When the base's command lapses (stage time), if this node runs the base and its drives move.
-    fn command_lapses_at(&self) -> Option<Duration> {
+    /// What happens to the node's stage (or half of the base) between cycles.
+    fn lifecycle(&mut self) -> Option<&mut dyn Lifecycle> {
         match self {
-            Self::Base(b) => b.command_lapses_at(),
-            Self::Master(m) => m.command_lapses_at(),
-            _ => None,
+            Self::Master(m) => Some(&mut **m),
+            Self::Drives(d) => Some(&mut **d),
+            other => other.stage().map(StageMut::lifecycle),
         }
     }
 
@@ -432,15 +432,6 @@ impl NodeStage {
             Self::Base(b) => b.mission_start(),
             Self::Master(m) => m.mission_start(),
             _ => Duration::ZERO,
-        }
-    }
-
-    /// The base's command-timeout stop between cycles, at stage time `now`; true if it was sent.
-    fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
-        match self {
-            Self::Base(b) => b.stop_if_command_lapsed(now),
-            Self::Master(m) => m.stop_if_command_lapsed(now),
-            _ => false,
         }
     }
 
@@ -465,11 +456,14 @@ impl NodeStage {
     }
 }
 
-fn lapse_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<Instant> {
+/// In real time (`anchor`: when the latest tick came and its stage time), when the node's stage is
+/// next due between cycles ([`Lifecycle::due_between_cycles`]: the base's command lapsing); once
+/// that is past, the stage's work is done now ([`Lifecycle::between_cycles`]) and this is `None`.
+fn between_cycles_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<Instant> {
     let (at, t_ns) = anchor?;
-    let lapse = runner.command_lapses_at()?;
+    let stage_due = runner.lifecycle()?.due_between_cycles()?;
     let t0 = Duration::from_nanos(t_ns);
-    let due = at + lapse.saturating_sub(t0);
+    let due = at + stage_due.saturating_sub(t0);
     let now = Instant::now();
     if now < due {
         return Some(due);
@@ -480,7 +474,7 @@ fn lapse_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<I
         // Stamped with the wall clock now, as a cycle's frames are with the instant it ran.
         log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
     }
-    if runner.stop_if_command_lapsed(stage_now) {
+    if runner.lifecycle().is_some_and(|s| s.between_cycles(stage_now)) {
         if let Some(log) = runner.candump() {
             // The stop is on the bus: the log shows it whenever the run ends.
             let _ = std::io::Write::flush(log.writer_mut());
@@ -673,7 +667,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         let pending = clock.receive_latest(&mut tick)?;
         if pending == 0 {
             let mut wait = TICK_CHECK;
-            if let Some(due) = lapse_due(&mut runner, anchor) {
+            if let Some(due) = between_cycles_due(&mut runner, anchor) {
                 wait = wait.min(due.saturating_duration_since(Instant::now()));
             }
             if wake.wait(&node, wait)? == Woken::Interrupted {
@@ -710,7 +704,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             // Waits in steps that end where the base's command lapses, to send that stop on time.
             let mut older_seen = false;
             let input = loop {
-                let until = lapse_due(&mut runner, anchor).map_or(deadline, |d| d.min(deadline));
+                let until = between_cycles_due(&mut runner, anchor).map_or(deadline, |d| d.min(deadline));
                 match waiter.wait_for(sub.as_ref(), want, &mut buf, until, name)? {
                     Input::Missing { older } if until < deadline => older_seen |= older,
                     Input::Missing { older } => break Input::Missing { older: older || older_seen },

@@ -11,7 +11,7 @@ use sang_runtime::executor::LockstepExecutor;
 use sang_runtime::executor::{Digest, MessageSink, SinkError};
 use sang_runtime::message::{DepthImage, EpisodeStatus, LidarScan, People, Stamped};
 use sang_runtime::record::{self, Replayer};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::{self, idx, TopicInfo};
 
 use crate::graph::PeopleSource;
@@ -161,6 +161,11 @@ impl ReplaySource {
     pub fn depth(&self) -> Option<&Stamped<DepthImage>> {
         self.depth.get(self.next.checked_sub(1)?).map(|d| &**d)
     }
+}
+
+impl Lifecycle for ReplaySource {
+    /// Nothing: the recording goes on from where it is.
+    fn reset(&mut self) {}
 }
 
 impl Stage for ReplaySource {

@@ -26,6 +26,7 @@ use sang_planner::safety::SafetyGovernor;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::executor::{CycleCtx, ExecutorConfig, Pipeline, StageSpec};
 use sang_runtime::message::{DepthImage, Stamped, CYCLE_NS};
+use sang_runtime::stage::Lifecycle;
 use sang_runtime::topics;
 use sang_runtime::watchdog::{Watchdog, WatchdogConfig};
 
@@ -74,6 +75,13 @@ impl Source {
         match self {
             Self::Sim(_) => "sim",
             Self::Replay(_) => "replay",
+        }
+    }
+    /// The source stage's lifecycle, whichever it is.
+    pub fn lifecycle(&mut self) -> &mut dyn Lifecycle {
+        match self {
+            Self::Sim(s) => &mut **s,
+            Self::Replay(r) => r,
         }
     }
 }
@@ -325,10 +333,15 @@ impl Stack {
     pub fn watchdog(&self) -> &Watchdog {
         &self.stages.watchdog
     }
-    /// Clears the latched stops of the watchdog and the base driver once their causes are gone.
+    /// An operator's reset, between cycles: every stage's [`Lifecycle::reset`]. The watchdog's and
+    /// the base's latched stops clear once their causes are gone, the policy's recurrent state, the
+    /// governor's rate limits and the route's plan start afresh.
     pub fn request_reset(&mut self) {
-        self.stages.watchdog.request_reset();
-        self.stages.base.driver_mut().request_reset();
+        for id in 0..N_STAGES {
+            if let Some(s) = self.stages.get(id) {
+                s.lifecycle().reset();
+            }
+        }
     }
     /// The policy stage.
     pub fn policy(&self) -> &PolicyStage {

@@ -6,7 +6,7 @@ use sang_runtime::executor::{CycleCtx, Pipeline, StageSpec};
 use sang_runtime::message::{
     Groups, LidarScan, People, PersonMsg, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS,
 };
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::idx;
 
 pub const STAGES: [StageSpec; 5] = [
@@ -28,6 +28,11 @@ impl ScanSource {
     pub fn new(seed: u64) -> Self {
         Self { state: seed, buf: [0.0; MAX_BEAMS + 9] }
     }
+}
+
+impl Lifecycle for ScanSource {
+    /// Nothing: the scans are the world's, which goes on.
+    fn reset(&mut self) {}
 }
 
 impl Stage for ScanSource {
@@ -56,6 +61,10 @@ impl Stage for ScanSource {
 /// A person at every local minimum under 3 m.
 #[derive(Debug, Default)]
 pub struct PeopleFromScan;
+
+impl Lifecycle for PeopleFromScan {
+    fn reset(&mut self) {}
+}
 
 impl Stage for PeopleFromScan {
     type Input = Stamped<LidarScan>;
@@ -102,6 +111,10 @@ impl Stage for PeopleFromScan {
 #[derive(Debug, Default)]
 pub struct ToyGroups;
 
+impl Lifecycle for ToyGroups {
+    fn reset(&mut self) {}
+}
+
 impl Stage for ToyGroups {
     type Input = Stamped<People>;
     type Output = Stamped<Groups>;
@@ -143,6 +156,13 @@ pub struct ToyPolicy {
     w: f32,
 }
 
+impl Lifecycle for ToyPolicy {
+    /// The smoothed turn rate starts again from zero.
+    fn reset(&mut self) {
+        self.w = 0.0;
+    }
+}
+
 impl Stage for ToyPolicy {
     type Input = Stamped<Groups>;
     type Output = Stamped<VelocityCommand>;
@@ -175,6 +195,10 @@ impl Stage for ToyPolicy {
 /// Clamps the command.
 #[derive(Debug, Default)]
 pub struct ToySafety;
+
+impl Lifecycle for ToySafety {
+    fn reset(&mut self) {}
+}
 
 impl Stage for ToySafety {
     type Input = Stamped<VelocityCommand>;
