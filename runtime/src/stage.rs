@@ -1,8 +1,9 @@
 //! The stage model (after copper-rs): a stage is built once with its configuration and every buffer,
 //! then called with [`Stage::process`] each cycle. No I/O, no clock reads, no allocation inside
-//! `process`; the time it may use is the [`Cycle`] it is given. Between cycles an executor may call
-//! its [`Lifecycle`] hooks: an operator's reset, and what a stage does on time alone. A stage that fails says why and
-//! nothing else: whoever runs it ([`run`]) marks its output FAULT, so consumers refuse it.
+//! `process`; the time it may use is the [`Cycle`] it is given. A stage that fails says why and
+//! nothing else: whoever runs it ([`run`]) marks its output FAULT, so consumers refuse it. Between
+//! cycles an executor may call its [`Lifecycle`] hooks: an operator's reset, and what a stage does
+//! on time alone.
 
 use core::time::Duration;
 
