@@ -266,6 +266,38 @@ fn parse_named<T: Copy>(
 
 static FAULT_SIGNALLED: AtomicBool = AtomicBool::new(false);
 
+/// The fault a node plays from SIGUSR1 on (`--on-sigusr1`), from outside its stage: the node's loop
+/// runs the stage through it.
+#[derive(Debug, Default)]
+struct SignalledFault {
+    /// The fault to play once SIGUSR1 comes.
+    fault: Option<FaultKind>,
+    /// The drive a CAN fault goes to.
+    side: usize,
+    injected: bool,
+    faults: Faults,
+}
+
+impl SignalledFault {
+    /// Runs `runner`'s stage (node `id`) on `msgs` for `cycle`, with the fault injected from the
+    /// first cycle after SIGUSR1: the stage's outputs corrupted before they go out, as in-process
+    /// ([`crate::faults::Faulted`]), and for the executor's overrun, the cycle made too long.
+    fn run(&mut self, id: usize, runner: &mut NodeStage, msgs: &mut Messages, cycle: Cycle) {
+        if let (Some(f), false) = (self.fault, self.injected) {
+            if FAULT_SIGNALLED.load(Ordering::Relaxed) {
+                runner.inject(&mut self.faults, f, self.side);
+                self.injected = true;
+            }
+        }
+        // Errors show as FAULT headers in the outputs, exactly as in-process.
+        let _ = runner.run(msgs, cycle);
+        self.faults.corrupt(id, msgs);
+        if self.injected && self.fault == Some(FaultKind::ExecutorOverrun) {
+            std::thread::sleep(OVERRUN);
+        }
+    }
+}
+
 extern "C" fn on_sigusr1(_: libc::c_int) {
     FAULT_SIGNALLED.store(true, Ordering::Relaxed);
 }
@@ -614,11 +646,10 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     }
     let (mut runner, people) = NodeStage::build(id, a)?;
     let mut msgs = Messages::new(people);
-    let mut faults = Faults::default();
+    let mut fault = SignalledFault { fault: a.on_sigusr1, side: (a.seed % 2) as usize, ..Default::default() };
     let (input_table, output_table, depth) = runner.tables(id, people);
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
-    let side = (a.seed % 2) as usize;
     if a.on_sigusr1.is_some() {
         // After iceoryx2's signal handler is set up (it captures SIGUSR1 too, lazily, on first use).
         let _ = node.interrupted();
@@ -658,7 +689,6 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let mut anchor: Option<(Instant, u64)> = None;
     let mut n = NodeCounters::default();
     let waiter = Waiter { node: &node, wake: &wake, strict: !a.realtime };
-    let mut injected = false;
     let result = loop {
         // A SIGINT/SIGTERM that arrived outside a wait is seen here.
         if node.interrupted() {
@@ -728,25 +758,13 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         if interrupted {
             break Ok(());
         }
-        if let (Some(f), false) = (a.on_sigusr1, injected) {
-            if FAULT_SIGNALLED.load(Ordering::Relaxed) {
-                runner.inject(&mut faults, f, side);
-                injected = true;
-            }
-        }
         let on_base_clock = runner.mission_start() + Duration::from_nanos(cycle.t_ns);
         if let Some(log) = runner.candump() {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
             // sets the scheduled time on the base's power-on clock, to which this epoch is added).
             log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
         }
-        // Errors show as FAULT headers in the outputs, exactly as in-process; an injected fault
-        // corrupts them before they go out, as in-process (see `crate::faults::Faulted`).
-        let _ = runner.run(&mut msgs, cycle);
-        faults.corrupt(id, &mut msgs);
-        if injected && a.on_sigusr1 == Some(FaultKind::ExecutorOverrun) {
-            std::thread::sleep(OVERRUN);
-        }
+        fault.run(id, &mut runner, &mut msgs, cycle);
         for (t, p) in &outputs {
             let bytes = msgs.bytes(*t).context("output topic")?;
             p.send_bytes(bytes)?;
