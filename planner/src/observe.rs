@@ -12,7 +12,7 @@
 
 use sang_perception::{Frame, Grouping, Person, MAX_PEOPLE};
 use sang_runtime::message::{status, BaseState, Groups, Observation, People, Stamped, MAX_OBSERVATION};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::map::KnownMap;
 use crate::observation::{write_observation, RayCaster, RayScan, OBS_LEN};
@@ -104,6 +104,16 @@ impl ObserveStage {
     }
 }
 
+impl Lifecycle for ObserveStage {
+    /// Forgets the route's plan ([`Route::reset`]): the next cycle plans from where the robot is.
+    /// The pose is not history (it comes from the base's odometry each cycle) and stays.
+    fn reset(&mut self) {
+        if let Some(r) = &mut self.route {
+            r.reset();
+        }
+    }
+}
+
 impl Stage for ObserveStage {
     type Input = ObserveInput;
     type Output = Stamped<Observation>;
@@ -121,7 +131,6 @@ impl Stage for ObserveStage {
         let r = self.build(cycle, input, out);
         self.first = false;
         if r.is_err() {
-            out.header = cycle.fault_header();
             out.payload = Observation::default();
         }
         r

@@ -19,7 +19,7 @@
 //! the policy was trained for ([`crate::robot::action_table`]).
 
 use sang_runtime::message::{LidarScan, Observation, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use crate::observation::OBS_LEN;
 use crate::policy::{LstmState, PolicyError, PolicyNet};
@@ -105,11 +105,6 @@ impl PolicyStage {
     pub fn shielded(&self) -> u64 {
         self.shielded
     }
-    /// Back to the start of an episode.
-    pub fn reset(&mut self) {
-        self.state.reset();
-        self.last_action = None;
-    }
     /// The action chosen last cycle.
     pub fn last_action(&self) -> Option<usize> {
         self.last_action
@@ -121,6 +116,14 @@ impl PolicyStage {
     /// The network.
     pub fn net(&self) -> &PolicyNet {
         &self.net
+    }
+}
+
+impl Lifecycle for PolicyStage {
+    /// Back to the start of an episode: the LSTM state zeroed, no action taken yet.
+    fn reset(&mut self) {
+        self.state.reset();
+        self.last_action = None;
     }
 }
 
@@ -145,12 +148,10 @@ impl Stage for PolicyStage {
         out.payload = VelocityCommand::default();
         if !obs.header.current(cycle.k) {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::Unavailable("observation"));
         }
         if obs.payload.count as usize != OBS_LEN {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::BadInput("observation length"));
         }
         let r = self.net.act(obs.payload.as_slice(), &mut self.state);
@@ -158,7 +159,6 @@ impl Stage for PolicyStage {
             Ok(o) => o,
             Err(e) => {
                 self.errors += 1;
-                out.header = cycle.fault_header();
                 return Err(match e {
                     PolicyError::NonFiniteObservation { .. } => {
                         StageError::BadInput("non-finite observation")
@@ -188,7 +188,6 @@ impl Stage for PolicyStage {
         }
         let Some(&(v, w)) = self.actions.get(act) else {
             self.errors += 1;
-            out.header = cycle.fault_header();
             return Err(StageError::Fault("action index outside the table"));
         };
         self.last_action = Some(act);
@@ -245,6 +244,14 @@ impl SafetyStage {
     /// The governor (counters, configuration).
     pub fn governor(&self) -> &SafetyGovernor {
         &self.gov
+    }
+}
+
+impl Lifecycle for SafetyStage {
+    /// The governor back at rest ([`SafetyGovernor::reset`]): its rate limits start from zero, not
+    /// from the command before the stop.
+    fn reset(&mut self) {
+        self.gov.reset();
     }
 }
 
@@ -326,8 +333,8 @@ mod tests {
         st.process(Cycle { k: 2, t_ns: 5 }, &input, &mut out).unwrap();
         let a = st.last_action().unwrap();
         assert_eq!((out.payload.v, out.payload.w, out.payload.flags), (table[a].0, table[a].1, a as u32));
-        assert!(st.process(Cycle { k: 3, t_ns: 6 }, &input, &mut out).is_err());
-        assert!(!out.header.usable());
+        assert!(sang_runtime::stage::run(&mut st, Cycle { k: 3, t_ns: 6 }, &input, &mut out).is_err());
+        assert!(!out.header.usable(), "a refused command goes out FAULT");
         input.obs.header.cycle = 4;
         input.obs.payload.values[7] = f32::NAN;
         assert_eq!(

@@ -19,7 +19,7 @@
 
 use glam::Vec2;
 use sang_runtime::message::{DepthImage, LidarScan, People, PersonMsg, Stamped};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 
 use super::geometric::{people_from_scan, LegDetectorConfig};
 use super::onnx::{OnnxError, OrientationEstimate, OrientationEstimator, PersonDetector};
@@ -227,6 +227,11 @@ impl PeopleStage {
     }
 }
 
+impl Lifecycle for PeopleStage {
+    /// Nothing: each cycle's people come from that cycle's image and scan alone.
+    fn reset(&mut self) {}
+}
+
 impl Stage for PeopleStage {
     type Input = PeopleInput;
     type Output = Stamped<People>;
@@ -246,7 +251,6 @@ impl Stage for PeopleStage {
         let scan_ok = input.scan.header.current(cycle.k);
         let depth_ok = self.depth_usable(&input.depth, cycle.k);
         if !scan_ok && !depth_ok {
-            out.header = cycle.fault_header();
             return Err(StageError::Unavailable("depth image and scan"));
         }
         out.header = cycle.header();

@@ -51,16 +51,16 @@ use sang_planner::observe::ObserveStage;
 use sang_planner::stage::{PolicyStage, SafetyStage};
 use sang_runtime::ipc::{IpcNode, IpcWake, Woken};
 use sang_runtime::message::{ClockTick, Header, Stamped, CYCLE_NS};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, StageError};
 use sang_runtime::topics::{self, idx};
 use sang_runtime::watchdog::Watchdog;
 
 use crate::args::{ArgList, Usage};
 use crate::base::{RobotBase, RobotBus};
 use crate::config::RobotConfig;
-use crate::faults::{inject_into_drive, inject_into_faults, DriveBootFault, FaultKind, OVERRUN};
+use crate::faults::{inject_into_drive, inject_into_faults, DriveBootFault, FaultKind, Faults, OVERRUN};
 use crate::graph::{self, stage, Lag, PeopleSource, NODE_STAGES};
-use crate::messages::{Alone, Faults, Messages, StageMut};
+use crate::messages::{Alone, Messages, StageMut};
 use crate::replay::{self, ReplaySource};
 use crate::robot::{load_policy, people_stage_with, policy_kind, scenario, GroupsMethod};
 use crate::stack::{
@@ -266,6 +266,38 @@ fn parse_named<T: Copy>(
 
 static FAULT_SIGNALLED: AtomicBool = AtomicBool::new(false);
 
+/// The fault a node plays from SIGUSR1 on (`--on-sigusr1`), from outside its stage: the node's loop
+/// runs the stage through it.
+#[derive(Debug, Default)]
+struct SignalledFault {
+    /// The fault to play once SIGUSR1 comes.
+    fault: Option<FaultKind>,
+    /// The drive a CAN fault goes to.
+    side: usize,
+    injected: bool,
+    faults: Faults,
+}
+
+impl SignalledFault {
+    /// Runs `runner`'s stage (node `id`) on `msgs` for `cycle`, with the fault injected from the
+    /// first cycle after SIGUSR1: the stage's outputs corrupted before they go out, as in-process
+    /// ([`crate::faults::Faulted`]), and for the executor's overrun, the cycle made too long.
+    fn run(&mut self, id: usize, runner: &mut NodeStage, msgs: &mut Messages, cycle: Cycle) {
+        if let (Some(f), false) = (self.fault, self.injected) {
+            if FAULT_SIGNALLED.load(Ordering::Relaxed) {
+                runner.inject(&mut self.faults, f, self.side);
+                self.injected = true;
+            }
+        }
+        // Errors show as FAULT headers in the outputs, exactly as in-process.
+        let _ = runner.run(msgs, cycle);
+        self.faults.corrupt(id, msgs);
+        if self.injected && self.fault == Some(FaultKind::ExecutorOverrun) {
+            std::thread::sleep(OVERRUN);
+        }
+    }
+}
+
 extern "C" fn on_sigusr1(_: libc::c_int) {
     FAULT_SIGNALLED.store(true, Ordering::Relaxed);
 }
@@ -402,26 +434,26 @@ impl NodeStage {
 
     /// Runs the node's stage on `msgs` for `cycle`. Errors show as FAULT headers in the outputs,
     /// exactly as in-process.
-    fn run(&mut self, msgs: &mut Messages, cycle: Cycle, faults: &Faults) -> Result<(), StageError> {
+    fn run(&mut self, msgs: &mut Messages, cycle: Cycle) -> Result<(), StageError> {
         match self {
             Self::Master(m) => {
                 let input = msgs.base_input();
-                m.process(cycle, &input, &mut msgs.base_out.state)
+                sang_runtime::stage::run(&mut **m, cycle, &input, &mut msgs.base_out.state)
             }
-            Self::Drives(d) => d.process(cycle, &(), &mut msgs.base_out.motion),
+            Self::Drives(d) => sang_runtime::stage::run(&mut **d, cycle, &(), &mut msgs.base_out.motion),
             other => match other.stage() {
-                Some(s) => msgs.run(s, &mut Alone(cycle), faults, false),
+                Some(s) => msgs.run(s, &mut Alone(cycle), false),
                 None => Err(StageError::Unavailable("no stage")),
             },
         }
     }
 
-    /// When the base's command lapses (stage time), if this node runs the base and its drives move.
-    fn command_lapses_at(&self) -> Option<Duration> {
+    /// What happens to the node's stage (or half of the base) between cycles.
+    fn lifecycle(&mut self) -> Option<&mut dyn Lifecycle> {
         match self {
-            Self::Base(b) => b.command_lapses_at(),
-            Self::Master(m) => m.command_lapses_at(),
-            _ => None,
+            Self::Master(m) => Some(&mut **m),
+            Self::Drives(d) => Some(&mut **d),
+            other => other.stage().map(StageMut::lifecycle),
         }
     }
 
@@ -432,15 +464,6 @@ impl NodeStage {
             Self::Base(b) => b.mission_start(),
             Self::Master(m) => m.mission_start(),
             _ => Duration::ZERO,
-        }
-    }
-
-    /// The base's command-timeout stop between cycles, at stage time `now`; true if it was sent.
-    fn stop_if_command_lapsed(&mut self, now: Duration) -> bool {
-        match self {
-            Self::Base(b) => b.stop_if_command_lapsed(now),
-            Self::Master(m) => m.stop_if_command_lapsed(now),
-            _ => false,
         }
     }
 
@@ -465,11 +488,14 @@ impl NodeStage {
     }
 }
 
-fn lapse_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<Instant> {
+/// In real time (`anchor`: when the latest tick came and its stage time), when the node's stage is
+/// next due between cycles ([`Lifecycle::due_between_cycles`]: the base's command lapsing); once
+/// that is past, the stage's work is done now ([`Lifecycle::between_cycles`]) and this is `None`.
+fn between_cycles_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<Instant> {
     let (at, t_ns) = anchor?;
-    let lapse = runner.command_lapses_at()?;
+    let stage_due = runner.lifecycle()?.due_between_cycles()?;
     let t0 = Duration::from_nanos(t_ns);
-    let due = at + lapse.saturating_sub(t0);
+    let due = at + stage_due.saturating_sub(t0);
     let now = Instant::now();
     if now < due {
         return Some(due);
@@ -480,7 +506,7 @@ fn lapse_due(runner: &mut NodeStage, anchor: Option<(Instant, u64)>) -> Option<I
         // Stamped with the wall clock now, as a cycle's frames are with the instant it ran.
         log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
     }
-    if runner.stop_if_command_lapsed(stage_now) {
+    if runner.lifecycle().is_some_and(|s| s.between_cycles(stage_now)) {
         if let Some(log) = runner.candump() {
             // The stop is on the bus: the log shows it whenever the run ends.
             let _ = std::io::Write::flush(log.writer_mut());
@@ -620,11 +646,10 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     }
     let (mut runner, people) = NodeStage::build(id, a)?;
     let mut msgs = Messages::new(people);
-    let mut faults = Faults::default();
+    let mut fault = SignalledFault { fault: a.on_sigusr1, side: (a.seed % 2) as usize, ..Default::default() };
     let (input_table, output_table, depth) = runner.tables(id, people);
     let node = IpcNode::new(&format!("{}-{}", a.prefix, a.stage))?;
     let wake = node.wake(&wake_service(&a.prefix))?;
-    let side = (a.seed % 2) as usize;
     if a.on_sigusr1.is_some() {
         // After iceoryx2's signal handler is set up (it captures SIGUSR1 too, lazily, on first use).
         let _ = node.interrupted();
@@ -664,7 +689,6 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     let mut anchor: Option<(Instant, u64)> = None;
     let mut n = NodeCounters::default();
     let waiter = Waiter { node: &node, wake: &wake, strict: !a.realtime };
-    let mut injected = false;
     let result = loop {
         // A SIGINT/SIGTERM that arrived outside a wait is seen here.
         if node.interrupted() {
@@ -673,7 +697,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         let pending = clock.receive_latest(&mut tick)?;
         if pending == 0 {
             let mut wait = TICK_CHECK;
-            if let Some(due) = lapse_due(&mut runner, anchor) {
+            if let Some(due) = between_cycles_due(&mut runner, anchor) {
                 wait = wait.min(due.saturating_duration_since(Instant::now()));
             }
             if wake.wait(&node, wait)? == Woken::Interrupted {
@@ -710,7 +734,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             // Waits in steps that end where the base's command lapses, to send that stop on time.
             let mut older_seen = false;
             let input = loop {
-                let until = lapse_due(&mut runner, anchor).map_or(deadline, |d| d.min(deadline));
+                let until = between_cycles_due(&mut runner, anchor).map_or(deadline, |d| d.min(deadline));
                 match waiter.wait_for(sub.as_ref(), want, &mut buf, until, name)? {
                     Input::Missing { older } if until < deadline => older_seen |= older,
                     Input::Missing { older } => break Input::Missing { older: older || older_seen },
@@ -734,23 +758,13 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
         if interrupted {
             break Ok(());
         }
-        if let (Some(f), false) = (a.on_sigusr1, injected) {
-            if FAULT_SIGNALLED.load(Ordering::Relaxed) {
-                runner.inject(&mut faults, f, side);
-                injected = true;
-            }
-        }
         let on_base_clock = runner.mission_start() + Duration::from_nanos(cycle.t_ns);
         if let Some(log) = runner.candump() {
             // Stamps = the wall clock now (the executor's time, not the stage's: the stage still
             // sets the scheduled time on the base's power-on clock, to which this epoch is added).
             log.set_epoch(wall_since_epoch().saturating_sub(on_base_clock));
         }
-        // Errors show as FAULT headers in the outputs, exactly as in-process.
-        let _ = runner.run(&mut msgs, cycle, &faults);
-        if injected && a.on_sigusr1 == Some(FaultKind::ExecutorOverrun) {
-            std::thread::sleep(OVERRUN);
-        }
+        fault.run(id, &mut runner, &mut msgs, cycle);
         for (t, p) in &outputs {
             let bytes = msgs.bytes(*t).context("output topic")?;
             p.send_bytes(bytes)?;

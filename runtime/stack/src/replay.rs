@@ -11,7 +11,7 @@ use sang_runtime::executor::LockstepExecutor;
 use sang_runtime::executor::{Digest, MessageSink, SinkError};
 use sang_runtime::message::{DepthImage, EpisodeStatus, LidarScan, People, Stamped};
 use sang_runtime::record::{self, Replayer};
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::{self, idx, TopicInfo};
 
 use crate::graph::PeopleSource;
@@ -163,6 +163,11 @@ impl ReplaySource {
     }
 }
 
+impl Lifecycle for ReplaySource {
+    /// Nothing: the recording goes on from where it is.
+    fn reset(&mut self) {}
+}
+
 impl Stage for ReplaySource {
     type Input = ();
     type Output = SimOutput;
@@ -173,8 +178,6 @@ impl Stage for ReplaySource {
 
     fn process(&mut self, cycle: Cycle, _: &(), out: &mut SimOutput) -> Result<(), StageError> {
         let Some((scan, people, episode)) = self.inputs.get(self.next) else {
-            out.scan.header = cycle.fault_header();
-            out.people.header = cycle.fault_header();
             return Err(StageError::Unavailable("end of the recording"));
         };
         self.next += 1;
@@ -183,8 +186,6 @@ impl Stage for ReplaySource {
             None => people.header.cycle == cycle.k,
         };
         if scan.header.cycle != cycle.k || !people_ok {
-            out.scan.header = cycle.fault_header();
-            out.people.header = cycle.fault_header();
             return Err(StageError::BadInput("recording out of step with the executor"));
         }
         out.scan = *scan;

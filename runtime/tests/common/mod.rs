@@ -6,7 +6,7 @@ use sang_runtime::executor::{CycleCtx, Pipeline, StageSpec};
 use sang_runtime::message::{
     Groups, LidarScan, People, PersonMsg, SafeCommand, Stamped, VelocityCommand, MAX_BEAMS,
 };
-use sang_runtime::stage::{Cycle, Stage, StageError};
+use sang_runtime::stage::{Cycle, Lifecycle, Stage, StageError};
 use sang_runtime::topics::idx;
 
 pub const STAGES: [StageSpec; 5] = [
@@ -28,6 +28,11 @@ impl ScanSource {
     pub fn new(seed: u64) -> Self {
         Self { state: seed, buf: [0.0; MAX_BEAMS + 9] }
     }
+}
+
+impl Lifecycle for ScanSource {
+    /// Nothing: the scans are the world's, which goes on.
+    fn reset(&mut self) {}
 }
 
 impl Stage for ScanSource {
@@ -56,6 +61,10 @@ impl Stage for ScanSource {
 /// A person at every local minimum under 3 m.
 #[derive(Debug, Default)]
 pub struct PeopleFromScan;
+
+impl Lifecycle for PeopleFromScan {
+    fn reset(&mut self) {}
+}
 
 impl Stage for PeopleFromScan {
     type Input = Stamped<LidarScan>;
@@ -102,6 +111,10 @@ impl Stage for PeopleFromScan {
 #[derive(Debug, Default)]
 pub struct ToyGroups;
 
+impl Lifecycle for ToyGroups {
+    fn reset(&mut self) {}
+}
+
 impl Stage for ToyGroups {
     type Input = Stamped<People>;
     type Output = Stamped<Groups>;
@@ -143,6 +156,13 @@ pub struct ToyPolicy {
     w: f32,
 }
 
+impl Lifecycle for ToyPolicy {
+    /// The smoothed turn rate starts again from zero.
+    fn reset(&mut self) {
+        self.w = 0.0;
+    }
+}
+
 impl Stage for ToyPolicy {
     type Input = Stamped<Groups>;
     type Output = Stamped<VelocityCommand>;
@@ -175,6 +195,10 @@ impl Stage for ToyPolicy {
 /// Clamps the command.
 #[derive(Debug, Default)]
 pub struct ToySafety;
+
+impl Lifecycle for ToySafety {
+    fn reset(&mut self) {}
+}
 
 impl Stage for ToySafety {
     type Input = Stamped<VelocityCommand>;
@@ -229,26 +253,20 @@ impl ToyPipeline {
 
 impl Pipeline for ToyPipeline {
     fn run_cycle(&mut self, ctx: &mut CycleCtx<'_>) {
-        let c = ctx.cycle();
         match self.feed.take() {
             Some(scan) => {
                 // Keep the stage statistics aligned: the source still "runs", on the fed data.
                 self.scan = scan;
             }
             None => {
-                if ctx.stage(0, &mut self.source, &(), &mut self.scan).is_err() {
-                    self.scan.header = c.fault_header();
-                }
+                // A failure shows as the scan's FAULT header, which the executor writes.
+                let _ = ctx.stage(0, &mut self.source, &(), &mut self.scan);
             }
         }
         ctx.publish(idx::SCAN, &self.scan);
-        if ctx.stage(1, &mut self.people_stage, &self.scan, &mut self.people).is_err() {
-            self.people.header = c.fault_header();
-        }
+        let _ = ctx.stage(1, &mut self.people_stage, &self.scan, &mut self.people);
         ctx.publish(idx::PEOPLE, &self.people);
-        if ctx.stage(2, &mut self.groups_stage, &self.people, &mut self.groups).is_err() {
-            self.groups.header = c.fault_header();
-        }
+        let _ = ctx.stage(2, &mut self.groups_stage, &self.people, &mut self.groups);
         ctx.publish(idx::GROUPS, &self.groups);
         let _ = ctx.stage(3, &mut self.policy, &self.groups, &mut self.cmd);
         ctx.publish(idx::CMD_VEL, &self.cmd);
