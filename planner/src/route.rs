@@ -135,9 +135,7 @@ pub const LINGER_PROGRESS_M: f32 = 0.1;
 
 impl RouteConfig {
     /// The route a governed robot of `robot_radius_m` can drive: the shortest way keeping
-    /// `clearance_m` from everyone, with a light comfort margin (up to half a cell's step more
-    /// for a cell at the clearance, none 0.3 m beyond), heading 1 m ahead, replanned every second
-    /// on 5 cm cells.
+    /// `clearance_m` from everyone, heading 1 m ahead, replanned every second on 5 cm cells.
     pub fn governed(clearance_m: f32, robot_radius_m: f32) -> Self {
         Self {
             clearance_m,
@@ -145,17 +143,16 @@ impl RouteConfig {
             lookahead_m: 1.0,
             replan_steps: 10,
             cell_m: 0.05,
-            // Measured with the shipped policies (issue 19, docs/navigation.md): with the
-            // shortest way (0, 0) the robot passed people at 0.599 m on average where the
-            // passage had room for 0.6 (synthetic CPP, seed 2). 0.3 m at 0.5 steps keeps
-            // 0.60-0.61 m there on seeds 0-2 with success within noise (synthetic CPP seed 0,
-            // 1000 episodes: 92.5 against 92.3 %); 1 or 2 steps kept as much room but breached
-            // more o-spaces (the margin makes a group's empty middle cheap), and 2 steps cost
-            // success (90.9 %). Its touches on the thesis protocol (2 in 1000 episodes at 0.3 m
-            // and 2 steps) went with the people who stepped into a standing robot (0f61352):
-            // none in 1200 episodes now.
-            comfort_m: 0.3,
-            comfort_steps: 0.5,
+            // The shortest way. Measured with the shipped policies (issue 19,
+            // docs/navigation.md): 0.3 m at 0.5 steps keeps the closest approach where the
+            // passage allows 0.60-0.61 m on synthetic CPP seeds 0-2 (0.599 m on seed 2 without)
+            // with success within noise in `sang eval nav`, and no touch on the thesis protocol
+            // since people stopped stepping into a standing robot; but `sang run` with camera
+            // people reached 44 of 50 goals on synthetic-cpp with it, 47 without. 1 or 2 steps
+            // breached more o-spaces (the margin makes a group's empty middle cheap); 2 steps
+            // cost synthetic CPP success (90.9 %).
+            comfort_m: 0.0,
+            comfort_steps: 0.0,
             ospace_steps: 0.0,
             fallback_step_m: 0.04,
             fallback_min_m: 0.30,
