@@ -150,7 +150,7 @@ impl RouteConfig {
             // since people stopped stepping into a standing robot; but `sang run` with camera
             // people reached 44 of 50 goals on synthetic-cpp with it, 47 without. 1 or 2 steps
             // breached more o-spaces (the margin makes a group's empty middle cheap); 2 steps
-            // cost synthetic CPP success (90.9 %).
+            // cost synthetic CPP success (90.9 %), as 5 steps or 0.5 m did before.
             comfort_m: 0.0,
             comfort_steps: 0.0,
             ospace_steps: 0.0,
