@@ -267,11 +267,6 @@ impl Route {
         self.leaving = false;
     }
 
-    /// The robot is heading out of an o-space it lingered in ([`RouteConfig::linger_steps`]).
-    pub fn leaving(&self) -> bool {
-        self.leaving
-    }
-
     /// The point to head for at step `step` of an episode: replans from `from` on step multiples
     /// of `replan_steps` (and when nothing is planned), then [`Route::waypoint`]. `grouping` is
     /// parallel to `people`.
@@ -790,13 +785,13 @@ mod tests {
         for step in 0..30 {
             let p = r.steer(step, &hall(), &people, &grouping, from, goal);
             assert!(r.clearance() < cfg.clearance_m, "the fallback plans");
-            assert!(!r.leaving(), "step {step}: not yet lingering");
+            assert!(!r.leaving, "step {step}: not yet lingering");
             assert_eq!(p, stayer.steer(step, &hall(), &people, &grouping, from, goal), "step {step}");
         }
         // The 30th step without coming closer to the goal: the route leads out of the o-space,
         // to the nearest place outside it, while the robot that stays heads on through it.
         let out = r.steer(30, &hall(), &people, &grouping, from, goal);
-        assert!(r.leaving());
+        assert!(r.leaving);
         assert!(!in_ospace(out, &members), "{out:?}");
         assert!(out[0] < 5.0, "back the way it came: {out:?}");
         assert!(stayer.steer(30, &hall(), &people, &grouping, from, goal)[0] > 5.0, "through the pair");
@@ -804,7 +799,7 @@ mod tests {
         assert!(!in_ospace(r.steer(40, &hall(), &people, &grouping, from, goal), &members));
         // Out, it plans the way on again (the fallback's, through the pair).
         let p = r.steer(41, &hall(), &people, &grouping, out, goal);
-        assert!(!r.leaving());
+        assert!(!r.leaving);
         let mut fresh = Route::new(RouteConfig { linger_steps: 0, ..cfg }).unwrap();
         assert_eq!(p, fresh.steer(0, &hall(), &people, &grouping, out, goal));
         assert!(p[0] > 5.0, "{p:?}");
@@ -813,7 +808,7 @@ mod tests {
         for step in 0..60 {
             let x = 4.6 + 0.01 * step as f32;
             passer.steer(step, &hall(), &people, &grouping, [x, 2.0], goal);
-            assert!(!passer.leaving(), "step {step}");
+            assert!(!passer.leaving, "step {step}");
         }
     }
 

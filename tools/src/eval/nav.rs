@@ -194,9 +194,11 @@ pub struct NavEvalOptions {
     /// o-space, in straight cell steps ([`sang_planner::route::RouteConfig::ospace_steps`]) instead
     /// of the stack's ([`governed_route`]; `None`: as in `sang run`).
     pub route_ospace_steps: Option<f32>,
-    /// The route's comfort margin, metres, and its most extra cost, straight cell steps
-    /// ([`sang_planner::route::RouteConfig::comfort_m`]; `None`: the stack's), for every policy.
+    /// The route's comfort margin, metres ([`sang_planner::route::RouteConfig::comfort_m`];
+    /// `None`: the stack's), for every policy.
     pub route_comfort_m: Option<f32>,
+    /// The comfort margin's most extra cost, straight cell steps
+    /// ([`sang_planner::route::RouteConfig::comfort_steps`]; `None`: the stack's).
     pub route_comfort_steps: Option<f32>,
     /// For a policy that sees groups, [`sang_planner::route::RouteConfig::linger_steps`] instead of
     /// the stack's.
@@ -408,18 +410,14 @@ pub fn eval_env(opts: &NavEvalOptions) -> anyhow::Result<Env> {
     config.t_max_steps = opts.t_max_steps;
     config.crowd = opts.crowd_params;
     config.route = (opts.governed && opts.route).then(|| {
-        let base = governed_route(opts.policy);
-        let stack = RouteConfig {
-            comfort_m: opts.route_comfort_m.unwrap_or(base.comfort_m),
-            comfort_steps: opts.route_comfort_steps.unwrap_or(base.comfort_steps),
-            ..base
-        };
-        if !opts.policy.sees_group_labels() {
-            return stack;
-        }
+        let stack = governed_route(opts.policy);
+        // The group terms only for a policy that sees groups; Do et al. keeps the plain route.
+        let groups = opts.policy.sees_group_labels();
         RouteConfig {
-            ospace_steps: opts.route_ospace_steps.unwrap_or(stack.ospace_steps),
-            linger_steps: opts.route_linger_steps.unwrap_or(stack.linger_steps),
+            comfort_m: opts.route_comfort_m.unwrap_or(stack.comfort_m),
+            comfort_steps: opts.route_comfort_steps.unwrap_or(stack.comfort_steps),
+            ospace_steps: opts.route_ospace_steps.filter(|_| groups).unwrap_or(stack.ospace_steps),
+            linger_steps: opts.route_linger_steps.filter(|_| groups).unwrap_or(stack.linger_steps),
             ..stack
         }
     });
