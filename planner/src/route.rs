@@ -259,6 +259,11 @@ impl Route {
         self.clearance
     }
 
+    /// The robot is being led out of an o-space it lingered in ([`RouteConfig::linger_steps`]).
+    pub fn leaving(&self) -> bool {
+        self.leaving
+    }
+
     /// Forgets the plan (and any lingering): the next [`Route::steer`] replans.
     pub fn reset(&mut self) {
         self.planned = false;

@@ -159,12 +159,14 @@ fn a_saved_evaluation_episode_scores_exactly_as_the_evaluation_did() {
     let opts = NavEvalOptions {
         episodes: 4,
         seed: 3,
+        governed: true,
         ..NavEvalOptions::new(sang_planner::robot::PolicyKind::Sang, Setting::Ps)
     };
     let live = run_episodes(&opts, &mut Driver::Random(11)).unwrap();
     let log = trace_episode(&opts, &mut Driver::Random(11), 3, "random").unwrap();
     assert_eq!(log.header.eval, Some((3, 3)));
     assert_eq!(log.steps.len() as u32, live[3].steps + 1);
+    assert!(log.steps.iter().all(|s| s.route.is_some()), "a governed episode logs its route");
     let dir = temp_dir("roundtrip");
     let path = dir.join("ep.jsonl");
     episode_log::save(&path, std::slice::from_ref(&log)).unwrap();

@@ -21,15 +21,19 @@
 //! {"step": 1, "t": 0.1, "robot": [x, y, theta], "cmd": [v, w], "action": 3,
 //!  "goal_distance": 4.1, "prev_goal_distance": 4.2, "collided_human": false,
 //!  "collided_wall": false, "reached_goal": false, "done": null,
-//!  "people": [[id, x, y, theta, group], ...]}
+//!  "people": [[id, x, y, theta, group], ...],
+//!  "route": {"toward": [x, y], "clearance_m": 0.56, "leaving": false}}
 //! ```
 //!
 //! `cmd` is the (clamped) velocity executed during the step that led here, `action` its index
 //! when the driver chose one of the 14 actions (null for a velocity command), `done` the
 //! outcome on the last step (`goal`, `human_collision`, `wall_collision`, `timeout`); an
 //! episode whose last step has no `done` was stopped early (teleoperation quit) and is not
-//! scored. `group` is the canonical group label of the person at that step. Metres, radians,
-//! seconds.
+//! scored. `group` is the canonical group label of the person at that step. `route` (absent for
+//! a robot without route guidance, and in files written before it was added) is the point the
+//! observation's goal bearing heads for, the clearance the route's plan keeps (lower than
+//! configured where the fallback had to lower it) and whether it is leading the robot out of an
+//! o-space it lingered in ([`sang_planner::route`]). Metres, radians, seconds.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 
 use std::io::{BufRead, Write};
@@ -117,6 +121,16 @@ pub struct StepLog {
     pub reached_goal: bool,
     pub done: Option<String>,
     pub people: Vec<PersonLog>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route: Option<RouteLog>,
+}
+
+/// What the route guidance did at one step (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RouteLog {
+    pub toward: [f32; 2],
+    pub clearance_m: f32,
+    pub leaving: bool,
 }
 
 impl StepLog {
@@ -150,6 +164,11 @@ impl StepLog {
             reached_goal: info.reached_goal,
             done: done.map(|d| d.name().to_string()),
             people,
+            route: env.route().map(|route| RouteLog {
+                toward: route.waypoint([r.x, r.y]),
+                clearance_m: route.clearance(),
+                leaving: route.leaving(),
+            }),
         }
     }
 
