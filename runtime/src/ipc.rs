@@ -62,6 +62,7 @@ impl IpcNode {
         self.node
             .service_builder(&name)
             .publish_subscribe::<Stamped<T>>()
+            .max_subscribers(TOPIC_MAX_SUBSCRIBERS)
             .open_or_create()
             .map_err(|e| err("open or create service", topic, e))
     }
@@ -132,6 +133,11 @@ pub fn nodes_named(prefix: &str) -> Result<(usize, usize), IpcError> {
     .map_err(|e| err("list nodes", prefix, e))?;
     Ok((alive, dead))
 }
+
+/// Most subscribers of one topic. iceoryx2's default is 8, and every node of a run reads the clock:
+/// with camera people and the drives behind the shared-memory CAN bus that is nine nodes, and the
+/// launcher's recorder reads every topic besides.
+pub const TOPIC_MAX_SUBSCRIBERS: usize = 16;
 
 /// Most notifiers, listeners and nodes on one wake-up event service.
 pub const WAKE_MAX_PORTS: usize = 16;

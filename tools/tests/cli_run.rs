@@ -200,7 +200,7 @@ fn multiprocess_lockstep_gives_the_in_process_digest() {
 }
 
 #[test]
-fn multiprocess_lockstep_with_camera_people_gives_the_in_process_digest() {
+fn multiprocess_lockstep_and_real_time_with_camera_people_give_the_in_process_digest() {
     // Camera people are the default: the sim node renders the depth image, the people node runs the
     // shipped detector and orientation networks on it and publishes the people the groups node reads.
     let scratch = dir("mp-camera");
@@ -221,10 +221,32 @@ fn multiprocess_lockstep_with_camera_people_gives_the_in_process_digest() {
     let r = sang(&["replay", rec.to_str().unwrap(), "--verify", "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(last_json(&r)["digest"], a["digest"]);
-    // Real time is refused with camera people, with the reason.
-    let rt = sang(&[&["run", "--multiprocess", "--realtime"][..], &args[..]].concat());
-    assert!(!rt.status.success());
-    assert!(String::from_utf8_lossy(&rt.stderr).contains("--people ground-truth"));
+    // Real time with camera people, on the wall clock: the same bytes, unless the machine was too
+    // busy for a node to get its input in time (then the run says so and the digest may differ).
+    let rt = sang_realtime(&[&["run", "--multiprocess", "--realtime"][..], &args[..]].concat());
+    assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
+    let c = last_json(&rt);
+    assert_eq!(c["cycles"], 15, "{c}");
+    if String::from_utf8_lossy(&rt.stderr).contains(MISSED_DEADLINE) {
+        eprintln!(
+            "a real-time camera run missed input deadlines three times (machine load): digest not compared"
+        );
+    } else {
+        assert_eq!(c["digest"], a["digest"], "real time with camera people publishes the lockstep bytes");
+    }
+    // Hardware-in-the-loop replay of the camera recording: its depth images through the people node.
+    let hil = sang_realtime(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
+    let v = last_json(&hil);
+    assert_eq!(v["cycles"], 15, "{v}");
+    if String::from_utf8_lossy(&hil.stderr).contains(MISSED_DEADLINE) {
+        eprintln!(
+            "a real-time camera replay missed input deadlines three times (machine load): not compared"
+        );
+    } else {
+        assert!(hil.status.success(), "{}", String::from_utf8_lossy(&hil.stderr));
+        assert_eq!(v["matched"], true, "{v}");
+        assert_eq!(v["digest"], a["digest"]);
+    }
 }
 
 /// The nodes of a multi-process run with ground-truth people.

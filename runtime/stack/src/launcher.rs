@@ -24,9 +24,7 @@ use crate::config::{BaseBus, RobotConfig};
 use crate::faults::FaultKind;
 use crate::foxglove::RunRecorder;
 use crate::graph::{PeopleSource, NODE_STAGES};
-use crate::node::{
-    drives_depth, fault_node, input_unit, node_stages, DRIVES_ID, DRIVES_NODE, REALTIME_INPUT_UNIT,
-};
+use crate::node::{drives_depth, fault_node, input_unit, node_stages, DRIVES_ID, DRIVES_NODE};
 use crate::replay;
 use crate::robot::{load_policy, scenario, GroupsMethod};
 use crate::stack::{booted_sim_base, simulated_run};
@@ -296,13 +294,6 @@ pub fn run_multiprocess_with(
             crate::RunInfo { base_boot_cycles: boot, ..info }
         }
     };
-    if info.people == PeopleSource::Camera && cfg.realtime {
-        bail!(
-            "a real-time multi-process run takes ground-truth people (run or record with --people ground-truth): the simulated \
-             camera's rendering (about 40 ms a frame) and the people node do not fit the real-time input \
-             budget of {REALTIME_INPUT_UNIT:?} a stage; lockstep runs and the in-process run have camera people"
-        );
-    }
     let publish_order = info.people.publish_order();
     let mut recorder = match cfg.record {
         Some(path) => Some(RunRecorder::create(path, &info)?),
@@ -571,6 +562,31 @@ mod tests {
         }
         // The drives answer the base's frames: one unit deeper (the hand-written 8, 9 with camera).
         assert_eq!((drives_depth(gt), drives_depth(cam)), (8, 9));
+    }
+
+    #[test]
+    fn a_real_time_camera_cycle_gives_the_sim_and_the_people_node_most_of_it_and_ends_inside_the_period() {
+        use crate::node::{drives_depth, due_after_tick, input_unit};
+        let cam = PeopleSource::Camera;
+        let due = |n| due_after_tick(n, true, cam);
+        let deepest = drives_depth(cam);
+        // Later in the cycle, later due; the drives behind the bus still answer inside the period.
+        for n in 1..=deepest {
+            assert!(due(n) > due(n - 1), "depth {n}");
+        }
+        assert!(due(deepest) < Duration::from_millis(100));
+        // The sim's render and the people node's networks take more than half of the period.
+        let (sim, people) = (graph::depth(stage::SOURCE, cam), graph::depth(stage::PEOPLE, cam));
+        assert_eq!((sim, people), (1, 2));
+        assert!(due(people) > Duration::from_millis(50));
+        // Every other run keeps its equal units.
+        for (realtime, people) in
+            [(true, PeopleSource::GroundTruth), (false, cam), (false, PeopleSource::GroundTruth)]
+        {
+            for n in 0..=deepest {
+                assert_eq!(due_after_tick(n, realtime, people), input_unit(realtime, people) * n);
+            }
+        }
     }
 
     #[test]

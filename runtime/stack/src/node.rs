@@ -21,7 +21,8 @@
 //! notifies it after publishing, and a waiting process sleeps in the listener until a notification
 //! or its deadline, never sleep-polling. Deadlines are bounded: a stage at depth d of the cycle
 //! ([`crate::graph::depth`]) waits for its inputs at most `d` input units after it saw the tick
-//! ([`input_unit`]), and for each input at most one unit past
+//! ([`input_unit`]; in a real-time run with camera people, until the schedule's [`due_after_tick`]),
+//! and for each input at most one unit past
 //! its producer's depth ([`input_budget`]), so a dead or hung producer costs its
 //! consumers a few cycles' worth of waiting, not a hang. An input that did not come is left at its
 //! last value (now stale) and the stage runs anyway: exactly what an in-process dead stage leaves
@@ -100,6 +101,27 @@ pub fn input_unit(realtime: bool, people: PeopleSource) -> Duration {
         (true, _) => REALTIME_INPUT_UNIT,
         (false, PeopleSource::GroundTruth) => LOCKSTEP_INPUT_UNIT,
         (false, PeopleSource::Camera) => LOCKSTEP_CAMERA_INPUT_UNIT,
+    }
+}
+
+/// When the stages down to depth `n` are due after the tick, in a real-time run with camera people,
+/// milliseconds (index: depth). Equal units do not fit there: the sim (depth 1) renders a 640x480
+/// depth image and the people node (2) runs two networks on it, together most of the cycle's work
+/// (`sang bench render`: p99 9.2 ms; `sang bench perception`: CPU p99 13.4 ms, wall p99 24 ms beside
+/// a build on this 2-core VM), while each stage after them takes well under a millisecond. So those
+/// two get 25 and 35 ms and the seven after them 5 ms each: the base (8) gives up 90 ms into the
+/// cycle and the drives behind the shared-memory bus (9) 95 ms, inside the 100 ms period.
+const CAMERA_REALTIME_DUE_MS: [u64; 10] = [0, 25, 60, 65, 70, 75, 80, 85, 90, 95];
+
+/// How long after the tick the stages down to depth `n` may take: `n` input units
+/// ([`input_unit`]), or the real-time camera schedule ([`CAMERA_REALTIME_DUE_MS`]).
+pub fn due_after_tick(n: u32, realtime: bool, people: PeopleSource) -> Duration {
+    match (realtime, people) {
+        (true, PeopleSource::Camera) => {
+            let last = CAMERA_REALTIME_DUE_MS.len() - 1;
+            Duration::from_millis(CAMERA_REALTIME_DUE_MS[(n as usize).min(last)])
+        }
+        _ => input_unit(realtime, people) * n,
     }
 }
 
@@ -678,8 +700,8 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
     // The clock subscriber comes last: the launcher starts ticking once every node has one, by which
     // time every other port of every node exists (and a base split over two nodes has booted).
     let clock = node.subscriber::<ClockTick>(&format!("{}/{}", a.prefix, topics::CLOCK))?;
-    let unit = input_unit(a.realtime, people);
-    let budget = unit * depth;
+    let due = |n: u32| due_after_tick(n, a.realtime, people);
+    let budget = due(depth);
     let mut buf = Vec::with_capacity(8192);
     let mut tick = Stamped::<ClockTick>::default();
     let parent = std::os::unix::process::parent_id();
@@ -730,7 +752,7 @@ pub fn run_node(a: &NodeArgs) -> anyhow::Result<()> {
             }
             let want = if *prev { k - 1 } else { k };
             let name = topics::ALL[*t].name;
-            let deadline = if *prev { deadline } else { last_tick + unit * input_budget(*t, depth, people) };
+            let deadline = if *prev { deadline } else { last_tick + due(input_budget(*t, depth, people)) };
             // Waits in steps that end where the base's command lapses, to send that stop on time.
             let mut older_seen = false;
             let input = loop {
