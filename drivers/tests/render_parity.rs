@@ -131,6 +131,24 @@ fn bit_identical_without_noise_tilted_and_from_outside_the_hall() {
 }
 
 #[test]
+fn bit_identical_for_an_odd_image_size_and_a_low_camera() {
+    // A width that is no multiple of 8 (the mask is scanned eight pixels at a time, then the rest),
+    // and a camera below the shoulders (rows that see the caps from above and from below).
+    let odd = CameraModel {
+        width: 203,
+        height: 157,
+        fx: 180.0,
+        fy: 181.0,
+        cx: 101.3,
+        cy: 77.9,
+        ..CameraModel::default()
+    };
+    assert_parity(DepthCameraConfig { camera: odd, ..DepthCameraConfig::default() }, &cases(11, 10));
+    let low = CameraModel { mount_height_m: 0.9, ..CameraModel::default() };
+    assert_parity(DepthCameraConfig { camera: low, ..DepthCameraConfig::default() }, &cases(12, 10));
+}
+
+#[test]
 fn bit_identical_when_the_pose_repeats_and_the_people_move() {
     // Same pose frame after frame (the static pass is reused) while the people change.
     let mut cases = cases(9, 10);

@@ -235,39 +235,65 @@ impl PrismFromOrigin {
         best
     }
 
-    /// [`Self::hit`] for a row of rays `(dx[j], dy[j], dz)` (a level camera's rays share `dz` along
-    /// a row), keeping in `best[j]` the nearer of its value and the hit. The same operations in the
-    /// same order as [`Self::hit`], written without branches so the compiler can run several rays
-    /// per instruction (IEEE-754 gives vector lanes the scalar results, bit for bit).
+    /// A column's share of [`Self::hit`] for a level camera's rays `(dx[j], dy[j], dz)` (a column
+    /// shares dx and dy, a row dz): the side wall's distance depends on the column only, so it is
+    /// worked out once per column, into `cols` as `[ldx, ldy, t]` with `t` NaN where the side test
+    /// fails whatever dz is. The same operations in the same order as [`Self::hit`].
     #[inline]
-    pub fn hit_row(&self, dx: &[f32], dy: &[f32], dz: f32, best: &mut [f32]) {
-        // Caps: their distance depends on dz only.
-        let mut cap = [(f32::INFINITY, false); 2];
-        if dz.abs() > 1e-12 {
-            for (c, rise) in cap.iter_mut().zip(self.cap_rise) {
-                if (rise > 0.0) == (dz > 0.0) && rise != 0.0 {
-                    let t = rise / dz;
-                    *c = (t, t > 0.0);
-                }
-            }
-        }
+    pub fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
         let (ax, ay, cx, cy) = (self.axis.x, self.axis.y, self.across.x, self.across.y);
         let (sx, sy, lox, loy, c) = (self.semi.x, self.semi.y, self.lo.x, self.lo.y, self.c);
-        let (z0, z1, oz) = (self.z.0, self.z.1, self.oz);
-        for ((bt, &x), &y) in best.iter_mut().zip(dx).zip(dy) {
+        let [cdx, cdy, ct] = cols;
+        for ((((&x, &y), ldx_out), ldy_out), t_out) in dx.iter().zip(dy).zip(cdx).zip(cdy).zip(ct) {
             let ldx = (x * ax + y * ay) / sx;
             let ldy = (x * cx + y * cy) / sy;
             let a = ldx * ldx + ldy * ldy;
             let b = lox * ldx + loy * ldy;
             let disc = b * b - a * c;
             let t = (-b - disc.sqrt()) / a;
+            (*ldx_out, *ldy_out) = (ldx, ldy);
+            *t_out = if (a > 1e-12) & (disc >= 0.0) & (t > 0.0) { t } else { f32::NAN };
+        }
+    }
+
+    /// [`Self::hit`] for a row of rays with `dz`, from their columns' [`Self::hit_columns`], keeping
+    /// in `best[j]` the nearer of its value and the hit. Written without branches so the compiler
+    /// can run several rays per instruction (IEEE-754 gives vector lanes the scalar results, bit
+    /// for bit).
+    #[inline]
+    pub fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
+        // Caps: their distance depends on dz only; a cap that cannot be hit is left out.
+        let mut caps = [0.0f32; 2];
+        let mut n = 0;
+        if dz.abs() > 1e-12 {
+            for rise in self.cap_rise {
+                if (rise > 0.0) == (dz > 0.0) && rise != 0.0 {
+                    let t = rise / dz;
+                    if t > 0.0 {
+                        caps[n] = t;
+                        n += 1;
+                    }
+                }
+            }
+        }
+        match n {
+            0 => self.row_with_caps::<0>(cols, dz, [], best),
+            1 => self.row_with_caps::<1>(cols, dz, [caps[0]], best),
+            _ => self.row_with_caps::<2>(cols, dz, caps, best),
+        }
+    }
+
+    #[inline(always)]
+    fn row_with_caps<const N: usize>(&self, cols: [&[f32]; 3], dz: f32, caps: [f32; N], best: &mut [f32]) {
+        let (lox, loy, z0, z1, oz) = (self.lo.x, self.lo.y, self.z.0, self.z.1, self.oz);
+        let [cdx, cdy, ct] = cols;
+        for (((bt, &ldx), &ldy), &t) in best.iter_mut().zip(cdx).zip(cdy).zip(ct) {
+            // A NaN `t` (no side hit in this column) makes `z` NaN, which both tests reject.
             let z = oz + dz * t;
-            let side = (a > 1e-12) & (disc >= 0.0) & (t > 0.0) & (z0 <= z) & (z <= z1);
-            let mut h = if side { t } else { f32::INFINITY };
-            for &(t, on) in &cap {
+            let mut h = if (z0 <= z) & (z <= z1) { t } else { f32::INFINITY };
+            for &t in &caps {
                 let (px, py) = (lox + ldx * t, loy + ldy * t);
-                let inside = on & (px * px + py * py <= 1.0) & (t < h);
-                h = if inside { t } else { h };
+                h = if (px * px + py * py <= 1.0) & (t < h) { t } else { h };
             }
             *bt = if h < *bt { h } else { *bt };
         }
@@ -301,13 +327,25 @@ impl SphereFromOrigin {
         [(-b - s) / a, (-b + s) / a].into_iter().find(|&t| t > 0.0)
     }
 
+    /// A column's share of [`Self::hit`], as [`PrismFromOrigin::hit_columns`]: `[dx dx + dy dy,
+    /// rel.x dx + rel.y dy, unused]`, the first terms of the sums the rays' `a` and `b` are.
+    #[inline]
+    pub fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
+        let (rx, ry) = (self.rel.x, self.rel.y);
+        let [cxy, cb, _] = cols;
+        for (((&x, &y), xy), b) in dx.iter().zip(dy).zip(cxy).zip(cb) {
+            (*xy, *b) = (x * x + y * y, rx * x + ry * y);
+        }
+    }
+
     /// [`Self::hit`] for a row of rays, as [`PrismFromOrigin::hit_row`].
     #[inline]
-    pub fn hit_row(&self, dx: &[f32], dy: &[f32], dz: f32, best: &mut [f32]) {
-        let (rx, ry, rz, c) = (self.rel.x, self.rel.y, self.rel.z, self.c);
-        for ((bt, &x), &y) in best.iter_mut().zip(dx).zip(dy) {
-            let a = x * x + y * y + dz * dz;
-            let b = rx * x + ry * y + rz * dz;
+    pub fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
+        let (zz, bz, c) = (dz * dz, self.rel.z * dz, self.c);
+        let [cxy, cb, _] = cols;
+        for ((bt, &xy), &b) in best.iter_mut().zip(cxy).zip(cb) {
+            let a = xy + zz;
+            let b = b + bz;
             let disc = b * b - a * c;
             // As `hit` rejects: a NaN discriminant passes both there and here.
             let ok = !((disc < 0.0) | (a <= 1e-12));

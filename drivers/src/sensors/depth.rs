@@ -14,14 +14,16 @@
 //! [`DepthCamera::render_reference`] (what the shipped detector and orientation networks were
 //! trained on), in a fraction of the time: it tests each body part only inside the image box of that
 //! part, with the origin's share of every ray test worked out once per frame, and for a level
-//! camera it works out the walls per column and the floor per row. Every depth it keeps is computed
+//! camera it works out the walls and a prism's side wall per column and the floor per row. Its
+//! noise pass takes the same draws from the generator (read ahead in bulk) and does the per-pixel
+//! arithmetic apart from them, several pixels per instruction. Every depth it keeps is computed
 //! by the same operations in the same order as the reference, so the speed-up changes no bit
 //! (`drivers/tests/render_parity.rs` checks many seeded scenes).
 
 use super::body::{PartBound, PrismFromOrigin, SphereFromOrigin, PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M};
 use super::{SensorConfigError, SensorScene, WALL_HEIGHT_M};
 use glam::{Vec2, Vec3};
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use sang_perception::people::{CameraModel, Pose2};
@@ -115,20 +117,21 @@ impl PersonView {
     }
 }
 
-/// `x.round()` (half away from zero) without the libm call the baseline x86-64 target makes for
-/// it (no SSE4.1 `roundss`), and without branches on the random fraction: below 2^23 the
-/// truncation through `i32` and the fraction `x - trunc(x)` are exact, so the result is the same
-/// bits (the sign restored for -0.0); larger, infinite and NaN inputs are their own rounding.
+/// `y.round().clamp(1.0, 65535.0) as u16` (the reference's millimetres) in operations the compiler
+/// can run several pixels per instruction with: no libm call (the baseline x86-64 target has no
+/// SSE4.1 `roundss`) and no float-to-integer cast (the saturating casts take a branchy scalar path
+/// there). Clamping first changes nothing (rounding and clamping to integers are both monotone);
+/// within [1, 65535] adding 2^23 rounds exactly to the nearest (even) integer, one less where that
+/// rounded up is the truncation, the fraction `y - trunc(y)` is exact, and the bits of `2^23 + r`
+/// end in the integer `r`. A NaN gives some value, which the caller does not keep.
 #[inline]
-fn round_half_away(x: f32) -> f32 {
-    let t = x as i32 as f32;
-    let f = x - t;
-    let r = t + f32::from(u8::from(f >= 0.5)) - f32::from(u8::from(f <= -0.5));
-    if x.abs() < 8_388_608.0 {
-        r.copysign(x)
-    } else {
-        x
-    }
+fn millimetres(y: f32) -> u16 {
+    const TWO_23: f32 = 8_388_608.0;
+    let y = y.clamp(1.0, f32::from(u16::MAX));
+    let even = (y + TWO_23) - TWO_23;
+    let trunc = even - f32::from(u8::from(even > y));
+    let r = trunc + f32::from(u8::from(y - trunc >= 0.5));
+    (r + TWO_23).to_bits() as u16
 }
 
 fn grow(b: &mut [u16; 4], empty: bool, u: usize, v: usize) {
@@ -140,21 +143,48 @@ fn grow(b: &mut [u16; 4], empty: bool, u: usize, v: usize) {
     }
 }
 
+/// Pixels the noise pass does at a time: their draws first (a sequential walk through the
+/// generator's stream), then their arithmetic (free of it, so several pixels per instruction).
+const NOISE_CHUNK: usize = 2048;
+/// Words of the generator's stream read ahead for a chunk: three a pixel (a dropout draw and the
+/// 64 bits of a normal draw) and room for the normal sampler's rare rejections.
+const NOISE_WORDS: usize = 3 * NOISE_CHUNK + 256;
+
+/// The noise generator's stream with its next words read ahead in bulk. It hands out the words
+/// the generator would, in the same order (past the read-ahead, straight from the generator), so
+/// draws from it are the generator's draws, bit for bit.
+struct ReadAhead<'a> {
+    words: &'a [u32],
+    at: usize,
+    rng: &'a mut ChaCha8Rng,
+}
+
+impl RngCore for ReadAhead<'_> {
+    #[inline]
+    fn next_u32(&mut self) -> u32 {
+        match self.words.get(self.at) {
+            Some(&w) => {
+                self.at += 1;
+                w
+            }
+            None => self.rng.next_u32(),
+        }
+    }
+
+    #[inline]
+    fn next_u64(&mut self) -> u64 {
+        // Low word first, as the generator's block buffer composes them.
+        let lo = self.next_u32();
+        (u64::from(self.next_u32()) << 32) | u64::from(lo)
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        rand::rand_core::impls::fill_bytes_via_next(self, dst);
+    }
+}
+
 /// Image box `(u0, v0, u1, v1)`, ends exclusive.
 type PixelBox = (usize, usize, usize, usize);
-
-/// One column's share of the static hit for a level camera: the column's turned horizontal ray
-/// components, and where its rays meet the one x wall and the one y wall they can reach.
-#[derive(Debug, Clone, Copy, Default)]
-struct ColumnStatic {
-    dx: f32,
-    dy: f32,
-    /// Distance to the x wall the rays head for, and whether the wall is met within its y extent.
-    tx: f32,
-    x_ok: bool,
-    ty: f32,
-    y_ok: bool,
-}
 
 /// One row's share: the vertical ray component and the floor distance (when the rays go down).
 #[derive(Debug, Clone, Copy, Default)]
@@ -179,22 +209,29 @@ struct Cast<'a> {
 
 impl Cast<'_> {
     /// Keeps in `body_t` the nearest of its value and the part's hit of every pixel ray in box `b`:
-    /// `hit_row` a row at a time for a level camera, `hit` ray by ray otherwise.
+    /// for a level camera `hit_columns` once for the box's columns (into `cols`, three values a
+    /// column) and `hit_row` a row at a time, `hit` ray by ray otherwise.
     #[inline(always)]
     fn part(
         &self,
         body_t: &mut [f32],
+        cols: &mut [f32],
         b: PixelBox,
         hit: impl Fn(Vec3) -> Option<f32>,
-        hit_row: impl Fn(&[f32], &[f32], f32, &mut [f32]),
+        hit_columns: impl Fn(&[f32], &[f32], [&mut [f32]; 3]),
+        hit_row: impl Fn([&[f32]; 3], f32, &mut [f32]),
     ) {
         let (c, s, ub) = (self.c, self.s, self.within);
         let uw = ub.2 - ub.0;
         if let Some((dx, dy, rows)) = self.separable {
-            let (dx, dy) = (&dx[b.0..b.2], &dy[b.0..b.2]);
-            for v in b.1..b.3 {
-                let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..b.2 - b.0];
-                hit_row(dx, dy, rows[v].dz, ts);
+            let n = b.2 - b.0;
+            let (c0, rest) = cols.split_at_mut(n);
+            let (c1, c2) = rest.split_at_mut(n);
+            let c2 = &mut c2[..n];
+            hit_columns(&dx[b.0..b.2], &dy[b.0..b.2], [&mut *c0, &mut *c1, &mut *c2]);
+            for (v, row) in rows.iter().enumerate().take(b.3).skip(b.1) {
+                let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..n];
+                hit_row([c0, c1, c2], row.dz, ts);
             }
             return;
         }
@@ -222,10 +259,13 @@ pub struct DepthCamera {
     /// Every column's rays share their x and y components (bit for bit) and every row's their z:
     /// true for a level camera, which lets the static pass work per column and row.
     separable: bool,
-    columns: Box<[ColumnStatic]>,
-    /// The columns' turned `dx` and `dy` apart, for the body parts' row kernels.
+    /// Per column for a level camera: the turned ray's `dx` and `dy` (also for the body parts' row
+    /// kernels), and the distances to the one x wall and the one y wall its rays can reach (NaN
+    /// where the rays miss that wall's horizontal extent).
     col_dx: Box<[f32]>,
     col_dy: Box<[f32]>,
+    col_tx: Box<[f32]>,
+    col_ty: Box<[f32]>,
     rows: Box<[RowStatic]>,
     depth_mm: Box<[u16]>,
     person: Box<[u8]>,
@@ -235,9 +275,15 @@ pub struct DepthCamera {
     static_for: Option<[u32; 7]>,
     /// One person's nearest hit per pixel of its box, before it is merged into `zbuf`.
     body_t: Box<[f32]>,
+    /// A body part's per-column values for its row kernel (three a column).
+    part_cols: Box<[f32]>,
     views: [PersonView; MAX_PEOPLE],
     view_count: usize,
     rng: ChaCha8Rng,
+    /// The noise pass's read-ahead of the generator's stream, and a chunk's normal draws (NaN for a
+    /// dropout).
+    noise_words: Box<[u32]>,
+    noise_draws: Box<[f32]>,
     pose: Pose2,
 }
 
@@ -263,7 +309,8 @@ impl DepthCamera {
             cfg,
             rays: rays.into_boxed_slice(),
             separable,
-            columns: vec![ColumnStatic::default(); w].into_boxed_slice(),
+            col_tx: vec![0.0; w].into_boxed_slice(),
+            col_ty: vec![0.0; w].into_boxed_slice(),
             col_dx: vec![0.0; w].into_boxed_slice(),
             col_dy: vec![0.0; w].into_boxed_slice(),
             rows: vec![RowStatic::default(); h].into_boxed_slice(),
@@ -273,9 +320,12 @@ impl DepthCamera {
             zstatic: vec![f32::INFINITY; n].into_boxed_slice(),
             static_for: None,
             body_t: vec![f32::INFINITY; n].into_boxed_slice(),
+            part_cols: vec![0.0; 3 * w].into_boxed_slice(),
             views: [PersonView::default(); MAX_PEOPLE],
             view_count: 0,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            noise_words: vec![0; NOISE_WORDS].into_boxed_slice(),
+            noise_draws: vec![0.0; NOISE_CHUNK].into_boxed_slice(),
             pose: Pose2::default(),
         })
     }
@@ -404,38 +454,49 @@ impl DepthCamera {
         // From inside the hall a ray can leave only through the x wall and the y wall it heads for:
         // the other two give t <= 0, which `hit_static` rejects. Each remaining candidate below is
         // `hit_static`'s arithmetic on the same operands (a column's rays share dx and dy, a row's dz).
-        for (col, r) in self.columns.iter_mut().zip(self.rays.iter()) {
-            let d = turn(*r);
+        let cols = self.col_dx.iter().zip(self.col_dy.iter());
+        for ((tx, ty), (&dx, &dy)) in self.col_tx.iter_mut().zip(self.col_ty.iter_mut()).zip(cols) {
             let wall = |bound: f32, oa: f32, da: f32, ob: f32, db: f32, lo: f32, hi: f32| {
                 if da.abs() > 1e-12 {
                     let t = (bound - oa) / da;
-                    (t, t > 0.0 && (lo..=hi).contains(&(ob + db * t)))
-                } else {
-                    (f32::INFINITY, false)
-                }
-            };
-            let (tx, x_ok) = wall(if d.x > 0.0 { x1 } else { x0 }, o.x, d.x, o.y, d.y, y0, y1);
-            let (ty, y_ok) = wall(if d.y > 0.0 { y1 } else { y0 }, o.y, d.y, o.x, d.x, x0, x1);
-            *col = ColumnStatic { dx: d.x, dy: d.y, tx, x_ok, ty, y_ok };
-        }
-        for (zrow, row) in self.zstatic.chunks_exact_mut(width).zip(self.rows.iter()) {
-            for (zs, col) in zrow.iter_mut().zip(self.columns.iter()) {
-                let mut best = f32::INFINITY;
-                let on_wall = |t: f32| (0.0..=WALL_HEIGHT_M).contains(&(o.z + row.dz * t));
-                if col.x_ok && on_wall(col.tx) {
-                    best = col.tx;
-                }
-                if col.y_ok && on_wall(col.ty) && col.ty < best {
-                    best = col.ty;
-                }
-                if row.floor {
-                    let t = row.t_floor;
-                    let (px, py) = (o.x + col.dx * t, o.y + col.dy * t);
-                    if (x0..=x1).contains(&px) && (y0..=y1).contains(&py) && t < best {
-                        best = t;
+                    if t > 0.0 && (lo..=hi).contains(&(ob + db * t)) {
+                        return t;
                     }
                 }
-                *zs = best;
+                f32::NAN
+            };
+            *tx = wall(if dx > 0.0 { x1 } else { x0 }, o.x, dx, o.y, dy, y0, y1);
+            *ty = wall(if dy > 0.0 { y1 } else { y0 }, o.y, dy, o.x, dx, x0, x1);
+        }
+        for (zrow, row) in self.zstatic.chunks_exact_mut(width).zip(self.rows.iter()) {
+            let cols =
+                self.col_tx.iter().zip(self.col_ty.iter()).zip(self.col_dx.iter().zip(self.col_dy.iter()));
+            // Without branches, so the compiler can run several pixels per instruction; a NaN wall
+            // distance makes its height NaN, which the test rejects.
+            let on_wall = |t: f32| {
+                let z = o.z + row.dz * t;
+                (0.0..=WALL_HEIGHT_M).contains(&z)
+            };
+            let walls = |tx: f32, ty: f32| {
+                let best = if on_wall(tx) { tx } else { f32::INFINITY };
+                if on_wall(ty) & (ty < best) {
+                    ty
+                } else {
+                    best
+                }
+            };
+            if row.floor {
+                let t = row.t_floor;
+                for (zs, ((&tx, &ty), (&dx, &dy))) in zrow.iter_mut().zip(cols) {
+                    let best = walls(tx, ty);
+                    let (px, py) = (o.x + dx * t, o.y + dy * t);
+                    let on_floor = (x0 <= px) & (px <= x1) & (y0 <= py) & (py <= y1);
+                    *zs = if on_floor & (t < best) { t } else { best };
+                }
+            } else {
+                for (zs, ((&tx, &ty), _)) in zrow.iter_mut().zip(cols) {
+                    *zs = walls(tx, ty);
+                }
             }
         }
     }
@@ -509,59 +570,116 @@ impl DepthCamera {
         for (b, p) in boxes.iter().zip(&body.prisms) {
             if let Some(b) = *b {
                 let p = PrismFromOrigin::new(p, o);
-                cast.part(&mut self.body_t, b, |d| p.hit(d), |x, y, z, t| p.hit_row(x, y, z, t));
+                cast.part(
+                    &mut self.body_t,
+                    &mut self.part_cols,
+                    b,
+                    |d| p.hit(d),
+                    |x, y, cols| p.hit_columns(x, y, cols),
+                    |cols, z, t| p.hit_row(cols, z, t),
+                );
             }
         }
         for (b, sp) in boxes[8..].iter().zip(&body.spheres) {
             if let Some(b) = *b {
                 let sp = SphereFromOrigin::new(sp, o);
-                cast.part(&mut self.body_t, b, |d| sp.hit(d), |x, y, z, t| sp.hit_row(x, y, z, t));
+                cast.part(
+                    &mut self.body_t,
+                    &mut self.part_cols,
+                    b,
+                    |d| sp.hit(d),
+                    |x, y, cols| sp.hit_columns(x, y, cols),
+                    |cols, z, t| sp.hit_row(cols, z, t),
+                );
             }
         }
         let label = (i + 1) as u8;
-        for v in ub.1..ub.3 {
-            for u in ub.0..ub.2 {
-                let (k, t) = (v * width + u, self.body_t[(v - ub.1) * uw + (u - ub.0)]);
+        for (v, ts) in (ub.1..ub.3).zip(self.body_t.chunks_exact(uw)) {
+            let k = v * width + ub.0;
+            let (zs, zb, mask) =
+                (&self.zstatic[k..k + uw], &mut self.zbuf[k..k + uw], &mut self.person[k..k + uw]);
+            // The row's pixels the body covers: how many, the first and the last.
+            let (mut n, mut first, mut last) = (0u32, usize::MAX, 0);
+            for (j, (((&t, &s), z), m)) in
+                ts.iter().zip(zs).zip(zb.iter_mut()).zip(mask.iter_mut()).enumerate()
+            {
                 // No hit is +inf, which neither test below takes (as `Body::hit`'s `None`).
-                if t < self.zstatic[k] {
-                    grow(&mut view.full_box, view.full_pixels == 0, u, v);
-                    view.full_pixels += 1;
-                }
-                if t < self.zbuf[k] {
-                    self.zbuf[k] = t;
-                    self.person[k] = label;
-                }
+                let full = t < s;
+                n += u32::from(full);
+                first = if full { first.min(j) } else { first };
+                last = if full { j } else { last };
+                let near = t < *z;
+                *z = if near { t } else { *z };
+                *m = if near { label } else { *m };
+            }
+            if n > 0 {
+                grow(&mut view.full_box, view.full_pixels == 0, ub.0 + first, v);
+                grow(&mut view.full_box, false, ub.0 + last, v);
+                view.full_pixels += n;
             }
         }
         view
     }
 
-    /// Visible boxes and pixel counts from the mask.
+    /// Visible boxes and pixel counts from the mask, skipping its empty stretches eight pixels at a
+    /// time.
     fn finish_views(&mut self) {
         let width = self.cfg.camera.width;
-        for (k, &m) in self.person.iter().enumerate() {
-            if m > 0 {
-                let view = &mut self.views[usize::from(m - 1)];
-                grow(&mut view.visible_box, view.visible_pixels == 0, k % width, k / width);
-                view.visible_pixels += 1;
+        for (v, row) in self.person.chunks_exact(width).enumerate() {
+            let (eights, rest) = row.split_at(width / 8 * 8);
+            for (e, m8) in eights.chunks_exact(8).enumerate() {
+                if u64::from_ne_bytes(m8.try_into().unwrap_or_default()) == 0 {
+                    continue;
+                }
+                for (j, &m) in m8.iter().enumerate() {
+                    Self::see(&mut self.views, m, 8 * e + j, v);
+                }
             }
+            for (j, &m) in rest.iter().enumerate() {
+                Self::see(&mut self.views, m, width / 8 * 8 + j, v);
+            }
+        }
+    }
+
+    /// Counts pixel `(u, v)` with mask value `m` into the visible view it belongs to.
+    #[inline(always)]
+    fn see(views: &mut [PersonView; MAX_PEOPLE], m: u8, u: usize, v: usize) {
+        if m > 0 {
+            let view = &mut views[usize::from(m - 1)];
+            grow(&mut view.visible_box, view.visible_pixels == 0, u, v);
+            view.visible_pixels += 1;
         }
     }
 
     /// Depth in mm from `zbuf` with the sensor's noise and dropouts.
     fn add_noise(&mut self) {
-        let (lo, hi) = (self.cfg.range_min_m, self.cfg.range_max_m);
-        for (out, &z) in self.depth_mm.iter_mut().zip(self.zbuf.iter()) {
-            // Both draws happen for every pixel so the noise sequence does not depend on the scene.
-            let drop = self.rng.random::<f32>() < self.cfg.dropout;
-            let n: f32 = StandardNormal.sample(&mut self.rng);
-            *out = if drop || !(lo..=hi).contains(&z) {
-                0
-            } else {
+        let (lo, hi, dropout, scale) =
+            (self.cfg.range_min_m, self.cfg.range_max_m, self.cfg.dropout, self.cfg.noise_scale);
+        for (outs, zs) in self.depth_mm.chunks_mut(NOISE_CHUNK).zip(self.zbuf.chunks(NOISE_CHUNK)) {
+            let start = self.rng.get_word_pos();
+            self.rng.fill(&mut self.noise_words[..]);
+            let mut stream = ReadAhead { words: &self.noise_words, at: 0, rng: &mut self.rng };
+            let draws = &mut self.noise_draws[..outs.len()];
+            for n in draws.iter_mut() {
+                // Both draws happen for every pixel so the noise sequence does not depend on the scene.
+                let drop = stream.random::<f32>() < dropout;
+                let x: f32 = StandardNormal.sample(&mut stream);
+                *n = if drop { f32::NAN } else { x };
+            }
+            // Give back the words read ahead and not used (past the read-ahead the generator is
+            // where it should be).
+            let used = stream.at;
+            if used < NOISE_WORDS {
+                self.rng.set_word_pos(start + used as u128);
+            }
+            for ((out, &z), &n) in outs.iter_mut().zip(zs).zip(draws.iter()) {
                 let sigma = 0.0012 + 0.0019 * (z - 0.4) * (z - 0.4);
-                let noisy = z + self.cfg.noise_scale * sigma * n;
-                round_half_away(noisy * 1000.0).clamp(1.0, f32::from(u16::MAX)) as u16
-            };
+                let noisy = z + scale * sigma * n;
+                let mm = millimetres(noisy * 1000.0);
+                // Worked out for every pixel, kept where there is a return: no branch in the loop.
+                let keep = !n.is_nan() & (lo <= z) & (z <= hi);
+                *out = if keep { mm } else { 0 };
+            }
         }
     }
 
@@ -633,26 +751,27 @@ impl DepthCamera {
 
 #[cfg(test)]
 mod tests {
-    use super::round_half_away;
+    use super::millimetres;
 
     #[test]
-    fn round_half_away_is_round_bit_for_bit() {
-        let check = |x: f32| assert_eq!(round_half_away(x).to_bits(), x.round().to_bits(), "{x}");
-        // Every 61st float between -2^24 and 2^24 (both signs, every binade), the halves and the
-        // specials.
-        for bits in (0..0x4b80_0000u32).step_by(61) {
+    fn millimetres_is_round_clamp_cast_bit_for_bit() {
+        let check = |x: f32| {
+            assert_eq!(millimetres(x), x.round().clamp(1.0, f32::from(u16::MAX)) as u16, "{x}");
+        };
+        // Every 61st float of both signs (every binade, the infinities), the halves and their
+        // neighbours, and the ends of the range.
+        for bits in (0..=0x7f80_0000u32).step_by(61).chain([0x7f80_0000]) {
             check(f32::from_bits(bits));
             check(-f32::from_bits(bits));
         }
-        for k in -2000..2000 {
+        for k in -100..70_000 {
             let h = k as f32 + 0.5;
-            for x in [h, f32::from_bits(h.to_bits() - 1), f32::from_bits(h.to_bits() + 1)] {
+            for x in [h, f32::from_bits(h.to_bits() - 1), f32::from_bits(h.to_bits() + 1), k as f32] {
                 check(x);
             }
         }
-        for x in [f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30, 8_388_608.0, 8_388_607.5, 0.49999997] {
+        for x in [0.0, -0.0, 0.49999997, 0.5, 1.0, 65534.5, 65535.0, 65535.5, 65536.0, 8_388_608.0, 1e30] {
             check(x);
         }
-        assert!(round_half_away(f32::NAN).is_nan());
     }
 }
