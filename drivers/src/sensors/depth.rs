@@ -15,8 +15,9 @@
 //! trained on), in a fraction of the time: it tests each body part only inside the image box of that
 //! part, with the origin's share of every ray test worked out once per frame, and for a level
 //! camera it works out the walls and a prism's side wall per column and the floor per row. Its
-//! noise pass takes the same draws from the generator (read ahead in bulk) and does the per-pixel
-//! arithmetic apart from them, several pixels per instruction. Every depth it keeps is computed
+//! noise pass takes the same draws from the generator (read ahead in bulk, the normal sampler's
+//! first step done inline from bounds read off the sampler) and does the per-pixel arithmetic
+//! apart from them, several pixels per instruction. Every depth it keeps is computed
 //! by the same operations in the same order as the reference, so the speed-up changes no bit
 //! (`drivers/tests/render_parity.rs` checks many seeded scenes).
 
@@ -159,6 +160,23 @@ struct ReadAhead<'a> {
     rng: &'a mut ChaCha8Rng,
 }
 
+impl ReadAhead<'_> {
+    /// A [`StandardNormal`] sample: its draw taken here when the sampler would take it at once.
+    #[inline]
+    fn normal(&mut self, fast: &NormalFastPath) -> f32 {
+        if let Some(&[lo, hi]) = self.words.get(self.at..self.at + 2) {
+            let bits = (u64::from(hi) << 32) | u64::from(lo);
+            let (i, m) = (usize::from(bits as u8), bits >> 12);
+            if m.abs_diff(HALF) < fast.bound[i] {
+                self.at += 2;
+                // The sampler's uniform in [-1, 1) (the bits as a mantissa of [2, 4), less 3).
+                return ((f64::from_bits(m | (1024 << 52)) - 3.0) * fast.width[i]) as f32;
+            }
+        }
+        StandardNormal.sample(self)
+    }
+}
+
 impl RngCore for ReadAhead<'_> {
     #[inline]
     fn next_u32(&mut self) -> u32 {
@@ -180,6 +198,76 @@ impl RngCore for ReadAhead<'_> {
 
     fn fill_bytes(&mut self, dst: &mut [u8]) {
         rand::rand_core::impls::fill_bytes_via_next(self, dst);
+    }
+}
+
+/// The first step of `rand_distr`'s ziggurat sampler for [`StandardNormal`], read off the sampler
+/// itself: per layer `i` (a draw's low 8 bits), the bound below which its uniform `u` (from the
+/// draw's top 52 bits) is taken as it is, and the layer's width `x_i` the sample is `u * x_i`. The
+/// noise pass takes those draws (nearly all) without the sampler's generic path; the others go
+/// through the sampler, so every sample is the sampler's, bit for bit.
+#[derive(Debug, Clone)]
+struct NormalFastPath {
+    /// Per layer: draws with `|m - 2^51| < bound` (m the top 52 bits) are taken as they are.
+    bound: [u64; 256],
+    width: [f64; 256],
+}
+
+/// A generator for probing the sampler: its first 64-bit draw is `first`, every later one a draw
+/// the sampler takes at once (layer 1, u = 0), and it counts its draws.
+struct Probe {
+    first: u64,
+    draws: u32,
+}
+
+impl RngCore for Probe {
+    fn next_u32(&mut self) -> u32 {
+        self.next_u64() as u32
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        self.draws += 1;
+        if self.draws == 1 {
+            self.first
+        } else {
+            (HALF << 12) | 1
+        }
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        rand::rand_core::impls::fill_bytes_via_next(self, dst);
+    }
+}
+
+/// 2^51: the top 52 bits of a draw whose uniform is 0.
+const HALF: u64 = 1 << 51;
+
+impl NormalFastPath {
+    fn new() -> Self {
+        // The sample of one draw, if the sampler took it at once.
+        let at_once = |i: usize, d: u64| {
+            let mut p = Probe { first: ((HALF + d) << 12) | i as u64, draws: 0 };
+            let x: f64 = StandardNormal.sample(&mut p);
+            (p.draws == 1).then_some(x)
+        };
+        let mut fast = Self { bound: [0; 256], width: [0.0; 256] };
+        for i in 0..256 {
+            // |u x_i| grows with |u|, so the draws taken at once are those with |m - 2^51| below
+            // a bound: the first d in 0..2^51 not taken (m = 2^51 + d, u = d / 2^51).
+            let (mut lo, mut hi) = (0, HALF);
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if at_once(i, mid).is_some() {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            fast.bound[i] = lo;
+            // u = 2^-51 (d = 1) scales x_i exactly; a layer that takes only u = 0 needs no width.
+            fast.width[i] = at_once(i, 1).map_or(0.0, |x| x * HALF as f64);
+        }
+        fast
     }
 }
 
@@ -284,6 +372,8 @@ pub struct DepthCamera {
     /// dropout).
     noise_words: Box<[u32]>,
     noise_draws: Box<[f32]>,
+    /// The normal sampler's first step, read off it at construction.
+    normal: Box<NormalFastPath>,
     pose: Pose2,
 }
 
@@ -326,6 +416,7 @@ impl DepthCamera {
             rng: ChaCha8Rng::seed_from_u64(seed),
             noise_words: vec![0; NOISE_WORDS].into_boxed_slice(),
             noise_draws: vec![0.0; NOISE_CHUNK].into_boxed_slice(),
+            normal: Box::new(NormalFastPath::new()),
             pose: Pose2::default(),
         })
     }
@@ -663,7 +754,7 @@ impl DepthCamera {
             for n in draws.iter_mut() {
                 // Both draws happen for every pixel so the noise sequence does not depend on the scene.
                 let drop = stream.random::<f32>() < dropout;
-                let x: f32 = StandardNormal.sample(&mut stream);
+                let x = stream.normal(&self.normal);
                 *n = if drop { f32::NAN } else { x };
             }
             // Give back the words read ahead and not used (past the read-ahead the generator is
@@ -751,7 +842,28 @@ impl DepthCamera {
 
 #[cfg(test)]
 mod tests {
-    use super::millimetres;
+    use super::{millimetres, NormalFastPath, ReadAhead};
+    use rand::{Rng, RngCore, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    #[test]
+    fn normal_samples_through_the_fast_path_are_the_samplers() {
+        let fast = NormalFastPath::new();
+        // Nearly every layer takes most draws at once (only the top one none).
+        assert!(fast.bound.iter().filter(|&&b| b > 1 << 50).count() > 200, "{:?}", fast.bound);
+        let mut reference = ChaCha8Rng::seed_from_u64(3);
+        let mut rng = reference.clone();
+        let mut words = vec![0u32; 300_000];
+        rng.fill(&mut words[..]);
+        let mut stream = ReadAhead { words: &words, at: 0, rng: &mut rng };
+        // Past the read-ahead too (straight from the generator).
+        for k in 0..200_000 {
+            let want: f32 = StandardNormal.sample(&mut reference);
+            assert_eq!(stream.normal(&fast).to_bits(), want.to_bits(), "sample {k}");
+        }
+        assert_eq!(stream.next_u32(), reference.next_u32());
+    }
 
     #[test]
     fn millimetres_is_round_clamp_cast_bit_for_bit() {
