@@ -496,7 +496,8 @@ pub const SOURCE_BUDGET_NS: u64 = CYCLE[stage::SOURCE].budget_ns;
 /// and recording. Also the deadline of a lockstep cycle's onboard part (the simulator left out).
 pub const CYCLE_BUDGET_NS: u64 = 50 * MS;
 /// What rendering the simulated 640x480 depth image adds to the source stage's deadline, and so to
-/// the cycle's: about 40 ms a frame on this machine when idle. A real camera hands its frame over;
+/// the cycle's (the sim stage of `sang run` takes p50 7 ms, p99 21 ms on this 2-core machine, most of
+/// it rendering; more when the machine is loaded). A real camera hands its frame over;
 /// this is the simulator's cost, not onboard work, so it widens the deadlines rather than counting
 /// as misses of the onboard stages.
 pub const SIM_CAMERA_NS: u64 = 45 * MS;

@@ -91,8 +91,9 @@ pub const LOCKSTEP_INPUT_UNIT: Duration = Duration::from_millis(100);
 /// cycle.
 pub const REALTIME_INPUT_UNIT: Duration = Duration::from_millis(12);
 /// The input unit of a lockstep run with camera people: the sim renders a 640x480 depth image each
-/// cycle, about 40 ms on this machine idle and several times that with the run's eight other
-/// processes and a loaded machine beside it; 100 ms units then made nodes miss their inputs.
+/// cycle and the people node runs two networks on it, several times their idle time with the run's
+/// other processes and a loaded machine beside them; 100 ms units then made nodes miss their inputs
+/// (when rendering took about 40 ms a frame).
 pub const LOCKSTEP_CAMERA_INPUT_UNIT: Duration = Duration::from_millis(500);
 
 /// The input unit of a run (see the module documentation).
@@ -107,10 +108,10 @@ pub fn input_unit(realtime: bool, people: PeopleSource) -> Duration {
 /// When the stages down to depth `n` are due after the tick, in a real-time run with camera people,
 /// milliseconds (index: depth). Equal units do not fit there: the sim (depth 1) renders a 640x480
 /// depth image and the people node (2) runs two networks on it, together most of the cycle's work
-/// (`sang bench render`: p99 9.2 ms; `sang bench perception`: CPU p99 13.4 ms, wall p99 24 ms beside
-/// a build on this 2-core VM), while each stage after them takes well under a millisecond. So those
-/// two get 25 and 35 ms and the seven after them 5 ms each: the base (8) gives up 90 ms into the
-/// cycle and the drives behind the shared-memory bus (9) 95 ms, inside the 100 ms period.
+/// (the sim stage of `sang run`: p99 21 ms on this 2-core VM; the people stage p99 12 ms, twice that
+/// beside a build), while each stage after them takes well under a millisecond (the route's replan
+/// up to a few). So those two get 25 and 35 ms and the seven after them 5 ms each: the base (8) gives
+/// up 90 ms into the cycle and the drives behind the shared-memory bus (9) 95 ms, inside the period.
 const CAMERA_REALTIME_DUE_MS: [u64; 10] = [0, 25, 60, 65, 70, 75, 80, 85, 90, 95];
 
 /// How long after the tick the stages down to depth `n` may take: `n` input units
