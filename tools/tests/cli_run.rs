@@ -22,12 +22,17 @@ fn last_json(o: &Output) -> serde_json::Value {
 /// machine was too busy for real time, which says nothing about the code.
 const MISSED_DEADLINE: &str = "inputs missing at their deadline";
 
+/// A node of the run reported an input that missed its deadline ([`MISSED_DEADLINE`]).
+fn missed_deadline(o: &Output) -> bool {
+    String::from_utf8_lossy(&o.stderr).contains(MISSED_DEADLINE)
+}
+
 /// `sang` with `args`, a real-time run: tried again (at most three times in all) while a node
 /// reports an input that missed its deadline, so a loaded machine does not fail a byte-exact check.
 fn sang_realtime(args: &[&str]) -> Output {
     let mut o = sang(args);
     for _ in 0..2 {
-        if !String::from_utf8_lossy(&o.stderr).contains(MISSED_DEADLINE) {
+        if !missed_deadline(&o) {
             break;
         }
         eprintln!("a node missed an input deadline (machine load); running again");
@@ -227,7 +232,7 @@ fn multiprocess_lockstep_and_real_time_with_camera_people_give_the_in_process_di
     assert!(rt.status.success(), "{}", String::from_utf8_lossy(&rt.stderr));
     let c = last_json(&rt);
     assert_eq!(c["cycles"], 15, "{c}");
-    if String::from_utf8_lossy(&rt.stderr).contains(MISSED_DEADLINE) {
+    if missed_deadline(&rt) {
         eprintln!(
             "a real-time camera run missed input deadlines three times (machine load): digest not compared"
         );
@@ -238,7 +243,7 @@ fn multiprocess_lockstep_and_real_time_with_camera_people_give_the_in_process_di
     let hil = sang_realtime(&["replay", rec.to_str().unwrap(), "--realtime", "--verify", "--json"]);
     let v = last_json(&hil);
     assert_eq!(v["cycles"], 15, "{v}");
-    if String::from_utf8_lossy(&hil.stderr).contains(MISSED_DEADLINE) {
+    if missed_deadline(&hil) {
         eprintln!(
             "a real-time camera replay missed input deadlines three times (machine load): not compared"
         );

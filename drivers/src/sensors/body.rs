@@ -201,10 +201,25 @@ impl PrismFromOrigin {
             cap_rise: [p.z.0 - o.z, p.z.1 - o.z],
         }
     }
+}
 
+/// A body part's hits for many rays from one origin, ray by ray or, for a level camera, a column's
+/// share once and then a row at a time: what the depth camera casts ([`PrismFromOrigin`],
+/// [`SphereFromOrigin`]).
+pub trait PartRays {
+    /// The nearest hit along `d` past the origin.
+    fn hit(&self, d: Vec3) -> Option<f32>;
+    /// The columns' share of [`Self::hit`] for rays `(dx[j], dy[j], dz)` into `cols`.
+    fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]);
+    /// Keeps in `best[j]` the nearer of its value and the hit of ray `(dx[j], dy[j], dz)`, from the
+    /// columns' share.
+    fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]);
+}
+
+impl PartRays for PrismFromOrigin {
     /// `Prism::hit(o, d, 0.0)`.
     #[inline]
-    pub fn hit(&self, d: Vec3) -> Option<f32> {
+    fn hit(&self, d: Vec3) -> Option<f32> {
         let d2 = d.truncate();
         let ld = Vec2::new(d2.dot(self.axis), d2.dot(self.across)) / self.semi;
         let mut best: Option<f32> = None;
@@ -240,7 +255,7 @@ impl PrismFromOrigin {
     /// worked out once per column, into `cols` as `[ldx, ldy, t]` with `t` NaN where the side test
     /// fails whatever dz is. The same operations in the same order as [`Self::hit`].
     #[inline]
-    pub fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
+    fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
         let (ax, ay, cx, cy) = (self.axis.x, self.axis.y, self.across.x, self.across.y);
         let (sx, sy, lox, loy, c) = (self.semi.x, self.semi.y, self.lo.x, self.lo.y, self.c);
         let [cdx, cdy, ct] = cols;
@@ -261,7 +276,7 @@ impl PrismFromOrigin {
     /// can run several rays per instruction (IEEE-754 gives vector lanes the scalar results, bit
     /// for bit).
     #[inline]
-    pub fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
+    fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
         // Caps: their distance depends on dz only; a cap that cannot be hit is left out.
         let mut caps = [0.0f32; 2];
         let mut n = 0;
@@ -282,7 +297,11 @@ impl PrismFromOrigin {
             _ => self.row_with_caps::<2>(cols, dz, caps, best),
         }
     }
+}
 
+impl PrismFromOrigin {
+    /// [`PartRays::hit_row`] for a row whose rays cross `N` cap planes ahead, at `caps` (a constant
+    /// count, so the loop over the row does not branch on it).
     #[inline(always)]
     fn row_with_caps<const N: usize>(&self, cols: [&[f32]; 3], dz: f32, caps: [f32; N], best: &mut [f32]) {
         let (lox, loy, z0, z1, oz) = (self.lo.x, self.lo.y, self.z.0, self.z.1, self.oz);
@@ -313,10 +332,12 @@ impl SphereFromOrigin {
         let rel = o - s.centre;
         Self { rel, c: rel.length_squared() - s.radius * s.radius }
     }
+}
 
+impl PartRays for SphereFromOrigin {
     /// `Sphere::hit(o, d, 0.0)`.
     #[inline]
-    pub fn hit(&self, d: Vec3) -> Option<f32> {
+    fn hit(&self, d: Vec3) -> Option<f32> {
         let a = d.length_squared();
         let b = self.rel.dot(d);
         let disc = b * b - a * self.c;
@@ -330,7 +351,7 @@ impl SphereFromOrigin {
     /// A column's share of [`Self::hit`], as [`PrismFromOrigin::hit_columns`]: `[dx dx + dy dy,
     /// rel.x dx + rel.y dy, unused]`, the first terms of the sums the rays' `a` and `b` are.
     #[inline]
-    pub fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
+    fn hit_columns(&self, dx: &[f32], dy: &[f32], cols: [&mut [f32]; 3]) {
         let (rx, ry) = (self.rel.x, self.rel.y);
         let [cxy, cb, _] = cols;
         for (((&x, &y), xy), b) in dx.iter().zip(dy).zip(cxy).zip(cb) {
@@ -340,7 +361,7 @@ impl SphereFromOrigin {
 
     /// [`Self::hit`] for a row of rays, as [`PrismFromOrigin::hit_row`].
     #[inline]
-    pub fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
+    fn hit_row(&self, cols: [&[f32]; 3], dz: f32, best: &mut [f32]) {
         let (zz, bz, c) = (dz * dz, self.rel.z * dz, self.c);
         let [cxy, cb, _] = cols;
         for ((bt, &xy), &b) in best.iter_mut().zip(cxy).zip(cb) {

@@ -21,7 +21,9 @@
 //! by the same operations in the same order as the reference, so the speed-up changes no bit
 //! (`drivers/tests/render_parity.rs` checks many seeded scenes).
 
-use super::body::{PartBound, PrismFromOrigin, SphereFromOrigin, PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M};
+use super::body::{
+    PartBound, PartRays, PrismFromOrigin, SphereFromOrigin, PERSON_BOUND_RADIUS_M, PERSON_HEIGHT_M,
+};
 use super::{SensorConfigError, SensorScene, WALL_HEIGHT_M};
 use glam::{Vec2, Vec3};
 use rand::{Rng, RngCore, SeedableRng};
@@ -296,19 +298,12 @@ struct Cast<'a> {
 }
 
 impl Cast<'_> {
-    /// Keeps in `body_t` the nearest of its value and the part's hit of every pixel ray in box `b`:
-    /// for a level camera `hit_columns` once for the box's columns (into `cols`, three values a
-    /// column) and `hit_row` a row at a time, `hit` ray by ray otherwise.
+    /// Keeps in `body_t` the nearest of its value and `part`'s hit of every pixel ray in box `b`:
+    /// for a level camera [`PartRays::hit_columns`] once for the box's columns (into `cols`, three
+    /// values a column) and [`PartRays::hit_row`] a row at a time, [`PartRays::hit`] ray by ray
+    /// otherwise.
     #[inline(always)]
-    fn part(
-        &self,
-        body_t: &mut [f32],
-        cols: &mut [f32],
-        b: PixelBox,
-        hit: impl Fn(Vec3) -> Option<f32>,
-        hit_columns: impl Fn(&[f32], &[f32], [&mut [f32]; 3]),
-        hit_row: impl Fn([&[f32]; 3], f32, &mut [f32]),
-    ) {
+    fn part(&self, body_t: &mut [f32], cols: &mut [f32], b: PixelBox, part: &impl PartRays) {
         let (c, s, ub) = (self.c, self.s, self.within);
         let uw = ub.2 - ub.0;
         if let Some((dx, dy, rows)) = self.separable {
@@ -316,10 +311,10 @@ impl Cast<'_> {
             let (c0, rest) = cols.split_at_mut(n);
             let (c1, c2) = rest.split_at_mut(n);
             let c2 = &mut c2[..n];
-            hit_columns(&dx[b.0..b.2], &dy[b.0..b.2], [&mut *c0, &mut *c1, &mut *c2]);
+            part.hit_columns(&dx[b.0..b.2], &dy[b.0..b.2], [&mut *c0, &mut *c1, &mut *c2]);
             for (v, row) in rows.iter().enumerate().take(b.3).skip(b.1) {
                 let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..n];
-                hit_row([c0, c1, c2], row.dz, ts);
+                part.hit_row([c0, c1, c2], row.dz, ts);
             }
             return;
         }
@@ -328,7 +323,7 @@ impl Cast<'_> {
             let ts = &mut body_t[(v - ub.1) * uw + (b.0 - ub.0)..][..b.2 - b.0];
             for (t_best, r) in ts.iter_mut().zip(rays) {
                 let d = Vec3::new(c * r.x - s * r.y, s * r.x + c * r.y, r.z);
-                if let Some(t) = hit(d) {
+                if let Some(t) = part.hit(d) {
                     if t < *t_best {
                         *t_best = t;
                     }
@@ -660,28 +655,12 @@ impl DepthCamera {
         let cast = Cast { rays: &self.rays, width, within: ub, c, s, separable };
         for (b, p) in boxes.iter().zip(&body.prisms) {
             if let Some(b) = *b {
-                let p = PrismFromOrigin::new(p, o);
-                cast.part(
-                    &mut self.body_t,
-                    &mut self.part_cols,
-                    b,
-                    |d| p.hit(d),
-                    |x, y, cols| p.hit_columns(x, y, cols),
-                    |cols, z, t| p.hit_row(cols, z, t),
-                );
+                cast.part(&mut self.body_t, &mut self.part_cols, b, &PrismFromOrigin::new(p, o));
             }
         }
         for (b, sp) in boxes[8..].iter().zip(&body.spheres) {
             if let Some(b) = *b {
-                let sp = SphereFromOrigin::new(sp, o);
-                cast.part(
-                    &mut self.body_t,
-                    &mut self.part_cols,
-                    b,
-                    |d| sp.hit(d),
-                    |x, y, cols| sp.hit_columns(x, y, cols),
-                    |cols, z, t| sp.hit_row(cols, z, t),
-                );
+                cast.part(&mut self.body_t, &mut self.part_cols, b, &SphereFromOrigin::new(sp, o));
             }
         }
         let label = (i + 1) as u8;

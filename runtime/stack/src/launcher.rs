@@ -24,7 +24,7 @@ use crate::config::{BaseBus, RobotConfig};
 use crate::faults::FaultKind;
 use crate::foxglove::RunRecorder;
 use crate::graph::{PeopleSource, NODE_STAGES};
-use crate::node::{drives_depth, fault_node, input_unit, node_stages, DRIVES_ID, DRIVES_NODE};
+use crate::node::{drives_depth, due_after_tick, fault_node, node_stages, DRIVES_ID, DRIVES_NODE};
 use crate::replay;
 use crate::robot::{load_policy, scenario, GroupsMethod};
 use crate::stack::{booted_sim_base, simulated_run};
@@ -401,7 +401,7 @@ pub fn run_multiprocess_with(
     let period = Duration::from_nanos(CYCLE_NS);
     // Lockstep: the deepest node (the drives, when there) gives up after its depth in units, the
     // launcher one unit later.
-    let lockstep_budget = input_unit(false, info.people) * (drives_depth(info.people) + 1);
+    let lockstep_budget = due_after_tick(drives_depth(info.people) + 1, false, info.people);
     let epoch = Instant::now() + Duration::from_millis(20);
     let waiter = Waiter { node: &node, wake: &wake, strict: !cfg.realtime };
     'run: for k in 0..cfg.max_cycles {
@@ -566,7 +566,7 @@ mod tests {
 
     #[test]
     fn a_real_time_camera_cycle_gives_the_sim_and_the_people_node_most_of_it_and_ends_inside_the_period() {
-        use crate::node::{drives_depth, due_after_tick, input_unit};
+        use crate::node::input_unit;
         let cam = PeopleSource::Camera;
         let due = |n| due_after_tick(n, true, cam);
         let deepest = drives_depth(cam);
